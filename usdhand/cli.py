@@ -1,0 +1,134 @@
+"""The ``usdhand`` command line: argument parsing only; every verb calls the library.
+
+Exit codes: 0 ok, 1 a check failed, 2 bad input or usage. User mistakes print one line on
+stderr (``--debug`` shows the traceback).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+import warnings
+from pathlib import Path
+
+EXIT_OK, EXIT_CHECK, EXIT_INPUT = 0, 1, 2
+
+
+def _cmd_sample(args) -> int:
+    from usdhand.io.sample import make_sample_hand
+    from usdhand.usd.authoring import write_sample
+
+    out = write_sample(make_sample_hand(args.vertices, args.side), args.output)
+    print(f"wrote {out} ({args.side} sample hand, ~{args.vertices} vertices)")
+    return EXIT_OK
+
+
+def _cmd_rig(args) -> int:
+    from usdhand.usd.authoring import rig_file
+
+    report = rig_file(args.input, args.output, weights=args.weights, joint_map=args.joint_map,
+                      prim_path=args.prim)
+    rig = report.rig
+    print(f"wrote {report.output}: {rig.frame.side} hand {report.prim}, {rig.n_points} "
+          f"vertices bound to {len(rig.sweeps)} sweeps ({rig.weight_method} weights)")
+    return EXIT_OK
+
+
+def _cmd_animate(args) -> int:
+    from usdhand.usd.authoring import animate_file
+
+    out, n = animate_file(args.input, args.preset, args.output, args.frames, args.prim)
+    print(f"wrote {out}: preset {args.preset}, {n} frames of hand:pose:angles")
+    return EXIT_OK
+
+
+def _cmd_bake(args) -> int:
+    from usdhand.usd.bake import bake, terminal_progress
+
+    stack = [s.strip() for s in args.deformers.split(",") if s.strip()] if args.deformers \
+        else None
+    report = bake(args.input, args.output, frames=args.frames, deformers=stack,
+                  prim_path=args.prim, progress=terminal_progress("baking"))
+    print(f"wrote {report.output}: {report.frames} frames x {report.vertices} points of "
+          f"{report.prim} ({', '.join(report.deformers)})")
+    return EXIT_OK
+
+
+def _cmd_demo(args) -> int:
+    from usdhand.demo import run_demo
+
+    run_demo(Path(args.output), vertices=args.vertices)
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="usdhand", description="Spline-based hand rigging and deformation for USD "
+        "(Lee, Yoon, Kim: Human Hand Deformation with Splines).")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
+
+    p = sub.add_parser("demo", help="sample hand -> rig -> fist animation -> bake")
+    p.add_argument("-o", "--output", default="usdhand-demo", help="output folder")
+    p.add_argument("--vertices", type=int, default=7500, help="sample hand resolution")
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("sample", help="write the embedded sample hand")
+    p.add_argument("-o", "--output", required=True, help="output .usda/.usdc")
+    p.add_argument("--vertices", type=int, default=7500,
+                   help="approximate vertex count (1,500 to 120,000)")
+    p.add_argument("--side", choices=("left", "right"), default="right")
+    p.set_defaults(func=_cmd_sample)
+
+    p = sub.add_parser("rig", help="build the spline rig of a hand mesh")
+    p.add_argument("input", help="hand mesh: .usd/.usda/.usdc (UsdSkel) or .glb/.gltf")
+    p.add_argument("-o", "--output", required=True, help="rigged layer (.usda/.usdc)")
+    p.add_argument("--weights", choices=("funnel", "skin"), default=None,
+                   help="sweep weights (default: skin when the input has skin weights)")
+    p.add_argument("--joint-map", help="JSON file mapping rig joints to skeleton joints")
+    p.add_argument("--prim", help="mesh prim path when the stage has several meshes")
+    p.set_defaults(func=_cmd_rig)
+
+    p = sub.add_parser("animate", help="write a preset joint-angle animation")
+    p.add_argument("input", help="rigged USD layer")
+    p.add_argument("--preset", required=True,
+                   choices=("open", "fist", "grasp", "point", "count", "wave"))
+    p.add_argument("-o", "--output", required=True, help="animation layer (.usda/.usdc)")
+    p.add_argument("--frames", help="frame range A:B (default 1:48, 24 fps)")
+    p.add_argument("--prim", help="rigged mesh prim path")
+    p.set_defaults(func=_cmd_animate)
+
+    p = sub.add_parser("bake", help="bake point, normal and extent time samples")
+    p.add_argument("input", help="posed, rigged USD layer")
+    p.add_argument("-o", "--output", required=True, help="baked layer (.usdc default)")
+    p.add_argument("--frames", help="frame range A:B (default: the stage's range)")
+    p.add_argument("--deformers", help="comma-separated stack (default: hand:deformers)")
+    p.add_argument("--prim", help="rigged mesh prim path")
+    p.set_defaults(func=_cmd_bake)
+    return parser
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    sys.stderr.write(f"usdhand: warning: {message}\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.debug:
+        warnings.showwarning = _warning_line
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        sys.stderr.write("usdhand: interrupted\n")
+        return 130
+    except (FileNotFoundError, ValueError, OSError) as exc:
+        if args.debug:
+            traceback.print_exc()
+        msg = " ".join(str(exc).split())
+        sys.stderr.write(f"usdhand {args.verb}: error: {msg}\n")
+        return EXIT_INPUT
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,48 @@
+"""Running a stack of deformer stages over frames, in batches (DESIGN.md, "The deformer")."""
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+
+import numpy as np
+
+from usdhand.deformers import registry
+from usdhand.deformers.base import FrameBatch
+from usdhand.rig.pose import angles_from_mapping, clamp_angles, pose_skeleton
+
+BATCH = 16
+"""Frames evaluated together: enough to amortize numpy overhead, small enough for memory."""
+
+
+class DeformerStack:
+    """The stages named by ``deformers`` (default: the rig's ``hand:deformers``), built once."""
+
+    def __init__(self, rig, deformers: list[str] | None = None) -> None:
+        self.rig = rig
+        self.names = list(deformers if deformers is not None else rig.deformers)
+        if not self.names:
+            raise ValueError("empty deformer stack")
+        self.stages = [registry.get(n)(rig) for n in self.names]
+
+    def batches(self, angles: np.ndarray, times=None,
+                batch: int = BATCH) -> Iterator[tuple[slice, np.ndarray]]:
+        """Yield (frame slice, points (f, N, 3)) over angles (F, 24), clamping to the limits."""
+        angles = clamp_angles(self.rig.dofs, np.atleast_2d(angles), times)
+        rest = self.rig.rest_points
+        for start in range(0, len(angles), batch):
+            sl = slice(start, min(start + batch, len(angles)))
+            a = angles[sl]
+            rot, trans = pose_skeleton(self.rig, a)
+            fb = FrameBatch(a, rot, trans, np.broadcast_to(rest, (len(a),) + rest.shape))
+            for stage in self.stages:
+                fb.points = stage.deform(fb)
+            yield sl, fb.points
+
+    def evaluate(self, angles: np.ndarray | Mapping[str, float], times=None) -> np.ndarray:
+        """All frames at once: angles (F, 24) or a {dof: degrees} dict -> (F, N, 3)."""
+        if isinstance(angles, Mapping):
+            angles = angles_from_mapping(angles)
+        angles = np.atleast_2d(np.asarray(angles, dtype=np.float64))
+        out = np.empty((len(angles), self.rig.n_points, 3))
+        for sl, pts in self.batches(angles, times):
+            out[sl] = pts
+        return out

@@ -1,0 +1,31 @@
+"""``usdhand demo``: the whole pipeline on the embedded sample hand, into one folder."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from usdhand.io.sample import make_sample_hand
+from usdhand.usd.authoring import animate_file, rig_file, write_sample
+from usdhand.usd.bake import bake, terminal_progress
+from usdhand.usd.schema import schema_dir
+
+
+def run_demo(folder: Path, vertices: int = 7500) -> dict[str, Path]:
+    """sample -> rig -> fist animation -> bake; returns the files written."""
+    folder.mkdir(parents=True, exist_ok=True)
+    files = {
+        "sample": folder / "hand.usda",
+        "rigged": folder / "hand_rigged.usda",
+        "animation": folder / "hand_fist.usda",
+        "baked": folder / "hand_fist_baked.usdc",
+    }
+    write_sample(make_sample_hand(vertices, "right"), str(files["sample"]))
+    print(f"sample hand      {files['sample']}")
+    rig_file(str(files["sample"]), str(files["rigged"]))
+    print(f"rigged           {files['rigged']}")
+    animate_file(str(files["rigged"]), "fist", str(files["animation"]))
+    print(f"fist animation   {files['animation']}")
+    report = bake(str(files["animation"]), str(files["baked"]),
+                  progress=terminal_progress("baking"))
+    print(f"baked            {files['baked']} ({report.frames} frames)")
+    print(f"open it with:    PXR_PLUGINPATH_NAME={schema_dir()} usdview {files['baked']}")
+    return files

@@ -1,0 +1,113 @@
+"""Mesh utilities shared by importers, the rig and the baker (numpy/scipy only)."""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+
+def triangulate(face_counts: np.ndarray, face_indices: np.ndarray) -> np.ndarray:
+    """Fan-triangulate USD-style polygons into a (T, 3) int array."""
+    counts = np.asarray(face_counts, dtype=np.int64)
+    idx = np.asarray(face_indices, dtype=np.int64)
+    if counts.size == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    if np.all(counts == 3):
+        return idx.reshape(-1, 3)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    ntri = np.maximum(counts - 2, 0)
+    face = np.repeat(np.arange(counts.size), ntri)
+    k = np.arange(ntri.sum()) - np.repeat(np.cumsum(ntri) - ntri, ntri)
+    s = starts[face]
+    return np.stack([idx[s], idx[s + k + 1], idx[s + k + 2]], axis=1)
+
+
+def weld(points: np.ndarray, tol: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Merge coincident vertices (UV-seam duplicates).
+
+    Returns ``(unique_index, representative)``: ``unique_index[i]`` is the welded id of vertex i,
+    ``representative[k]`` one original vertex of welded id k. ``tol`` > 0 merges within a distance.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if tol > 0:
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(p).query_pairs(tol, output_type="ndarray")
+        n = len(p)
+        graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        _, labels = sp.csgraph.connected_components(graph, directed=False)
+        _, rep, inverse = np.unique(labels, return_index=True, return_inverse=True)
+        return inverse, rep
+    _, rep, inverse = np.unique(p, axis=0, return_index=True, return_inverse=True)
+    return inverse.reshape(-1), rep
+
+
+def vertex_face_matrix(triangles: np.ndarray, n_vertices: int) -> sp.csr_matrix:
+    """Sparse (N, T) incidence matrix: sums per-face quantities onto their vertices."""
+    t = np.asarray(triangles, dtype=np.int64)
+    rows = t.reshape(-1)
+    cols = np.repeat(np.arange(len(t)), 3)
+    return sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n_vertices, len(t)))
+
+
+def face_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Area-weighted face normals (length = 2 x area), batched over leading axes of points."""
+    a = points[..., triangles[:, 0], :]
+    b = points[..., triangles[:, 1], :]
+    c = points[..., triangles[:, 2], :]
+    return np.cross(b - a, c - a)
+
+
+def vertex_normals(points: np.ndarray, triangles: np.ndarray,
+                   incidence: sp.csr_matrix | None = None,
+                   seam: np.ndarray | None = None) -> np.ndarray:
+    """Unit area-weighted vertex normals for points shaped (N, 3) or (F, N, 3).
+
+    ``seam`` (the ``unique_index`` of :func:`weld`) makes seam duplicates share one normal.
+    """
+    n_vertices = points.shape[-2]
+    if incidence is None:
+        incidence = vertex_face_matrix(triangles, n_vertices)
+    fn = face_normals(points, triangles)
+    lead = fn.shape[:-2]
+    flat = np.moveaxis(fn.reshape((-1,) + fn.shape[-2:]), 1, 0).reshape(fn.shape[-2], -1)
+    vn = incidence @ flat
+    if seam is not None:
+        groups = seam.max() + 1
+        merge = sp.csr_matrix((np.ones(n_vertices), (seam, np.arange(n_vertices))),
+                              shape=(groups, n_vertices))
+        vn = (merge.T @ (merge @ vn))
+    vn = np.moveaxis(vn.reshape(n_vertices, -1, 3), 1, 0).reshape(lead + (n_vertices, 3))
+    norm = np.linalg.norm(vn, axis=-1, keepdims=True)
+    return vn / np.where(norm > 0, norm, 1.0)
+
+
+def edges(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unique undirected edges (E, 2) and how many triangles use each."""
+    t = np.asarray(triangles, dtype=np.int64)
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    uniq, counts = np.unique(e, axis=0, return_counts=True)
+    return uniq, counts
+
+
+def is_closed_manifold(triangles: np.ndarray) -> bool:
+    """True when every edge is shared by exactly two triangles with opposite orientation."""
+    t = np.asarray(triangles, dtype=np.int64)
+    directed = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    _, counts = edges(t)
+    if not np.all(counts == 2):
+        return False
+    uniq_dir = np.unique(directed, axis=0)
+    return len(uniq_dir) == len(directed)
+
+
+def signed_volume(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Enclosed volume of a closed triangle mesh (divergence theorem), batched over frames."""
+    a = points[..., triangles[:, 0], :]
+    b = points[..., triangles[:, 1], :]
+    c = points[..., triangles[:, 2], :]
+    return np.einsum("...ij,...ij->...", a, np.cross(b, c)) / 6.0
+
+
+def extent(points: np.ndarray) -> np.ndarray:
+    """Axis-aligned bounds [[min], [max]] over the vertex axis, batched over frames."""
+    return np.stack([points.min(axis=-2), points.max(axis=-2)], axis=-2)

@@ -1,0 +1,84 @@
+"""The imported hand: a mesh plus its skeleton, in the paper's joint names (no pxr here).
+
+Every importer (glTF/GLB, UsdSkel, the sample-hand generator) returns a :class:`HandAsset`;
+the rig builder only ever sees this type, so adding a format never touches the method.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
+"""The five digits, in sweep order (thumb first)."""
+
+THUMB_JOINTS: tuple[str, ...] = ("cmc", "mp", "ip", "tip")
+FINGER_JOINTS: tuple[str, ...] = ("cmc", "mp", "pip", "dip", "tip")
+
+
+def chain(finger: str) -> tuple[str, ...]:
+    """Canonical joint names of one digit, proximal to distal (wrist excluded)."""
+    parts = THUMB_JOINTS if finger == "thumb" else FINGER_JOINTS
+    return tuple(f"{finger}_{p}" for p in parts)
+
+
+JOINT_NAMES: tuple[str, ...] = ("wrist",) + tuple(j for f in FINGERS for j in chain(f))
+"""The 25 canonical joints (paper Fig. 2 plus the fingertip ends), parents before children."""
+
+
+def joint_parents() -> np.ndarray:
+    """Parent index of each canonical joint (-1 for the wrist)."""
+    index = {n: i for i, n in enumerate(JOINT_NAMES)}
+    parents = np.full(len(JOINT_NAMES), -1, dtype=np.int64)
+    for f in FINGERS:
+        prev = "wrist"
+        for j in chain(f):
+            parents[index[j]] = index[prev]
+            prev = j
+    return parents
+
+
+@dataclass
+class HandAsset:
+    """A hand mesh with its rest skeleton, as read from a file or generated.
+
+    Attributes
+    ----------
+    points : (N, 3) float64 rest positions, in the asset's units (``meters_per_unit``).
+    face_counts, face_indices : USD-style polygon topology (counts per face, flat indices).
+    joint_positions : (25, 3) rest world positions of :data:`JOINT_NAMES`, same units as points.
+    normals : (N, 3) per-vertex normals, or None.
+    joint_matrices : (25, 4, 4) rest (bind) world transforms of the joints, row-vector convention
+        as in USD (translation in the last row), or None when the input has only positions.
+    uvs : (N, 2) per-vertex texture coordinates, or None.
+    skin_indices, skin_weights : (N, K) influences into :data:`JOINT_NAMES` (canonical index),
+        or None when the input carries no skin weights.
+    side : ``"left"``/``"right"`` as declared by the input, or None when unknown.
+    meters_per_unit, up_axis : stage units and up axis (``"Y"`` or ``"Z"``).
+    source_joint_names : the input's name for each canonical joint (for messages and export).
+    name : a prim-friendly name for the mesh.
+    source : where it came from (a path, or ``"sample"``).
+    """
+
+    points: np.ndarray
+    face_counts: np.ndarray
+    face_indices: np.ndarray
+    joint_positions: np.ndarray
+    normals: np.ndarray | None = None
+    uvs: np.ndarray | None = None
+    joint_matrices: np.ndarray | None = None
+    skin_indices: np.ndarray | None = None
+    skin_weights: np.ndarray | None = None
+    side: str | None = None
+    meters_per_unit: float = 1.0
+    up_axis: str = "Y"
+    source_joint_names: list[str] = field(default_factory=lambda: list(JOINT_NAMES))
+    name: str = "Hand"
+    source: str = ""
+
+    @property
+    def triangles(self) -> np.ndarray:
+        """(T, 3) fan triangulation of the polygon faces."""
+        from usdhand.geometry.mesh import triangulate
+
+        return triangulate(self.face_counts, self.face_indices)

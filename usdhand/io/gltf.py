@@ -1,0 +1,668 @@
+"""glTF 2.0 / GLB hand importer: pure Python (json, struct, base64, numpy; no pxr).
+
+:func:`read_gltf` returns a :class:`~usdhand.io.asset.HandAsset` from a ``.glb`` or a ``.gltf``
+(buffers embedded as ``data:`` URIs or in files beside it).
+
+Conventions
+-----------
+* **Space.** glTF is right-handed, Y up, meters: the asset gets ``up_axis="Y"``,
+  ``meters_per_unit=1.0``. Skinned vertices are stored in the skeleton's bind space (the glTF
+  spec ignores the skinned mesh node's own transform), so they are the rest points as they are.
+  An unskinned mesh is brought to world space by its node's world transform (normals by the
+  inverse transpose; winding reversed when the transform mirrors).
+* **Joints.** The rest (bind) world matrix of a skin joint is the inverse of its
+  ``inverseBindMatrices`` entry. glTF matrices are column-major and act on column vectors
+  (``p' = M p``, translation in the last column); ``HandAsset.joint_matrices`` follows USD's
+  row-vector convention (``p' = p M``, translation in the last row), i.e. the transpose. The 16
+  floats of a glTF matrix read in order and reshaped row-major to 4x4 therefore give the USD
+  matrix directly. The node hierarchy's world transforms are computed too and compared; a
+  disagreement above 1e-4 of the hand size is warned about (the IBMs win: they define skinning).
+  Skins without ``inverseBindMatrices`` (identity by the spec) fall back to the node transforms.
+* **Names.** Joint nodes are matched to the canonical joints by :func:`usdhand.io.jointmap.
+  match_joints` on their names (skin joints first, then any other node for joints the skin
+  lacks, e.g. unweighted fingertips). ``source_joint_names`` holds the glTF node names.
+* **Skin.** ``JOINTS_n``/``WEIGHTS_n`` (all sets) are merged per canonical joint, renormalized
+  to sum to 1 and stored densest-first as ``(N, K)`` with K the largest number of non-zero
+  influences of a vertex. Weight on skin joints that are not hand joints (an extra root, a
+  helper) moves to the nearest mapped ancestor node, else to ``wrist``, with a warning.
+* **Texture coordinates.** glTF's v axis points down the image, USD's ``st`` up:
+  ``uvs = (u, 1 - v)`` so the array can be written as ``primvars:st`` unchanged.
+* Seam-duplicated vertices are kept (no welding); several primitives of the mesh are merged.
+"""
+from __future__ import annotations
+
+import base64
+import json
+import re
+import struct
+import urllib.parse
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from usdhand.io.asset import JOINT_NAMES, HandAsset
+from usdhand.io.jointmap import (detect_side, load_joint_map, match_joints, missing_joints,
+                                 resolve_name)
+
+__all__ = ["GltfError", "compact_weights", "read_gltf"]
+
+_GLB_MAGIC = 0x46546C67  # b"glTF"
+_CHUNK_JSON = 0x4E4F534A
+_CHUNK_BIN = 0x004E4942
+
+_COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16,
+              5125: np.uint32, 5126: np.float32}
+_NORMALIZE = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0, 5125: 4294967295.0}
+# type -> (columns, rows); matrices are column-major with each column 4-byte aligned
+_TYPE = {"SCALAR": (1, 1), "VEC2": (1, 2), "VEC3": (1, 3), "VEC4": (1, 4),
+         "MAT2": (2, 2), "MAT3": (3, 3), "MAT4": (4, 4)}
+_MODES = {0: "POINTS", 1: "LINES", 2: "LINE_LOOP", 3: "LINE_STRIP", 4: "TRIANGLES",
+          5: "TRIANGLE_STRIP", 6: "TRIANGLE_FAN"}
+_UNSUPPORTED_EXT = {"KHR_draco_mesh_compression", "EXT_meshopt_compression",
+                    "KHR_meshopt_compression"}
+
+
+class GltfError(ValueError):
+    """A glTF file that cannot be read (always names the file)."""
+
+
+def _valid_identifier(name: str, fallback: str = "Hand") -> str:
+    ident = re.sub(r"[^A-Za-z0-9_]", "_", name or "")
+    if not ident or not ident.strip("_"):
+        return fallback
+    if ident[0].isdigit():
+        ident = "_" + ident
+    return ident
+
+
+class _Gltf:
+    """Parsed glTF document plus its buffers; accessors read lazily."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        try:
+            raw = path.read_bytes()
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{path}: no such file") from None
+        except OSError as exc:
+            raise GltfError(f"{path}: cannot read ({exc})") from None
+        self.glb_bin: bytes | None = None
+        if raw[:4] == b"glTF":
+            self.doc = self._parse_glb(raw)
+        else:
+            if path.suffix.lower() == ".glb":
+                raise GltfError(f"{path}: not a glTF/GLB file (bad magic {raw[:4]!r}, "
+                                "expected b'glTF')")
+            try:
+                self.doc = json.loads(raw.decode("utf-8-sig"))
+            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise GltfError(f"{path}: not a glTF/GLB file (bad JSON: {exc})") from None
+        if not isinstance(self.doc, dict) or not isinstance(self.doc.get("asset"), dict):
+            raise GltfError(f"{path}: not a glTF/GLB file (no 'asset' object in the JSON)")
+        version = str(self.doc["asset"].get("version", ""))
+        if not version.startswith("2."):
+            raise GltfError(f"{path}: glTF version {version!r} is not supported (need 2.x)")
+        required = set(self.doc.get("extensionsRequired", [])) & _UNSUPPORTED_EXT
+        if required:
+            raise GltfError(f"{path}: unsupported required extension(s) {sorted(required)} "
+                            "(compressed geometry; decompress it first, e.g. with gltf-transform)")
+        self._buffers: dict[int, bytes] = {}
+        self._views: dict[int, bytes] = {}
+
+    # -- container -------------------------------------------------------------------------
+    def _parse_glb(self, raw: bytes) -> dict:
+        p = self.path
+        if len(raw) < 20:
+            raise GltfError(f"{p}: not a glTF/GLB file (truncated header, {len(raw)} bytes)")
+        _, version, length = struct.unpack_from("<III", raw, 0)
+        if version != 2:
+            raise GltfError(f"{p}: GLB container version {version} is not supported (need 2)")
+        if length > len(raw):
+            raise GltfError(f"{p}: truncated GLB ({len(raw)} bytes, header says {length})")
+        offset, doc, chunk_no = 12, None, 0
+        while offset + 8 <= length:
+            clen, ctype = struct.unpack_from("<II", raw, offset)
+            start, end = offset + 8, offset + 8 + clen
+            if end > length:
+                raise GltfError(f"{p}: truncated GLB (chunk {chunk_no} needs bytes "
+                                f"{start}..{end}, file has {length})")
+            if chunk_no == 0:
+                if ctype != _CHUNK_JSON:
+                    raise GltfError(f"{p}: not a glTF/GLB file (first chunk is not JSON)")
+                try:
+                    doc = json.loads(raw[start:end].decode("utf-8"))
+                except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                    raise GltfError(f"{p}: not a glTF/GLB file (bad JSON chunk: {exc})") from None
+            elif ctype == _CHUNK_BIN and self.glb_bin is None:
+                self.glb_bin = raw[start:end]
+            offset = end
+            chunk_no += 1
+        if doc is None:
+            raise GltfError(f"{p}: not a glTF/GLB file (no JSON chunk)")
+        return doc
+
+    def get(self, kind: str, index, what: str) -> dict:
+        items = self.doc.get(kind)
+        if not isinstance(index, int) or not isinstance(items, list) or not (
+                0 <= index < len(items)) or not isinstance(items[index], dict):
+            raise GltfError(f"{self.path}: {what} refers to {kind}[{index}], which does not "
+                            f"exist ({len(items) if isinstance(items, list) else 0} {kind})")
+        return items[index]
+
+    def buffer(self, index: int, what: str = "a bufferView") -> bytes:
+        if index in self._buffers:
+            return self._buffers[index]
+        buf = self.get("buffers", index, what)
+        uri = buf.get("uri")
+        if uri is None:
+            if self.glb_bin is None:
+                raise GltfError(f"{self.path}: buffers[{index}] has no uri and there is no "
+                                "GLB binary chunk")
+            data = self.glb_bin
+        elif uri.startswith("data:"):
+            head, _, payload = uri.partition(",")
+            try:
+                data = (base64.b64decode(payload, validate=False) if head.endswith(";base64")
+                        else urllib.parse.unquote_to_bytes(payload))
+            except ValueError as exc:
+                raise GltfError(f"{self.path}: buffers[{index}] has a bad data URI ({exc})") from None
+        else:
+            file = self.path.parent / urllib.parse.unquote(uri)
+            try:
+                data = file.read_bytes()
+            except OSError as exc:
+                raise GltfError(f"{self.path}: buffers[{index}] file {uri!r} cannot be read "
+                                f"({exc.strerror or exc})") from None
+        length = int(buf.get("byteLength", len(data)))
+        if len(data) < length:
+            raise GltfError(f"{self.path}: {what}: buffers[{index}] is truncated "
+                            f"({len(data)} bytes, byteLength says {length})")
+        self._buffers[index] = data
+        return data
+
+    def view(self, index: int, what: str) -> tuple[bytes, int, int, int | None]:
+        """(buffer bytes, start, length, byteStride) of a bufferView."""
+        bv = self.get("bufferViews", index, what)
+        data = self.buffer(int(bv.get("buffer", -1)), what)
+        start = int(bv.get("byteOffset", 0))
+        length = int(bv["byteLength"])
+        if start < 0 or start + length > len(data):
+            raise GltfError(f"{self.path}: {what}: bufferViews[{index}] (bytes {start}.."
+                            f"{start + length}) runs past the end of its buffer "
+                            f"({len(data)} bytes): truncated file")
+        stride = bv.get("byteStride")
+        return data, start, length, (int(stride) if stride else None)
+
+    # -- accessors -------------------------------------------------------------------------
+    def accessor(self, index: int, what: str) -> np.ndarray:
+        """Accessor ``index`` as a (count, components) array (float64 when normalized/float)."""
+        label = f"accessors[{index}] ({what})"
+        acc = self.get("accessors", index, what)
+        try:
+            ctype = int(acc["componentType"])
+            dtype = np.dtype(_COMPONENT[ctype]).newbyteorder("<")
+            cols, rows = _TYPE[acc["type"]]
+            count = int(acc["count"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise GltfError(f"{self.path}: {label} is malformed ({exc!r})") from None
+        size = dtype.itemsize
+        col_bytes = rows * size if cols == 1 else -(-rows * size // 4) * 4
+        elem = col_bytes * (cols - 1) + rows * size
+        if "bufferView" in acc:
+            data, start, length, stride = self.view(int(acc["bufferView"]), label)
+            stride = stride or (col_bytes * cols if cols > 1 else elem)
+            offset = int(acc.get("byteOffset", 0))
+            need = offset + (count - 1) * stride + elem if count else 0
+            if need > length:
+                raise GltfError(f"{self.path}: {label} needs {need} bytes but its bufferView "
+                                f"has {length}: truncated or corrupt file")
+            arr = np.ndarray((count, cols, rows), dtype=dtype, buffer=data,
+                             offset=start + offset, strides=(stride, col_bytes, size))
+            out = arr.reshape(count, cols * rows).copy()
+        else:
+            out = np.zeros((count, cols * rows), dtype=dtype)
+        if "sparse" in acc:
+            out = self._apply_sparse(acc["sparse"], out, dtype, cols * rows, label)
+        if acc.get("normalized") and ctype != 5126:
+            scale = _NORMALIZE[ctype]
+            out = out.astype(np.float64) / scale
+            if dtype.kind == "i":
+                out = np.maximum(out, -1.0)
+        elif ctype == 5126:
+            out = out.astype(np.float64)
+        if out.dtype.kind == "f" and not np.all(np.isfinite(out)):
+            raise GltfError(f"{self.path}: {label} contains NaN or infinite values")
+        return out
+
+    def _apply_sparse(self, sparse: dict, out: np.ndarray, dtype, ncomp: int,
+                      label: str) -> np.ndarray:
+        try:
+            n = int(sparse["count"])
+            ind, val = sparse["indices"], sparse["values"]
+            ictype = int(ind["componentType"])
+            idtype = np.dtype(_COMPONENT[ictype]).newbyteorder("<")
+            if ictype not in (5121, 5123, 5125):
+                raise KeyError("indices.componentType")
+        except (KeyError, TypeError, ValueError) as exc:
+            raise GltfError(f"{self.path}: {label}: sparse accessor is malformed or "
+                            f"unsupported ({exc!r})") from None
+
+        def read(spec, dt, width, part):
+            data, start, length, _ = self.view(int(spec["bufferView"]), f"{label} sparse {part}")
+            off = int(spec.get("byteOffset", 0))
+            nbytes = n * width * dt.itemsize
+            if off + nbytes > length:
+                raise GltfError(f"{self.path}: {label}: sparse {part} need {nbytes} bytes, "
+                                f"bufferView has {length - off}: truncated file")
+            return np.frombuffer(data, dtype=dt, count=n * width, offset=start + off)
+
+        idx = read(ind, idtype, 1, "indices").astype(np.int64)
+        if n and (idx.min() < 0 or idx.max() >= len(out)):
+            raise GltfError(f"{self.path}: {label}: sparse index out of range")
+        values = read(val, dtype, ncomp, "values").reshape(n, ncomp)
+        out = out.copy()
+        out[idx] = values
+        return out
+
+    # -- scene graph -----------------------------------------------------------------------
+    def node_name(self, i: int) -> str:
+        name = self.doc["nodes"][i].get("name")
+        return str(name) if name else f"node{i}"
+
+    def hierarchy(self) -> tuple[np.ndarray, list[int]]:
+        """Parent index per node (-1 for roots) and the nodes of the default scene."""
+        nodes = self.doc.get("nodes", [])
+        parent = np.full(len(nodes), -1, dtype=np.int64)
+        for i, node in enumerate(nodes):
+            for c in node.get("children", []):
+                if not isinstance(c, int) or not 0 <= c < len(nodes):
+                    raise GltfError(f"{self.path}: nodes[{i}] has a bad child {c!r}")
+                if parent[c] != -1:
+                    raise GltfError(f"{self.path}: nodes[{c}] has two parents "
+                                    f"(nodes {parent[c]} and {i})")
+                parent[c] = i
+        scenes = self.doc.get("scenes") or []
+        scene = self.doc.get("scene", 0)
+        if scenes:
+            roots = self.get("scenes", scene, "the default scene").get("nodes", [])
+        else:
+            roots = [i for i in range(len(nodes)) if parent[i] == -1]
+        in_scene, stack, seen = [], list(roots), set()
+        while stack:
+            i = stack.pop()
+            if i in seen:
+                raise GltfError(f"{self.path}: the node graph has a cycle at nodes[{i}]")
+            seen.add(i)
+            in_scene.append(i)
+            stack.extend(nodes[i].get("children", []))
+        return parent, sorted(in_scene)
+
+    def local_matrix(self, i: int) -> np.ndarray:
+        """Node-local transform, glTF convention (column vectors, translation in column 3)."""
+        node = self.doc["nodes"][i]
+        if "matrix" in node:
+            m = np.asarray(node["matrix"], dtype=np.float64)
+            if m.size != 16:
+                raise GltfError(f"{self.path}: nodes[{i}].matrix must have 16 numbers")
+            return m.reshape(4, 4).T  # column-major storage
+        t = np.asarray(node.get("translation", [0, 0, 0]), dtype=np.float64)
+        x, y, z, w = np.asarray(node.get("rotation", [0, 0, 0, 1]), dtype=np.float64)
+        s = np.asarray(node.get("scale", [1, 1, 1]), dtype=np.float64)
+        n = np.sqrt(x * x + y * y + z * z + w * w) or 1.0
+        x, y, z, w = x / n, y / n, z / n, w / n
+        r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        m = np.eye(4)
+        m[:3, :3] = r * s[None, :]
+        m[:3, 3] = t
+        return m
+
+    def world_matrices(self, parent: np.ndarray) -> np.ndarray:
+        """World transforms of all nodes, glTF convention (column vectors)."""
+        n = len(parent)
+        world = np.full((n, 4, 4), np.nan)
+        for i in range(n):
+            chain, j = [], i
+            while j != -1 and np.isnan(world[j, 0, 0]):
+                chain.append(j)
+                j = parent[j]
+                if len(chain) > n:
+                    raise GltfError(f"{self.path}: the node graph has a cycle at nodes[{i}]")
+            acc = np.eye(4) if j == -1 else world[j]
+            for k in reversed(chain):
+                acc = acc @ self.local_matrix(k)
+                world[k] = acc
+        return world
+
+
+def _node_path(g: _Gltf, parent: np.ndarray, i: int) -> str:
+    names, j = [], i
+    while j != -1:
+        names.append(g.node_name(j))
+        j = parent[j]
+    return "/".join(reversed(names))
+
+
+def _read_primitives(g: _Gltf, mesh_index: int, node_label: str):
+    mesh = g.get("meshes", mesh_index, node_label)
+    prims = mesh.get("primitives") or []
+    if not prims:
+        raise GltfError(f"{g.path}: meshes[{mesh_index}] has no primitives")
+    pts, nrm, uvs, tris, joints, weights = [], [], [], [], [], []
+    base = 0
+    for k, prim in enumerate(prims):
+        label = f"meshes[{mesh_index}].primitives[{k}]"
+        mode = prim.get("mode", 4)
+        if mode != 4:
+            raise GltfError(f"{g.path}: {label} has mode {_MODES.get(mode, mode)}; only "
+                            "TRIANGLES is supported")
+        attrs = prim.get("attributes", {})
+        if "POSITION" not in attrs:
+            raise GltfError(f"{g.path}: {label} has no POSITION attribute")
+        p = g.accessor(attrs["POSITION"], f"{label} POSITION")
+        if p.shape[1] != 3:
+            raise GltfError(f"{g.path}: {label} POSITION must be VEC3")
+        n = len(p)
+        if "indices" in prim:
+            idx = g.accessor(prim["indices"], f"{label} indices").reshape(-1)
+            if idx.dtype.kind == "f":
+                raise GltfError(f"{g.path}: {label} indices must be integers")
+            idx = idx.astype(np.int64)
+        else:
+            idx = np.arange(n, dtype=np.int64)
+        if idx.size % 3:
+            raise GltfError(f"{g.path}: {label} has {idx.size} indices, not a multiple of 3")
+        if idx.size and (idx.min() < 0 or idx.max() >= n):
+            raise GltfError(f"{g.path}: {label} indices reach vertex {idx.max()} of {n}")
+
+        def optional(name, width):
+            if name not in attrs:
+                return None
+            a = g.accessor(attrs[name], f"{label} {name}")
+            if a.shape != (n, width):
+                raise GltfError(f"{g.path}: {label} {name} has shape {a.shape}, "
+                                f"expected ({n}, {width})")
+            return a
+
+        pts.append(p)
+        nrm.append(optional("NORMAL", 3))
+        uvs.append(optional("TEXCOORD_0", 2))
+        sets, s = [], 0
+        while f"JOINTS_{s}" in attrs or f"WEIGHTS_{s}" in attrs:
+            if f"JOINTS_{s}" not in attrs or f"WEIGHTS_{s}" not in attrs:
+                raise GltfError(f"{g.path}: {label} has JOINTS_{s} or WEIGHTS_{s} without "
+                                "its partner")
+            j = optional(f"JOINTS_{s}", 4)
+            w = optional(f"WEIGHTS_{s}", 4)
+            if j.dtype.kind == "f":
+                raise GltfError(f"{g.path}: {label} JOINTS_{s} must be unsigned integers")
+            if w.dtype.kind != "f":  # unnormalized ints are not valid weights; be lenient
+                w = w.astype(np.float64)
+            sets.append((j.astype(np.int64), w))
+            s += 1
+        joints.append(np.concatenate([j for j, _ in sets], axis=1) if sets else None)
+        weights.append(np.concatenate([w for _, w in sets], axis=1) if sets else None)
+        tris.append(idx.reshape(-1, 3) + base)
+        base += n
+
+    def merge(parts, width):
+        if all(x is None for x in parts):
+            return None
+        if any(x is None for x in parts):
+            return "partial"
+        return np.concatenate(parts, axis=0)
+
+    normals = merge(nrm, 3)
+    st = merge(uvs, 2)
+    if isinstance(normals, str):
+        warnings.warn(f"{g.path}: NORMAL is missing on some primitives; normals dropped",
+                      stacklevel=3)
+        normals = None
+    if isinstance(st, str):
+        warnings.warn(f"{g.path}: TEXCOORD_0 is missing on some primitives; uvs dropped",
+                      stacklevel=3)
+        st = None
+    if any(j is not None for j in joints):
+        width = max(j.shape[1] for j in joints if j is not None)
+        jj = [np.zeros((len(p), width), np.int64) if j is None else
+              np.pad(j, ((0, 0), (0, width - j.shape[1]))) for p, j in zip(pts, joints)]
+        ww = [np.zeros((len(p), width)) if w is None else
+              np.pad(w, ((0, 0), (0, width - w.shape[1]))) for p, w in zip(pts, weights)]
+        skin = (np.concatenate(jj), np.concatenate(ww))
+    else:
+        skin = None
+    return (np.concatenate(pts), normals, st, np.concatenate(tris), skin,
+            str(mesh.get("name") or ""))
+
+
+def compact_weights(dense: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, J) weights -> (N, K) indices/weights, heaviest first, K = max non-zero per vertex."""
+    k = max(int((dense > 0).sum(axis=1).max(initial=0)), 1)
+    order = np.argsort(-dense, axis=1, kind="stable")[:, :k]
+    w = np.take_along_axis(dense, order, axis=1)
+    order = np.where(w > 0, order, 0)
+    return order.astype(np.int32), w
+
+
+def read_gltf(path, joint_map: dict | str | Path | None = None,
+              mesh_node: str | None = None, side: str | None = None) -> HandAsset:
+    """Import a skinned (or unskinned) hand from a ``.glb``/``.gltf`` file.
+
+    Parameters
+    ----------
+    path : the file.
+    joint_map : overrides for the joint matching, a dict or a joint-map JSON file
+        (see :mod:`usdhand.io.jointmap`).
+    mesh_node : name (or index) of the mesh node to use when the file has several candidates.
+    side : ``"left"``/``"right"`` to pick one hand from a two-handed skeleton; also the
+        declared side when the names do not say.
+
+    Raises ValueError (``GltfError``) naming the file for anything it cannot read, and
+    ``FileNotFoundError`` for a missing file.
+    """
+    path = Path(path)
+    g = _Gltf(path)
+    overrides = load_joint_map(joint_map) if isinstance(joint_map, (str, Path)) else joint_map
+    try:
+        return _build_asset(g, overrides, mesh_node, side)
+    except GltfError:
+        raise
+    except ValueError as exc:
+        if str(path) in str(exc):
+            raise
+        raise GltfError(f"{path}: malformed glTF ({exc})") from None
+    except (KeyError, IndexError, TypeError, AttributeError, OverflowError) as exc:
+        raise GltfError(f"{path}: malformed glTF ({type(exc).__name__}: {exc})") from None
+
+
+def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
+    path = g.path
+    nodes = g.doc.get("nodes", [])
+    parent, in_scene = g.hierarchy()
+    scene_set = set(in_scene)
+    mesh_nodes = [i for i in in_scene if "mesh" in nodes[i]]
+    if not mesh_nodes:
+        raise GltfError(f"{path}: no mesh node in the scene")
+    if mesh_node is not None:
+        chosen = [i for i in mesh_nodes if g.node_name(i) == str(mesh_node) or str(i) == str(mesh_node)]
+        if not chosen:
+            raise GltfError(f"{path}: mesh node {mesh_node!r} not found (mesh nodes: "
+                            f"{[g.node_name(i) for i in mesh_nodes]})")
+        node_i = chosen[0]
+    else:
+        skinned = [i for i in mesh_nodes if "skin" in nodes[i]]
+        if len(skinned) > 1:
+            raise GltfError(f"{path}: several skinned meshes "
+                            f"{[g.node_name(i) for i in skinned]}; exactly one is supported "
+                            "(choose one with mesh_node=/prim_path=)")
+        if skinned:
+            node_i = skinned[0]
+        elif len(mesh_nodes) == 1:
+            node_i = mesh_nodes[0]
+        else:
+            raise GltfError(f"{path}: no skinned mesh and several mesh nodes "
+                            f"{[g.node_name(i) for i in mesh_nodes]}; choose one with "
+                            "mesh_node=/prim_path=")
+    node = nodes[node_i]
+    node_name = g.node_name(node_i)
+    points, normals, st, tris, skin_attr, mesh_name = _read_primitives(
+        g, node["mesh"], f"nodes[{node_i}] ({node_name})")
+
+    world_gl = g.world_matrices(parent)  # column-vector convention
+    world_usd = np.transpose(world_gl, (0, 2, 1))  # row-vector convention
+
+    # ---- joints: skin joints first, then other scene nodes -------------------------------
+    skin = g.get("skins", node["skin"], f"nodes[{node_i}]") if "skin" in node else None
+    skin_joints: list[int] = []
+    bind_usd = None
+    if skin is not None:
+        skin_joints = [int(j) for j in skin.get("joints", [])]
+        for j in skin_joints:
+            if not 0 <= j < len(nodes):
+                raise GltfError(f"{path}: skins[{node['skin']}] names a missing node {j}")
+        if "inverseBindMatrices" in skin:
+            ibm = g.accessor(skin["inverseBindMatrices"], "skin inverseBindMatrices")
+            if ibm.shape != (len(skin_joints), 16):
+                raise GltfError(f"{path}: skin inverseBindMatrices has {len(ibm)} matrices "
+                                f"for {len(skin_joints)} joints")
+            # column-major floats reshaped row-major = the transpose = USD row-vector matrix
+            ibm_usd = ibm.reshape(-1, 4, 4)
+            try:
+                bind_usd = np.linalg.inv(ibm_usd)
+            except np.linalg.LinAlgError:
+                raise GltfError(f"{path}: skin inverseBindMatrices contain a singular "
+                                "matrix") from None
+        else:
+            warnings.warn(f"{path}: skin has no inverseBindMatrices; using the node "
+                          "hierarchy's world transforms as the bind pose", stacklevel=3)
+
+    def names_of(idx):
+        return [_node_path(g, parent, i) for i in idx]
+
+    if side is None:
+        side = (detect_side([g.node_name(i) for i in skin_joints])
+                or detect_side([node_name, mesh_name, str((skin or {}).get("name", ""))])
+                or detect_side([path.name]))
+    mapping = match_joints(names_of(skin_joints), side=side, overrides=None,
+                           origin=str(path)) if skin_joints else {}
+    canon_node = {c: skin_joints[i] for c, i in mapping.items()}
+    others = [i for i in in_scene if i not in set(skin_joints) and "mesh" not in nodes[i]]
+    missing = missing_joints(mapping)
+    if missing and others:
+        extra = match_joints(names_of(others), side=side, origin=str(path), only=missing)
+        for c, k in extra.items():
+            canon_node[c] = others[k]
+    if overrides:
+        pool = sorted(set(skin_joints) | set(others))
+        pool_names = names_of(pool)
+        chosen = {}
+        for c, value in overrides.items():
+            if c not in JOINT_NAMES:
+                raise GltfError(f"{path}: joint map key {c!r} is not a canonical joint")
+            chosen[c] = pool[resolve_name(value, pool_names, c, str(path))]
+        if len(set(chosen.values())) < len(chosen):
+            raise GltfError(f"{path}: the joint map gives one node to several joints: {chosen}")
+        for c, node_for in chosen.items():
+            for other in [k for k, v in canon_node.items() if v == node_for and k not in chosen]:
+                del canon_node[other]
+            canon_node[c] = node_for
+    missing = [c for c in JOINT_NAMES if c not in canon_node]
+    if missing:
+        raise GltfError(f"{path}: the skeleton misses canonical joint(s) {', '.join(missing)} "
+                        f"(joint nodes: {[g.node_name(i) for i in (skin_joints or others)]}); "
+                        "pass a joint map to name them")
+
+    skin_pos = {j: k for k, j in enumerate(skin_joints)}
+    joint_m = np.empty((len(JOINT_NAMES), 4, 4))
+    for ci, c in enumerate(JOINT_NAMES):
+        ni = canon_node[c]
+        if ni not in scene_set:
+            raise GltfError(f"{path}: joint node {g.node_name(ni)!r} is not in the scene")
+        joint_m[ci] = (bind_usd[skin_pos[ni]] if bind_usd is not None and ni in skin_pos
+                       else world_usd[ni])
+    joint_pos = joint_m[:, 3, :3].copy()
+    trs_pos = np.array([world_usd[canon_node[c], 3, :3] for c in JOINT_NAMES])
+    size = float(np.linalg.norm(points.max(0) - points.min(0))) or 1.0
+    dev = np.linalg.norm(joint_pos - trs_pos, axis=1)
+    if dev.max() > 1e-4 * size:
+        worst = int(dev.argmax())
+        warnings.warn(f"{path}: inverse bind matrices and the node hierarchy disagree on the "
+                      f"rest joint positions by up to {dev.max():.3g} (at "
+                      f"{g.node_name(canon_node[JOINT_NAMES[worst]])!r}; hand size {size:.3g}); "
+                      "using the inverse bind matrices", stacklevel=3)
+
+    # ---- geometry space ------------------------------------------------------------------
+    if skin is None:
+        m = world_gl[node_i]
+        points = points @ m[:3, :3].T + m[:3, 3]
+        if normals is not None:
+            nmat = np.linalg.inv(m[:3, :3]).T
+            normals = normals @ nmat.T
+        if np.linalg.det(m[:3, :3]) < 0:
+            tris = tris[:, [0, 2, 1]]
+    if normals is not None:
+        length = np.linalg.norm(normals, axis=1, keepdims=True)
+        normals = normals / np.where(length > 0, length, 1.0)
+    uvs = None if st is None else np.stack([st[:, 0], 1.0 - st[:, 1]], axis=1)
+
+    # ---- skin weights --------------------------------------------------------------------
+    skin_indices = skin_weights = None
+    if skin is not None and skin_attr is not None:
+        jidx, wts = skin_attr
+        if jidx.size and (jidx.min() < 0 or jidx.max() >= len(skin_joints)):
+            raise GltfError(f"{path}: JOINTS_n reach joint {jidx.max()} but the skin has "
+                            f"{len(skin_joints)} joints")
+        node_canon = {n: ci for ci, n in enumerate(canon_node[c] for c in JOINT_NAMES)}
+        target = np.zeros(len(skin_joints), dtype=np.int64)
+        folded = []
+        for k, n in enumerate(skin_joints):
+            if n in node_canon:
+                target[k] = node_canon[n]
+                continue
+            a = parent[n]
+            while a != -1 and a not in node_canon:
+                a = parent[a]
+            target[k] = node_canon[a] if a != -1 else 0
+            folded.append(k)
+        wts = np.where(wts > 0, wts, 0.0)
+        dense = np.zeros((len(points), len(JOINT_NAMES)))
+        rows = np.repeat(np.arange(len(points)), jidx.shape[1])
+        np.add.at(dense, (rows, target[jidx.reshape(-1)]), wts.reshape(-1))
+        if folded:
+            moved = np.isin(jidx, folded) & (wts > 0)
+            if moved.any():
+                names = [g.node_name(skin_joints[k]) for k in folded]
+                dest = sorted({JOINT_NAMES[target[k]] for k in folded})
+                warnings.warn(f"{path}: skin joint(s) {names} are not hand joints; their "
+                              f"weight ({int(moved.any(axis=1).sum())} vertices) goes to "
+                              f"{dest}", stacklevel=3)
+        total = dense.sum(axis=1)
+        empty = total <= 0
+        if empty.any():
+            warnings.warn(f"{path}: {int(empty.sum())} vertices have no skin weight; bound "
+                          "to the wrist", stacklevel=3)
+            dense[empty, 0] = 1.0
+            total = dense.sum(axis=1)
+        dense /= total[:, None]
+        skin_indices, skin_weights = compact_weights(dense)
+
+    source_names = [g.node_name(canon_node[c]) for c in JOINT_NAMES]
+    return HandAsset(
+        points=np.ascontiguousarray(points, dtype=np.float64),
+        face_counts=np.full(len(tris), 3, dtype=np.int32),
+        face_indices=tris.reshape(-1).astype(np.int32),
+        joint_positions=joint_pos,
+        normals=None if normals is None else np.ascontiguousarray(normals),
+        uvs=uvs,
+        joint_matrices=joint_m,
+        skin_indices=skin_indices,
+        skin_weights=skin_weights,
+        side=side,
+        meters_per_unit=1.0,
+        up_axis="Y",
+        source_joint_names=source_names,
+        name=_valid_identifier(node.get("name") or mesh_name, "Hand"),
+        source=str(path),
+    )

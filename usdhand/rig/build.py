@@ -1,0 +1,52 @@
+"""Building a rig from a hand mesh and its skeleton (paper Fig. 1: mesh -> skeleton -> sweeps
+-> bound vertices)."""
+from __future__ import annotations
+
+import numpy as np
+
+from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset, joint_parents
+from usdhand.rig.binding import bind_sweep
+from usdhand.rig.keys import KEY_CAP, KEY_RATIO, sweep_keys
+from usdhand.rig.model import DEFAULT_STACK, HandRig
+from usdhand.rig.skeleton import dof_table, hand_frame, joint_axes
+from usdhand.rig.weights import funnel_weights, skin_weights
+
+WEIGHT_METHODS = ("funnel", "skin")
+
+
+def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = KEY_RATIO,
+              key_cap: float = KEY_CAP) -> HandRig:
+    """Rig ``asset``: derive axes and limits, place the keys, bind every vertex, weight it.
+
+    ``weights`` is ``"funnel"`` (section 2.4), ``"skin"`` (the input's skin weights summed per
+    digit) or None: skin when the input carries skin weights (it folds less on a real skinned
+    hand, sweep-lessons 6), else funnel.
+    """
+    points = np.asarray(asset.points, dtype=np.float64)
+    joints = np.asarray(asset.joint_positions, dtype=np.float64)
+    has_skin = asset.skin_indices is not None and asset.skin_weights is not None
+    if weights is None:
+        weights = "skin" if has_skin else "funnel"
+    if weights not in WEIGHT_METHODS:
+        raise ValueError(f"unknown weight method {weights!r}; choose from {WEIGHT_METHODS}")
+    if weights == "skin" and not has_skin:
+        raise ValueError(f"{asset.source or asset.name}: --weights skin needs an input with "
+                         "skin weights (glTF JOINTS_0/WEIGHTS_0 or UsdSkel jointWeights)")
+    frame = hand_frame(joints, asset.side)
+    axes = joint_axes(joints, frame)
+    sweeps = [sweep_keys(f, joints, axes, frame.length, key_ratio, key_cap) for f in FINGERS]
+    n = len(points)
+    bind_t = np.empty((n, len(sweeps)))
+    bind_tdh = np.empty((n, len(sweeps), 3))
+    triangles = asset.triangles
+    for k, s in enumerate(sweeps):
+        bind_t[:, k], bind_tdh[:, k] = bind_sweep(points, triangles, s)
+    if weights == "skin":
+        w = skin_weights(points, joints, asset.skin_indices, asset.skin_weights)
+    else:
+        w = funnel_weights(points, joints)
+    return HandRig(
+        rest_points=points, joint_names=JOINT_NAMES, parents=joint_parents(),
+        joint_positions=joints, axes=axes, frame=frame, dofs=dof_table(axes), sweeps=sweeps,
+        bind_t=bind_t, bind_tdh=bind_tdh, weights=w, weight_method=weights,
+        deformers=list(DEFAULT_STACK), meters_per_unit=asset.meters_per_unit)

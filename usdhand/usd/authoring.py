@@ -1,0 +1,135 @@
+"""The writing verbs as library calls: ``sample``, ``rig`` and ``animate`` (all atomic, all
+leaving their inputs untouched)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Usd, UsdGeom, UsdSkel
+
+from usdhand.io.asset import HandAsset
+from usdhand.rig.build import build_rig
+from usdhand.rig.model import HandRig
+from usdhand.rig.pose import clamp_angles
+from usdhand.rig.presets import preset_angles
+from usdhand.usd.assetio import write_asset
+from usdhand.usd.bake import find_rigged_mesh
+from usdhand.usd.pose import write_pose
+from usdhand.usd.rigio import read_rig, write_rig
+from usdhand.io.usdskel import find_hand_mesh
+from usdhand.usd.stage import (USD_EXTENSIONS, UsdInputError, check_output_path,
+                               export_layer, layer_paths, new_layer_over, open_stage)
+
+FPS = 24.0
+
+
+def _new_layer(asset: HandAsset) -> tuple[Sdf.Layer, Usd.Stage]:
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    stage = Usd.Stage.Open(layer)
+    UsdGeom.SetStageUpAxis(stage, asset.up_axis)
+    UsdGeom.SetStageMetersPerUnit(stage, asset.meters_per_unit)
+    return layer, stage
+
+
+def write_sample(asset: HandAsset, output: str) -> Path:
+    """Write a generated hand (mesh + skeleton) as a new USD file."""
+    check_output_path(output, [])
+    layer, stage = _new_layer(asset)
+    mesh = write_asset(stage, asset)
+    stage.SetDefaultPrim(_root_of(mesh))
+    export_layer(layer, output)
+    return Path(output)
+
+
+def _root_of(prim: Usd.Prim) -> Usd.Prim:
+    while prim.GetParent() and not prim.GetParent().IsPseudoRoot():
+        prim = prim.GetParent()
+    return prim
+
+
+def _source_joints(mesh: Usd.Prim, asset: HandAsset) -> tuple[str, ...]:
+    """The bound Skeleton's joint path for each canonical joint."""
+    rel = UsdSkel.BindingAPI(mesh).GetSkeletonRel()
+    targets = rel.GetTargets() if rel else []
+    if not targets:
+        return ()
+    skel = UsdSkel.Skeleton(mesh.GetStage().GetPrimAtPath(targets[0]))
+    joints = [str(j) for j in (skel.GetJointsAttr().Get() or [])]
+    out = []
+    for src in asset.source_joint_names:
+        hit = [j for j in joints if j == src or j.split("/")[-1] == src.split("/")[-1]]
+        out.append(hit[0] if len(hit) == 1 else "")
+    return tuple(out)
+
+
+@dataclass
+class RigReport:
+    output: Path
+    prim: str
+    rig: HandRig
+
+
+def rig_file(input_path: str, output: str, weights: str | None = None,
+             joint_map: str | None = None, prim_path: str | None = None) -> RigReport:
+    """Rig the hand of ``input_path`` (USD or glTF/GLB) into a new layer at ``output``.
+
+    USD input: the new layer sublayers the input and adds the rig as an ``over`` on the mesh.
+    glTF input: the new layer holds the converted mesh and skeleton with the rig on it.
+    """
+    from usdhand.io.jointmap import load_joint_map
+    from usdhand.io.loaders import load_hand
+
+    overrides = load_joint_map(joint_map) if joint_map else None
+    suffix = Path(input_path).suffix.lower()
+    if suffix in USD_EXTENSIONS:
+        src_stage = open_stage(input_path)
+        check_output_path(output, [input_path, *layer_paths(src_stage)])
+    else:
+        check_output_path(output, [input_path])
+    asset = load_hand(input_path, prim_path=prim_path, joint_map=overrides)
+    rig = build_rig(asset, weights=weights)
+    if suffix in USD_EXTENSIONS:
+        layer = new_layer_over(src_stage, input_path)
+        stage = Usd.Stage.Open(layer)
+        mesh = stage.GetPrimAtPath(find_hand_mesh(src_stage, prim_path).GetPath())
+    else:
+        layer, stage = _new_layer(asset)
+        mesh = write_asset(stage, asset)
+        stage.SetDefaultPrim(_root_of(mesh))
+    rig.source_joints = _source_joints(mesh, asset)
+    write_rig(mesh, rig)
+    export_layer(layer, output)
+    return RigReport(Path(output), str(mesh.GetPath()), rig)
+
+
+def animate_file(input_path: str, preset: str, output: str, frames: str | None = None,
+                 prim_path: str | None = None) -> tuple[Path, int]:
+    """Write preset ``hand:pose:angles`` samples over the rigged asset into a new layer."""
+    stage = open_stage(input_path)
+    check_output_path(output, [input_path, *layer_paths(stage)])
+    prim = find_rigged_mesh(stage, prim_path)
+    rig = read_rig(prim)
+    a, b = _frame_range(frames)
+    times = np.arange(a, b + 1, dtype=np.float64)
+    angles = preset_angles(preset, len(times))
+    angles = clamp_angles(rig.dofs, angles, list(times))
+    layer = new_layer_over(stage, input_path)
+    layer.startTimeCode, layer.endTimeCode = float(a), float(b)
+    layer.timeCodesPerSecond = layer.framesPerSecond = FPS
+    out = Usd.Stage.Open(layer)
+    write_pose(out.OverridePrim(prim.GetPath()), angles, times)
+    export_layer(layer, output)
+    return Path(output), len(times)
+
+
+def _frame_range(spec: str | None) -> tuple[int, int]:
+    if spec is None:
+        return 1, 48
+    try:
+        a, b = (int(x) for x in spec.split(":"))
+    except ValueError:
+        raise UsdInputError(f"--frames {spec!r}: expected integers A:B, e.g. 1:48") from None
+    if b <= a:
+        raise UsdInputError(f"--frames {spec!r}: need A < B")
+    return a, b

@@ -1,0 +1,156 @@
+"""``usdhand bake``: deform a posed, rigged mesh and write point time samples to a new layer.
+
+Conventions (DESIGN.md, fixed): the input is never modified; the new layer sublayers it and
+adds ``points``, ``normals`` (when the mesh has them) and ``extent`` time samples at every
+frame; rest points stay the default value; time range, up axis and units carry over; the
+write is atomic.
+"""
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Usd, UsdGeom, Vt
+
+from usdhand.deformers.stack import DeformerStack
+from usdhand.geometry.mesh import extent, triangulate, vertex_face_matrix, vertex_normals, weld
+from usdhand.usd.pose import pose_times, read_pose
+from usdhand.usd.rigio import has_rig, read_rig
+from usdhand.usd.stage import (UsdInputError, check_output_path, export_layer, layer_paths,
+                               new_layer_over, open_stage)
+
+
+def find_rigged_mesh(stage: Usd.Stage, prim_path: str | None = None) -> Usd.Prim:
+    """The rigged mesh prim: ``prim_path`` or the only mesh carrying HandRigAPI."""
+    src = stage.GetRootLayer().identifier
+    if prim_path:
+        prim = stage.GetPrimAtPath(prim_path)
+        if not prim or not prim.IsA(UsdGeom.Mesh):
+            raise UsdInputError(f"{src}: no UsdGeom.Mesh at {prim_path}")
+        return prim
+    rigged = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and has_rig(p)]
+    if not rigged:
+        raise UsdInputError(f"{src}: no mesh with a HandRigAPI rig (run `usdhand rig` first)")
+    if len(rigged) > 1:
+        raise UsdInputError(f"{src}: several rigged meshes ({', '.join(str(p.GetPath()) for p in rigged)}); "
+                            "choose one with --prim")
+    return rigged[0]
+
+
+def parse_frames(spec: str | None, stage: Usd.Stage, prim: Usd.Prim) -> list[float]:
+    """Frames to bake: ``A:B`` (inclusive, integer steps) or every frame of the pose range."""
+    src = stage.GetRootLayer().identifier
+    authored = pose_times(prim)
+    if stage.HasAuthoredTimeCodeRange():
+        lo, hi = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    elif authored:
+        lo, hi = min(authored), max(authored)
+    else:
+        lo = hi = None
+    if spec is None:
+        if lo is None:
+            raise UsdInputError(f"{src}: {prim.GetPath()} has no pose time samples to bake "
+                                "(run `usdhand animate`, or pass --frames)")
+        a, b = lo, hi
+    else:
+        try:
+            a_s, b_s = spec.split(":")
+            a, b = float(a_s), float(b_s)
+        except ValueError:
+            raise UsdInputError(f"--frames {spec!r}: expected A:B, e.g. 1:48") from None
+        if not (np.isfinite(a) and np.isfinite(b)) or b < a:
+            raise UsdInputError(f"--frames {spec!r}: need finite A <= B")
+        if lo is not None and (a < lo or b > hi):
+            raise UsdInputError(f"--frames {spec}: outside the stage's range {lo:g}:{hi:g}")
+    return [float(t) for t in np.arange(a, b + 0.5, 1.0)] if b > a else [float(a)]
+
+
+@dataclass
+class BakeReport:
+    output: Path
+    prim: str
+    frames: int
+    vertices: int
+    deformers: list[str]
+
+
+def bake(input_path: str, output_path: str, frames: str | None = None,
+         deformers: list[str] | None = None, prim_path: str | None = None,
+         progress: Callable[[int, int], None] | None = None) -> BakeReport:
+    """Bake the rigged, posed mesh of ``input_path`` into a new layer at ``output_path``."""
+    stage = open_stage(input_path)
+    check_output_path(output_path, [input_path, *layer_paths(stage)])
+    prim = find_rigged_mesh(stage, prim_path)
+    rig = read_rig(prim)
+    times = parse_frames(frames, stage, prim)
+    angles = read_pose(prim, times, rig)
+    stack = DeformerStack(rig, deformers)
+    mesh = UsdGeom.Mesh(prim)
+    tris = triangulate(np.array(mesh.GetFaceVertexCountsAttr().Get()),
+                       np.array(mesh.GetFaceVertexIndicesAttr().Get()))
+    normals_attr, face_varying = _normals_target(mesh)
+    face_idx = np.array(mesh.GetFaceVertexIndicesAttr().Get()) if face_varying else None
+    seam, _ = weld(rig.rest_points)
+    incidence = vertex_face_matrix(tris, rig.n_points)
+
+    layer = new_layer_over(stage, input_path)
+    layer.startTimeCode, layer.endTimeCode = times[0], times[-1]
+    out_stage = Usd.Stage.Open(layer)
+    out_mesh = UsdGeom.Mesh(out_stage.OverridePrim(prim.GetPath()))
+    points_attr = out_mesh.CreatePointsAttr()
+    extent_attr = out_mesh.CreateExtentAttr()
+    out_normals = out_stage.GetPrimAtPath(prim.GetPath()).GetAttribute(normals_attr) \
+        if normals_attr else None
+    done = 0
+    for sl, pts in stack.batches(angles, times):
+        pts = np.asarray(pts)
+        if not np.all(np.isfinite(pts)):
+            raise ValueError(f"{prim.GetPath()}: the deformer produced non-finite points at "
+                             f"time {times[sl.start]:g}; nothing written")
+        nrm = vertex_normals(pts, tris, incidence, seam) if normals_attr else None
+        ext = extent(pts)
+        with Sdf.ChangeBlock():
+            for i, f in enumerate(range(sl.start, sl.stop)):
+                tc = Usd.TimeCode(times[f])
+                points_attr.Set(Vt.Vec3fArray.FromNumpy(pts[i].astype(np.float32)), tc)
+                extent_attr.Set(Vt.Vec3fArray.FromNumpy(ext[i].astype(np.float32)), tc)
+                if nrm is not None:
+                    n = nrm[i][face_idx] if face_varying else nrm[i]
+                    out_normals.Set(Vt.Vec3fArray.FromNumpy(n.astype(np.float32)), tc)
+        done = sl.stop
+        if progress:
+            progress(done, len(times))
+    export_layer(layer, output_path)
+    return BakeReport(Path(output_path), str(prim.GetPath()), len(times), rig.n_points,
+                      stack.names)
+
+
+def _normals_target(mesh: UsdGeom.Mesh) -> tuple[str | None, bool]:
+    """Which normals attribute the mesh uses (primvars:normals wins, as in UsdGeom) and
+    whether it is faceVarying."""
+    pv = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("normals")
+    if pv and pv.HasAuthoredValue():
+        if pv.IsIndexed():
+            return None, False
+        return pv.GetAttr().GetName(), pv.GetInterpolation() == UsdGeom.Tokens.faceVarying
+    attr = mesh.GetNormalsAttr()
+    if attr.HasAuthoredValue():
+        return attr.GetName(), mesh.GetNormalsInterpolation() == UsdGeom.Tokens.faceVarying
+    return None, False
+
+
+def terminal_progress(label: str) -> Callable[[int, int], None] | None:
+    """A progress printer for stderr when it is a terminal, else None."""
+    if not sys.stderr.isatty():
+        return None
+
+    def show(done: int, total: int) -> None:
+        sys.stderr.write(f"\r{label}: {done}/{total} frames")
+        if done == total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    return show
