@@ -138,3 +138,32 @@ def test_readme_example_runs(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
                        text=True, env=env)
     assert r.returncode == 0, r.stderr
+
+
+def test_joint_map_names_an_unknown_skeleton(glb_asset, tmp_path):
+    """A UsdSkel hand whose joints have names no alias knows: refused without a map (exit 2,
+    naming what is missing), rigged with ``--joint-map``."""
+    import json
+
+    from pxr import UsdSkel
+
+    from usdhand.io.asset import JOINT_NAMES
+    from usdhand.usd.authoring import write_sample
+
+    src = tmp_path / "odd.usda"
+    write_sample(glb_asset, str(src))
+    stage = Usd.Stage.Open(str(src))
+    skel = [UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)][0]
+    rename = {n: f"J{i:02d}" for i, n in enumerate(JOINT_NAMES)}
+    paths = [str(j) for j in skel.GetJointsAttr().Get()]
+    skel.GetJointsAttr().Set(["/".join(rename[c] for c in p.split("/")) for p in paths])
+    stage.GetRootLayer().Save()
+    out = tmp_path / "rigged.usda"
+    assert main(["rig", str(src), "-o", str(out)]) == 2 and not out.exists()
+    jmap = tmp_path / "map.json"
+    jmap.write_text(json.dumps({c: rename[c] for c in JOINT_NAMES}))
+    assert main(["rig", str(src), "-o", str(out), "--joint-map", str(jmap)]) == 0
+    rigged = Usd.Stage.Open(str(out))
+    rig = usdhand.read_rig([p for p in rigged.Traverse() if p.IsA(UsdGeom.Mesh)][0])
+    assert rig.source_joints[JOINT_NAMES.index("index_mp")].endswith("J06")
+    assert np.abs(rig.deform({})[0] - rig.rest_points).max() <= 1e-5 * rig.frame.length

@@ -648,7 +648,11 @@ class _Remesher:
         chosen = _independent(row, tri, np.arange(len(cand), dtype=np.int64), len(t))
         idx = np.nonzero(chosen)[0]
         cand, u, v = cand[idx], u[idx], v[idx]
-        newp = 0.5 * (p[u] + p[v])
+        # the new vertex: the edge midpoint, moved onto the zero set by one Newton step
+        mid = 0.5 * (p[u] + p[v])
+        f, g = self.model.sdf_grad(mid)
+        newp = mid - (f / np.maximum(_dot(g, g), 1e-12))[:, None] * g
+        gn = _unit_rows(g)
         remap_c = np.full(len(chosen), -1)
         remap_c[idx] = np.arange(len(idx))
         sel = chosen[row]
@@ -662,10 +666,13 @@ class _Remesher:
         old = _cross(p1 - p0, p2 - p0)
         new = _cross(q1 - q0, q2 - q0)
         on, nn = np.sqrt(_dot(old, old)), np.sqrt(_dot(new, new))
-        cosang = _dot(old, new) / np.maximum(on * nn, 1e-300)
+        # a triangle may turn by at most 60 degrees (unless it was degenerate: its normal
+        # then means nothing) and must stay within 70 degrees of the surface normal
+        turned = (_dot(old, new) < 0.5 * on * nn) & (on > 1e-4 * thr * thr)
+        folded = _dot(new, gn[r]) < 0.34 * nn
         e2 = np.maximum.reduce([_dot(q1 - q0, q1 - q0), _dot(q2 - q1, q2 - q1),
                                 _dot(q0 - q2, q0 - q2)])
-        bad_pair = (cosang < 0.5) | (nn < 1e-6 * thr * thr) | (e2 > max_len * max_len)
+        bad_pair = turned | folded | (nn < 1e-6 * thr * thr) | (e2 > max_len * max_len)
         bad = np.zeros(len(cand), dtype=bool)
         bad[r[bad_pair]] = True
         idx = np.nonzero(~bad)[0][:budget]
@@ -751,12 +758,13 @@ class _Remesher:
             delta = target - p
             delta -= _dot(delta, nrm)[:, None] * nrm
             q = model.project(p + lam * delta, steps=1)
-            ref = fn / np.maximum(area, 1e-300)[:, None]
+            # reference: the smooth surface normal over each triangle
+            ref = _unit_rows(nrm[t[:, 0]] + nrm[t[:, 1]] + nrm[t[:, 2]])
             tiny = 1e-3 * area.mean()
             for _ in range(10):
                 nq = _tri_normals(q, t)
                 aq = np.sqrt(_dot(nq, nq))
-                bad = (_dot(nq, ref) < 0.5 * aq) | ((aq < tiny) & (aq < area))
+                bad = (_dot(nq, ref) < 0.34 * aq) | ((aq < tiny) & (aq < area))
                 if not bad.any():
                     break
                 verts = np.unique(t[bad])

@@ -12,6 +12,10 @@ from usdhand.rig.keys import SweepKeys
 from usdhand.rig.skeleton import DOF_NAMES, DofTable
 
 
+CLAMP_SILENT = 1e-3
+"""Degrees beyond a limit that are clamped without a warning."""
+
+
 class PoseError(ValueError):
     """A pose that cannot be used (unknown DOF names, wrong lengths, non-finite angles)."""
 
@@ -44,11 +48,12 @@ def angles_from_mapping(pose: Mapping[str, float]) -> np.ndarray:
 
 def clamp_angles(table: DofTable, angles: np.ndarray,
                  times: Sequence[float] | None = None) -> np.ndarray:
-    """Clamp (F, 24) angles to the rig's limits, warning once per DOF with the first time."""
+    """Clamp (F, 24) angles to the rig's limits, warning once per DOF with the first time
+    (excesses below ``CLAMP_SILENT`` degrees, round-off of converted poses, clamp silently)."""
     clamped = np.clip(angles, table.lower, table.upper)
-    bad = np.nonzero(np.any(clamped != angles, axis=0))[0]
-    for d in bad:
-        f = int(np.nonzero(clamped[:, d] != angles[:, d])[0][0])
+    excess = np.abs(clamped - angles) > CLAMP_SILENT
+    for d in np.nonzero(np.any(excess, axis=0))[0]:
+        f = int(np.nonzero(excess[:, d])[0][0])
         when = f"time {times[f]:g}" if times is not None else f"frame index {f}"
         warnings.warn(f"{table.names[d]} = {angles[f, d]:.2f} deg at {when} is outside its "
                       f"limits [{table.lower[d]:.1f}, {table.upper[d]:.1f}]; clamped",

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
-from usdhand.io.asset import HandAsset
+from usdhand.io.asset import JOINT_NAMES, HandAsset
 from usdhand.rig.build import build_rig
 from usdhand.rig.model import HandRig
 from usdhand.rig.pose import clamp_angles
@@ -57,8 +57,9 @@ def _source_joints(mesh: Usd.Prim, asset: HandAsset) -> tuple[str, ...]:
     skel = UsdSkel.Skeleton(mesh.GetStage().GetPrimAtPath(targets[0]))
     joints = [str(j) for j in (skel.GetJointsAttr().Get() or [])]
     out = []
-    for src in asset.source_joint_names:
-        hit = [j for j in joints if j == src or j.split("/")[-1] == src.split("/")[-1]]
+    for canonical, src in zip(JOINT_NAMES, asset.source_joint_names):
+        hit = [j for j in joints if j == src] or \
+            [j for j in joints if j.split("/")[-1] in (src.split("/")[-1], canonical)]
         out.append(hit[0] if len(hit) == 1 else "")
     return tuple(out)
 
@@ -88,12 +89,16 @@ def rig_file(input_path: str, output: str, weights: str | None = None,
     else:
         check_output_path(output, [input_path])
     asset = load_hand(input_path, prim_path=prim_path, joint_map=overrides)
-    rig = build_rig(asset, weights=weights)
     if suffix in USD_EXTENSIONS:
+        src_mesh = find_hand_mesh(src_stage, prim_path)
+        _to_authored_space(asset, np.array(UsdGeom.Mesh(src_mesh).GetPointsAttr().Get(),
+                                           dtype=np.float64))
+        rig = build_rig(asset, weights=weights)
         layer = new_layer_over(src_stage, input_path)
         stage = Usd.Stage.Open(layer)
-        mesh = stage.GetPrimAtPath(find_hand_mesh(src_stage, prim_path).GetPath())
+        mesh = stage.GetPrimAtPath(src_mesh.GetPath())
     else:
+        rig = build_rig(asset, weights=weights)
         layer, stage = _new_layer(asset)
         mesh = write_asset(stage, asset)
         stage.SetDefaultPrim(_root_of(mesh))
@@ -101,6 +106,25 @@ def rig_file(input_path: str, output: str, weights: str | None = None,
     write_rig(mesh, rig)
     export_layer(layer, output)
     return RigReport(Path(output), str(mesh.GetPath()), rig)
+
+
+def _to_authored_space(asset: HandAsset, authored: np.ndarray) -> None:
+    """Express the asset in the mesh's own point space (the rig deforms authored points).
+
+    The UsdSkel importer returns points in skeleton space (points x geomBindTransform); when
+    that differs from the authored points, the affine map between them is fitted exactly and
+    undone on the joints.
+    """
+    pts = np.asarray(asset.points, dtype=np.float64)
+    scale = float(np.ptp(authored, axis=0).max()) or 1.0
+    if pts.shape == authored.shape and np.abs(pts - authored).max() <= 1e-9 * scale:
+        return
+    homog = np.hstack([authored, np.ones((len(authored), 1))])
+    affine, *_ = np.linalg.lstsq(homog, pts, rcond=None)  # pts = [authored 1] @ affine
+    lin, off = affine[:3], affine[3]
+    asset.joint_positions = np.linalg.solve(lin.T, (asset.joint_positions - off).T).T
+    asset.points = authored
+    asset.joint_matrices = None
 
 
 def animate_file(input_path: str, preset: str, output: str, frames: str | None = None,

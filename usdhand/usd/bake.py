@@ -100,6 +100,7 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
     layer.startTimeCode, layer.endTimeCode = times[0], times[-1]
     out_stage = Usd.Stage.Open(layer)
     out_mesh = UsdGeom.Mesh(out_stage.OverridePrim(prim.GetPath()))
+    _unbind_skeleton(out_stage.GetPrimAtPath(prim.GetPath()))
     points_attr = out_mesh.CreatePointsAttr()
     extent_attr = out_mesh.CreateExtentAttr()
     out_normals = out_stage.GetPrimAtPath(prim.GetPath()).GetAttribute(normals_attr) \
@@ -126,6 +127,16 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
     export_layer(layer, output_path)
     return BakeReport(Path(output_path), str(prim.GetPath()), len(times), rig.n_points,
                       stack.names)
+
+
+def _unbind_skeleton(prim: Usd.Prim) -> None:
+    """The baked points are final: block the mesh's UsdSkel binding so that a skinning
+    renderer does not deform them a second time (e.g. by the SkelAnimation that drove them)."""
+    from pxr import UsdSkel
+
+    rel = prim.GetRelationship("skel:skeleton")
+    if rel and rel.GetTargets():
+        UsdSkel.BindingAPI(prim).CreateSkeletonRel().SetTargets([])
 
 
 def _normals_target(mesh: UsdGeom.Mesh) -> tuple[str | None, bool]:

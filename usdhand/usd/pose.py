@@ -99,16 +99,13 @@ def skel_animation_angles(prim: Usd.Prim, rig, times: list[float]) -> np.ndarray
     for s in source:
         s = str(s)
         index.append(order.index(s) if s in order else -1)
-    rest = np.array(query.ComputeJointWorldTransforms(Usd.TimeCode.Default(), atRest=True))
-    rest_rot = np.transpose(rest[:, :3, :3], (0, 2, 1))  # USD row vectors -> column form
     out = np.zeros((len(times), len(DOF_NAMES)))
     t = rig.dofs
     for f, time in enumerate(times):
-        world = np.array(query.ComputeJointWorldTransforms(Usd.TimeCode(time)))
-        wr = np.transpose(world[:, :3, :3], (0, 2, 1))
-        delta = {}
-        for j, src_i in enumerate(index):
-            delta[j] = wr[src_i] @ rest_rot[src_i].T if src_i >= 0 else np.eye(3)
+        # skinning transforms = inverse(bind) x posed, in skeleton space (row vectors)
+        skin = np.array(query.ComputeSkinningTransforms(Usd.TimeCode(time)))
+        rot = np.transpose(skin[:, :3, :3], (0, 2, 1))
+        delta = {j: rot[i] if i >= 0 else np.eye(3) for j, i in enumerate(index)}
         for d in range(len(t.names)):
             j = t.joints[d]
             p = rig.parents[j]

@@ -34,9 +34,9 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
 
 def copy_stage_metadata(src: Usd.Stage, layer: Sdf.Layer) -> None:
     """Carry up axis, units, default prim and the time range over to a new root layer."""
-    root = src.GetRootLayer()
-    layer.defaultPrim = src.GetDefaultPrim().GetName() if src.GetDefaultPrim() else \
-        root.defaultPrim
+    names = [lay.defaultPrim for lay in src.GetLayerStack() if lay.defaultPrim]
+    if names:
+        layer.defaultPrim = names[0]
     pseudo = layer.pseudoRoot
     pseudo.SetInfo(UsdGeom.Tokens.upAxis, UsdGeom.GetStageUpAxis(src))
     pseudo.SetInfo(UsdGeom.Tokens.metersPerUnit, UsdGeom.GetStageMetersPerUnit(src))
@@ -88,11 +88,14 @@ def write_atomically(output: str | os.PathLike, write: Callable[[str], None]) ->
 def export_layer(layer: Sdf.Layer, output: str | os.PathLike) -> None:
     """Atomically export an (anonymous) layer to ``output`` in the format of its extension
     (.usd is written as usdc), with its sublayer paths made relative to the output."""
-    _relative_sublayers(layer, output)
+    # rewrite a copy: a stage open on ``layer`` would recompose against the new paths
+    final = Sdf.Layer.CreateAnonymous(Path(output).suffix)
+    final.TransferContent(layer)
+    _relative_sublayers(final, output)
 
     def write(tmp: str) -> None:
         args = {"format": "usdc"} if Path(output).suffix == ".usd" else {}
-        if not layer.Export(tmp, args=args):
+        if not final.Export(tmp, args=args):
             raise OSError(f"{output}: could not write the layer")
 
     write_atomically(output, write)
