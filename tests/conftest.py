@@ -69,7 +69,8 @@ def glb_rig(glb_asset):
 
 def finger_vertex_mask(rig, finger: str) -> np.ndarray:
     """Vertices that are unambiguously on ``finger``, found from geometry alone: past the
-    middle of the proximal phalanx and nearer that digit's axis than any other's."""
+    webs (three quarters along the proximal phalanx) and nearer that digit's axis than any
+    other's."""
     from usdhand.io.asset import FINGERS
     from usdhand.rig.weights import axis_distances, finger_coordinates
 
@@ -77,4 +78,4 @@ def finger_vertex_mask(rig, finger: str) -> np.ndarray:
     r = axis_distances(rig.rest_points, rig.joint_positions)
     x = finger_coordinates(rig.rest_points, rig.joint_positions)
     others = np.delete(r, k, axis=1).min(axis=1)
-    return (x[:, k] > 0.6) & (r[:, k] < 0.6 * others)
+    return (x[:, k] > 0.75) & (r[:, k] < 0.6 * others)

@@ -803,7 +803,7 @@ def _largest_component(p: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.nda
 
 # Grid spacing of the marching-tetrahedra mesh: fine enough to resolve the finger gaps, and
 # at least about twice as many vertices as requested (decimation then removes the slivers).
-_H_MAX = 0.2
+_H_MAX = 0.25
 _MT_DENSITY = 4.22     # marching-tetrahedra vertices per h^2 of surface (Kuhn grid, measured)
 _AREA_ESTIMATE = 447.0  # cm^2, surface of the sample hand (measured)
 

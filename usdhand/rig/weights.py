@@ -22,10 +22,10 @@ PALM_POWER = 2.0
 """Inverse-distance exponent on the palm and back of the hand (wide funnel)."""
 FINGER_POWER = 40.0
 """Exponent past a finger's base (narrow funnel: the nearest finger takes everything)."""
-RAMP_START = -0.25
-RAMP_END = 0.5
+RAMP_START = 0.0
+RAMP_END = 0.75
 """The exponent ramps between these positions along the proximal phalanx, measured from the
-MP joint in units of the phalanx length (negative: proximal of the MP)."""
+MP joint in units of the phalanx length: from the MP to past the webs."""
 SNAP = 1e-4
 """Weights below this are set to 0 before the final normalization."""
 
@@ -77,7 +77,9 @@ def fingerness(points: np.ndarray, joints: np.ndarray) -> np.ndarray:
     x = finger_coordinates(points, joints)
     rho = finger_radius(joints)
     near = _smoothstep((2.5 * rho - r) / rho)
-    along = _smoothstep((x - RAMP_START) / (RAMP_END - RAMP_START))
+    # squared: the exponent stays low across the webs between fingers (which reach about
+    # half-way along the proximal phalanges) and reaches FINGER_POWER only past them
+    along = _smoothstep((x - RAMP_START) / (RAMP_END - RAMP_START)) ** 2
     return np.max(near * along, axis=1)
 
 
