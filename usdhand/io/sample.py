@@ -16,34 +16,44 @@ Conventions
 
 Anatomy (right hand, rest pose)
 -------------------------------
-A forearm stub and a rounded palm slab (8.5 cm wide, 2.7 cm thick, thinning to ~1.6 cm at
-the finger webs), thenar and hypothenar eminences, four fingers of three phalanges each and a
-thumb with a metacarpal and two phalanges, all made of round cones (capsules with a taper).
-Fingers are spread a few degrees and flexed 4-5 degrees per joint toward the palm; joints lie
-on the (piecewise straight) finger centre lines. The thumb metacarpal leaves the palm 38
-degrees from the index metacarpal in the palm plane and 38 degrees out of it toward the palm
-side. Parts are joined with a polynomial smooth minimum, so junctions are filleted; adjacent
-fingers are joined with a small blend only, leaving gaps of several millimetres beyond the
-webs. The middle fingertip joint is 18.3 cm from the wrist (the skin tip about 19 cm).
+A forearm stub and a rounded, slightly domed palm slab (8.5 cm wide, 2.7 cm thick, thinning
+to ~1.6 cm at the finger webs), thenar and hypothenar eminences, four fingers of three
+phalanges each (middle: 4.5, 2.8 and 1.6 cm joint to joint, plus the 0.7 cm rounded tip) and
+a thumb with a metacarpal and two phalanges, all made of round cones (tapered capsules,
+finger radii 0.9 -> 0.57 cm). The knuckles are spread by +7, +1, -5 and -11 degrees (index
+to little) and every finger joint is flexed 4-5 degrees toward the palm; the joints lie on
+the (piecewise straight) centre lines. The thumb metacarpal leaves the palm 37 degrees from
+the index metacarpal in the palm plane and 38 degrees out of it toward the palm side. Parts
+are joined with a polynomial smooth minimum, so junctions are filleted; adjacent fingers
+are joined with a small blend only: the webs sit at about 0.37 of the proximal phalanx and
+beyond them the fingers are 3-9 mm apart. The middle fingertip joint is 18.4 cm from the
+wrist, the skin of the fingertip 19 cm. Volume about 327 cm^3, surface about 447 cm^2.
 
 Joints (``JOINT_NAMES``): ``wrist`` at the centre of the wrist end of the palm (origin);
-``<finger>_cmc`` at the base of each metacarpal 1.8-2.2 cm distal of the wrist; ``_mp``,
-``_pip``, ``_dip`` (thumb: ``_mp``, ``_ip``) at the joint centres; ``_tip`` at the end of
-the distal phalanx, one fingertip radius inside the rounded tip.
+``<finger>_cmc`` at the base of each metacarpal 1.8-2.2 cm distal of the wrist, and
+``thumb_cmc`` on the radial, palm side of the palm near the wrist; ``_mp``, ``_pip``,
+``_dip`` (thumb: ``_mp``, ``_ip``) at the joint centres; ``_tip`` at the end of the distal
+phalanx, one fingertip radius (0.57-0.78 cm) inside the rounded tip.
 
 Method
 ------
-1. The SDF is sampled on a regular grid (narrow band: exact values only near the surface).
-2. Marching tetrahedra (every cube split into the 6 Kuhn tetrahedra along its main diagonal,
-   consistently across cubes; grid values are nudged away from zero) gives the piecewise
-   linear zero set: a closed, consistently oriented 2-manifold by construction. Vertices on
-   grid edges are shared by edge key.
-3. The fine mesh is decimated to exactly the requested vertex count by rounds of
-   shortest-edge collapses in independent neighbourhoods, each checked for the link
-   condition (topology is kept: genus 0, one component) and for triangle flips.
-4. Quality is improved by rounds of edge flips (max-min angle, nearly planar pairs only),
-   tangential relaxation and re-projection onto the zero level set (Newton steps along the
-   SDF gradient), with rollback of any vertex whose move would fold a triangle.
+1. The SDF is sampled on a regular grid, spacing h = min(0.25 cm, the spacing giving about
+   twice the requested vertex count), in a narrow band: exact values near the surface,
+   coarse signed values farther away. The grid is offset so no flat face lies on a grid
+   plane, and values are nudged away from zero.
+2. Marching tetrahedra (every cube split into the 6 Kuhn tetrahedra along its main
+   diagonal, consistently across cubes) gives the piecewise linear zero set: a closed,
+   consistently oriented 2-manifold by construction (genus 0 here). Vertices on grid edges
+   are shared by edge key.
+3. That mesh is decimated to exactly the requested vertex count by rounds of shortest-edge
+   collapses in disjoint stars, each checked for the link condition (so topology is kept:
+   genus 0, one component), for turned or folded triangles and for overlong edges, with the
+   new vertex projected onto the zero set.
+4. Quality is improved by edge flips (max-min angle, nearly planar pairs only), tangential
+   relaxation toward the area-weighted star centroid and re-projection onto the zero level
+   set (Newton steps along the SDF gradient), with rollback of any vertex whose move would
+   fold a triangle. Measured from 1,000 to 200,000 vertices, every triangle ends with a
+   minimum angle above 30 degrees (median about 51).
 
 Normals are the normalised SDF gradient at the vertices (smoother than mesh normals). UVs are
 a planar projection onto the XY plane split into palm and back: with ``s`` the normalised x
@@ -213,10 +223,10 @@ def _frame(axis: np.ndarray) -> np.ndarray:
 # finger: MP joint (x, y), spread (deg, toward +X), phalanx lengths (proximal, middle, distal
 # to the tip joint), radii at MP, PIP, DIP, tip, metacarpal base (x, y)
 _FINGER_TABLE = {
-    "index": ((2.95, 9.25), 6.0, (4.0, 2.4, 1.45), (0.88, 0.80, 0.73, 0.67), (1.65, 2.0)),
+    "index": ((2.95, 9.25), 7.0, (4.0, 2.4, 1.45), (0.88, 0.80, 0.73, 0.67), (1.65, 2.0)),
     "middle": ((0.90, 9.55), 1.0, (4.5, 2.8, 1.60), (0.90, 0.82, 0.75, 0.69), (0.45, 2.2)),
-    "ring": ((-1.10, 9.25), -4.0, (4.2, 2.65, 1.50), (0.85, 0.78, 0.71, 0.65), (-0.75, 2.0)),
-    "little": ((-3.00, 8.55), -10.0, (3.5, 2.1, 1.35), (0.76, 0.68, 0.62, 0.57), (-1.85, 1.8)),
+    "ring": ((-1.10, 9.25), -5.0, (4.2, 2.65, 1.50), (0.85, 0.78, 0.71, 0.65), (-0.75, 2.0)),
+    "little": ((-3.00, 8.55), -11.0, (3.5, 2.1, 1.35), (0.76, 0.68, 0.62, 0.57), (-1.85, 1.8)),
 }
 _FINGER_Z = -0.05               # finger centre lines at the MP joints
 _FINGER_FLEX = (4.0, 5.0, 4.0)  # rest flexion at MP, PIP, DIP (degrees, toward the palm)
@@ -224,7 +234,7 @@ _FINGER_FLEX = (4.0, 5.0, 4.0)  # rest flexion at MP, PIP, DIP (degrees, toward 
 _THUMB_CMC = np.array([2.3, 1.4, 0.45])
 _THUMB_DIRS = ((47.0, 38.0), (30.0, 12.0), (20.0, 2.0))  # metacarpal, proximal, distal
 _THUMB_LENGTHS = (4.6, 3.2, 1.9)
-_THUMB_RADII = (1.15, 1.0, 0.88, 0.78)
+_THUMB_RADII = (1.05, 0.98, 0.88, 0.78)
 
 _PALM_POLY = np.array([  # inner outline (counter-clockwise); the palm is this offset by 0.9
     (-1.9, 0.6), (2.0, 0.6), (3.35, 4.0), (3.3, 8.7), (1.95, 9.85), (-0.1, 9.85),
@@ -233,8 +243,9 @@ _PALM_CORNER = 0.9   # outline corner radius
 _PALM_EDGE = 0.6     # rounding of the palm's rim
 _PALM_ZC = 0.15      # mid plane of the palm
 
-_K_FINGER_SEG = 0.2      # blends between phalanges of one digit
-_K_FINGER_FINGER = 0.25  # blend between adjacent fingers (small: keeps the gaps open)
+_K_FINGER_SEG = 0.2      # blends between phalanges of one finger
+_K_THUMB_SEG = 0.5       # and of the thumb (its MP joint is bent more)
+_K_FINGER_FINGER = 0.4   # blend between adjacent fingers (small: keeps the gaps open)
 _K_PALM_FINGER = 0.6
 _K_THUMB = 0.9
 
@@ -298,12 +309,12 @@ class _HandModel:
         return d, np.where((out > 0)[:, None], g_out, g_in)
 
     @staticmethod
-    def _digit(p: np.ndarray, segments):
+    def _digit(p: np.ndarray, segments, k: float):
         d = None
         for a, b, r1, r2 in segments:
             s = _culled(p, 0.5 * (a + b), 0.5 * np.linalg.norm(b - a) + max(r1, r2),
                         lambda q, a=a, b=b, r1=r1, r2=r2: _round_cone(q, a, b, r1, r2))
-            d = s if d is None else _smin(d, s, _K_FINGER_SEG)
+            d = s if d is None else _smin(d, s, k)
         return d
 
     def _eval(self, p: np.ndarray):
@@ -314,10 +325,10 @@ class _HandModel:
             core = _smin(core, e, 1.0)
         fingers = None
         for seg in self.fingers:
-            d = self._digit(p, seg)
+            d = self._digit(p, seg, _K_FINGER_SEG)
             fingers = d if fingers is None else _smin(fingers, d, _K_FINGER_FINGER)
         hand = _smin(core, fingers, _K_PALM_FINGER)
-        return _smin(hand, self._digit(p, self.thumb), _K_THUMB)
+        return _smin(hand, self._digit(p, self.thumb, _K_THUMB_SEG), _K_THUMB)
 
     def sdf_grad(self, p: np.ndarray, chunk: int = 131072) -> tuple[np.ndarray, np.ndarray]:
         """SDF values (M,) and gradients (M, 3) at points (M, 3)."""
@@ -369,6 +380,7 @@ _BLOCK = 4
 def _sample_grid(model: _HandModel, h: float) -> tuple[np.ndarray, np.ndarray]:
     """SDF on a regular grid of spacing h (exact near the surface, signed far away)."""
     lo, hi = model.bounds(pad=3.0 * h)
+    lo = lo - np.array([0.137, 0.291, 0.419]) * h   # keep flat faces off the grid planes
     B = _BLOCK
     nb = np.ceil((hi - lo) / (B * h)).astype(int) + 1
     # block centres (coarse samples)
@@ -418,7 +430,7 @@ def _case_tables() -> tuple[dict[int, list], dict[int, tuple]]:
         outs = [i for i in range(4) if not mask >> i & 1]
         if len(ins) in (1, 3):
             lone = ins[0] if len(ins) == 1 else outs[0]
-            perm = next(q for q in _EVEN if q[0] == lone)
+            perm = next(q for q in sorted(_EVEN) if q[0] == lone)
             tri = [(lone, perm[1]), (lone, perm[2]), (lone, perm[3])]
             if len(ins) == 3:
                 tri = tri[::-1]
@@ -433,6 +445,8 @@ def _case_tables() -> tuple[dict[int, list], dict[int, tuple]]:
 
 
 def _marching_tets(f: np.ndarray, lo: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero set of the grid values f (no zeros; positive on the border) as (vertices,
+    outward triangles): one vertex per sign-changing Kuhn edge, linear interpolation."""
     nx, ny, nz = f.shape
     ntot = nx * ny * nz
     inside = f < 0
@@ -481,8 +495,11 @@ def _marching_tets(f: np.ndarray, lo: np.ndarray, h: float) -> tuple[np.ndarray,
             d02 = np.einsum("ij,ij->i", pts[0] - pts[2], pts[0] - pts[2])
             d13 = np.einsum("ij,ij->i", pts[1] - pts[3], pts[1] - pts[3])
             use02 = (d02 <= d13)[:, None]
-            t1 = np.where(use02, np.stack([ek[0], ek[1], ek[2]], 1), np.stack([ek[0], ek[1], ek[3]], 1))
-            t2 = np.where(use02, np.stack([ek[0], ek[2], ek[3]], 1), np.stack([ek[1], ek[2], ek[3]], 1))
+            # outward quad (e0, e1, e2, e3): split along e0-e2 or along e1-e3
+            t1 = np.where(use02, np.stack([ek[0], ek[1], ek[2]], 1),
+                          np.stack([ek[0], ek[1], ek[3]], 1))
+            t2 = np.where(use02, np.stack([ek[0], ek[2], ek[3]], 1),
+                          np.stack([ek[1], ek[2], ek[3]], 1))
             keys += [t1, t2]
     tri_keys = np.concatenate(keys)
     ukeys, inverse = np.unique(tri_keys.reshape(-1), return_inverse=True)
@@ -847,7 +864,7 @@ def _uvs(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
 
 
 def make_sample_hand(vertices: int = 7500, side: str = "right") -> HandAsset:
-    """Generate the sample hand with about ``vertices`` vertices (exact up to a few).
+    """Generate the sample hand with exactly ``vertices`` vertices (2 vertices - 4 triangles).
 
     Parameters
     ----------

@@ -57,13 +57,16 @@ def read_pose(prim: Usd.Prim, times: list[float], rig=None) -> np.ndarray:
                     "(`usdhand animate`) or bind a SkelAnimation")
 
 
+def _bound_skeleton(prim: Usd.Prim) -> UsdSkel.Skeleton | None:
+    rel = UsdSkel.BindingAPI(prim).GetSkeletonRel()
+    targets = rel.GetTargets() if rel else []
+    skel = UsdSkel.Skeleton(prim.GetStage().GetPrimAtPath(targets[0])) if targets else None
+    return skel if skel else None
+
+
 def _skel_animation(prim: Usd.Prim) -> UsdSkel.Animation | None:
-    binding = UsdSkel.BindingAPI(prim)
-    targets = binding.GetSkeletonRel().GetTargets() if binding.GetSkeletonRel() else []
-    if not targets:
-        return None
-    skel = UsdSkel.Skeleton(prim.GetStage().GetPrimAtPath(targets[0]))
-    if not skel:
+    skel = _bound_skeleton(prim)
+    if skel is None:
         return None
     src = UsdSkel.BindingAPI(skel.GetPrim()).GetAnimationSourceRel()
     anim_targets = src.GetTargets() if src else []
@@ -87,9 +90,7 @@ def skel_animation_angles(prim: Usd.Prim, rig, times: list[float]) -> np.ndarray
     if not skel_root:
         raise PoseError(f"{prim.GetPath()}: a SkelAnimation drives it but it has no SkelRoot")
     cache.Populate(skel_root, Usd.TraverseInstanceProxies())
-    binding = UsdSkel.BindingAPI(prim)
-    skel = UsdSkel.Skeleton(prim.GetStage().GetPrimAtPath(binding.GetSkeletonRel().GetTargets()[0]))
-    query = cache.GetSkelQuery(skel)
+    query = cache.GetSkelQuery(_bound_skeleton(prim))
     order = [str(j) for j in query.GetJointOrder()]
     source = prim.GetAttribute("hand:sourceJoints").Get()
     if source is None:
