@@ -21,7 +21,7 @@ from usdhand.io.usdskel import find_hand_mesh, read_usdskel
 pxr = pytest.importorskip("pxr")
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, UsdValidation, Vt  # noqa: E402
 
-from usdhand.usd.assetio import bone_frames, joint_paths, new_stage_for, write_asset  # noqa: E402
+from usdhand.usd.assetio import joint_paths, new_stage_for, write_asset  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 GLB = DATA / "webxr-generic-hand-right.glb"

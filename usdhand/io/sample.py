@@ -523,7 +523,6 @@ class _Topo:
     def __init__(self, tris: np.ndarray, n: int) -> None:
         self.n = n
         self.tris = tris
-        m = len(tris)
         src = tris.reshape(-1)                      # half-edge 3t+j: tris[t,j] -> tris[t,j+1]
         dst = tris[:, [1, 2, 0]].reshape(-1)
         opp = tris[:, [2, 0, 1]].reshape(-1)

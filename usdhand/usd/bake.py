@@ -35,8 +35,8 @@ def find_rigged_mesh(stage: Usd.Stage, prim_path: str | None = None) -> Usd.Prim
     if not rigged:
         raise UsdInputError(f"{src}: no mesh with a HandRigAPI rig (run `usdhand rig` first)")
     if len(rigged) > 1:
-        raise UsdInputError(f"{src}: several rigged meshes ({', '.join(str(p.GetPath()) for p in rigged)}); "
-                            "choose one with --prim")
+        paths = ", ".join(str(p.GetPath()) for p in rigged)
+        raise UsdInputError(f"{src}: several rigged meshes ({paths}); choose one with --prim")
     return rigged[0]
 
 

@@ -78,11 +78,21 @@ def write_atomically(output: str | os.PathLike, write: Callable[[str], None]) ->
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, _file_mode(out))
         os.replace(tmp, out)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def _file_mode(path: Path) -> int:
+    """The mode a new file would get (0666 less the umask), or the existing file's mode."""
+    if path.exists():
+        return path.stat().st_mode & 0o777
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
 
 
 def export_layer(layer: Sdf.Layer, output: str | os.PathLike) -> None:
