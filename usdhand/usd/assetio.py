@@ -27,7 +27,7 @@ from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
 from usdhand.io.asset import JOINT_NAMES, HandAsset, chain, joint_parents
 
-__all__ = ["bone_frames", "joint_paths", "new_stage_for", "save_asset", "write_asset"]
+__all__ = ["bone_frames", "joint_paths", "new_stage_for", "write_asset"]
 
 SIDE_KEY = "usdhand:side"
 
@@ -198,11 +198,3 @@ def new_stage_for(asset: HandAsset, path=None, root_path: str = "/Hand",
         prim = UsdSkel.Root.Define(stage, root_path).GetPrim()
         stage.SetDefaultPrim(prim)
     return stage
-
-
-def save_asset(asset: HandAsset, path, root_path: str = "/Hand") -> Path:
-    """Write ``asset`` to a new ``.usda``/``.usdc`` file and return its path."""
-    stage = new_stage_for(asset, path, root_path)
-    stage.GetRootLayer().Save()
-    return Path(path)
-

@@ -6,14 +6,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pxr import Sdf, Usd, UsdGeom, UsdSkel
+from pxr import Usd, UsdGeom, UsdSkel
 
 from usdhand.io.asset import JOINT_NAMES, HandAsset
 from usdhand.rig.build import build_rig
 from usdhand.rig.model import HandRig
 from usdhand.rig.pose import clamp_angles
 from usdhand.rig.presets import preset_angles
-from usdhand.usd.assetio import write_asset
+from usdhand.usd.assetio import new_stage_for
 from usdhand.usd.bake import find_rigged_mesh
 from usdhand.usd.pose import write_pose
 from usdhand.usd.rigio import read_rig, write_rig
@@ -24,28 +24,19 @@ from usdhand.usd.stage import (USD_EXTENSIONS, UsdInputError, check_output_path,
 FPS = 24.0
 
 
-def _new_layer(asset: HandAsset) -> tuple[Sdf.Layer, Usd.Stage]:
-    layer = Sdf.Layer.CreateAnonymous(".usda")
-    stage = Usd.Stage.Open(layer)
-    UsdGeom.SetStageUpAxis(stage, asset.up_axis)
-    UsdGeom.SetStageMetersPerUnit(stage, asset.meters_per_unit)
-    return layer, stage
+def _asset_stage(asset: HandAsset) -> tuple[Usd.Stage, Usd.Prim]:
+    """An in-memory stage holding ``asset`` (mesh + skeleton, with stage metadata) and its
+    mesh prim."""
+    stage = new_stage_for(asset)
+    return stage, find_hand_mesh(stage)
 
 
 def write_sample(asset: HandAsset, output: str) -> Path:
     """Write a generated hand (mesh + skeleton) as a new USD file."""
     check_output_path(output, [])
-    layer, stage = _new_layer(asset)
-    mesh = write_asset(stage, asset)
-    stage.SetDefaultPrim(_root_of(mesh))
-    export_layer(layer, output)
+    stage, _ = _asset_stage(asset)
+    export_layer(stage.GetRootLayer(), output)
     return Path(output)
-
-
-def _root_of(prim: Usd.Prim) -> Usd.Prim:
-    while prim.GetParent() and not prim.GetParent().IsPseudoRoot():
-        prim = prim.GetParent()
-    return prim
 
 
 def _source_joints(mesh: Usd.Prim, asset: HandAsset) -> tuple[str, ...]:
@@ -99,9 +90,8 @@ def rig_file(input_path: str, output: str, weights: str | None = None,
         mesh = stage.GetPrimAtPath(src_mesh.GetPath())
     else:
         rig = build_rig(asset, weights=weights)
-        layer, stage = _new_layer(asset)
-        mesh = write_asset(stage, asset)
-        stage.SetDefaultPrim(_root_of(mesh))
+        stage, mesh = _asset_stage(asset)
+        layer = stage.GetRootLayer()
     rig.source_joints = _source_joints(mesh, asset)
     write_rig(mesh, rig)
     export_layer(layer, output)

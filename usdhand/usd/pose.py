@@ -3,7 +3,7 @@ and UsdSkel SkelAnimations converted to DOF angles."""
 from __future__ import annotations
 
 import numpy as np
-from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
+from pxr import Sdf, Usd, UsdSkel, Vt
 
 from usdhand.rig.pose import PoseError, angles_array
 from usdhand.rig.skeleton import DOF_NAMES
@@ -120,8 +120,3 @@ def skel_animation_angles(prim: Usd.Prim, rig, times: list[float]) -> np.ndarray
             e = Rotation.from_matrix(basis.T @ local @ basis).as_euler("XYZ", degrees=True)
             out[f, d] = e[0] if t.is_flex[d] else e[1]
     return out
-
-
-def mesh_prims(stage: Usd.Stage) -> list[Usd.Prim]:
-    """Every UsdGeom.Mesh prim of the stage."""
-    return [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
