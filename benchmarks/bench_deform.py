@@ -3,7 +3,9 @@
     .venv/bin/python benchmarks/bench_deform.py [--frames 120] [--rounds 3] [--sizes 1500,7500,30000]
 
 Prints, per mesh: vertices, rig build time, the deformer's ms per frame (median of rounds,
-batched over all frames, single-threaded BLAS), and the size of a baked .usdc of the frames.
+batched over all frames, single-threaded BLAS), and the size of a baked .usdc of the frames;
+then each stage's own ms per frame and the palm + crease stages' cost as a share of the
+sweep stage's.
 """
 from __future__ import annotations
 
@@ -20,10 +22,30 @@ os.environ.setdefault("PXR_WORK_THREAD_LIMIT", "1")
 import numpy as np  # noqa: E402
 
 import usdhand  # noqa: E402
-from usdhand.deformers.stack import DeformerStack  # noqa: E402
+from usdhand.deformers.base import FrameBatch  # noqa: E402
+from usdhand.deformers.stack import BATCH, DeformerStack  # noqa: E402
+from usdhand.rig.pose import pose_skeleton  # noqa: E402
 from usdhand.rig.presets import preset_angles  # noqa: E402
 
 GLB = Path(__file__).resolve().parents[2] / "shared" / "data" / "webxr-generic-hand-right.glb"
+
+
+def stage_times(stack: DeformerStack, angles: np.ndarray, rounds: int) -> dict[str, float]:
+    """Median over rounds of each stage's own seconds for all frames (the stack's loop)."""
+    rest = stack.rig.rest_points
+    per_round = []
+    for _ in range(rounds):
+        spent = dict.fromkeys(stack.names, 0.0)
+        for start in range(0, len(angles), BATCH):
+            a = angles[start:start + BATCH]
+            rot, trans = pose_skeleton(stack.rig, a)
+            fb = FrameBatch(a, rot, trans, np.broadcast_to(rest, (len(a),) + rest.shape))
+            for name, stage in zip(stack.names, stack.stages):
+                t0 = time.perf_counter()
+                fb.points = stage.deform(fb)
+                spent[name] += time.perf_counter() - t0
+        per_round.append(spent)
+    return {n: float(np.median([r[n] for r in per_round])) for n in stack.names}
 
 
 def measure(name: str, asset, frames: int, rounds: int, tmp: Path) -> None:
@@ -52,6 +74,12 @@ def measure(name: str, asset, frames: int, rounds: int, tmp: Path) -> None:
     size = baked.stat().st_size / 2**20
     print(f"{name:>12} {rig.n_points:>8,} {build:>8.2f} {ms:>10.3f} {1e6 * ms / rig.n_points:>9.1f}"
           f" {1e3 * bake_s / frames:>10.2f} {size:>9.2f}")
+    per = stage_times(stack, angles, rounds)
+    parts = ", ".join(f"{n} {1e3 * t / frames:.3f}" for n, t in per.items())
+    extra = sum(t for n, t in per.items() if n in ("palm", "crease"))
+    share = f"; palm + crease = {100 * extra / per['sweep']:.0f}% of sweep" if "sweep" in per \
+        else ""
+    print(f"{'':>12} stages, ms/frame: {parts}{share}")
 
 
 def main() -> None:

@@ -83,9 +83,11 @@ def test_one_dof_rotates_distal_keys_exactly(rig, dof):
 
 @pytest.mark.parametrize("finger", FINGERS)
 def test_flexing_one_joint_moves_only_its_finger(rig, finger):
+    """The sweep stage's locality (the palm stage moves the palm near a bent finger too:
+    tests/test_palm.py)."""
     # the thumb's MP range may be short of 60 degrees on a hand that rests with it flexed
     dof = "thumb_ip_flex" if finger == "thumb" else f"{finger}_mp_flex"
-    points = rig.deform({dof: 60.0})[0]
+    points = rig.deform({dof: 60.0}, ["sweep"])[0]
     k = FINGERS.index(finger)
     still = rig.weights[:, k] == 0
     assert np.abs(points[still] - rig.rest_points[still]).max() <= 1e-6 * rig.frame.length

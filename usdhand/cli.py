@@ -27,10 +27,25 @@ def _cmd_rig(args) -> int:
     from usdhand.usd.authoring import rig_file
 
     report = rig_file(args.input, args.output, weights=args.weights, joint_map=args.joint_map,
-                      prim_path=args.prim)
+                      prim_path=args.prim, creases=args.creases,
+                      crease_depth_mm=args.crease_depth, no_creases=args.no_creases)
     rig = report.rig
+    palm = f", {len(rig.palm.vertices)} on the palm surface" if rig.palm is not None else ""
+    creases = ""
+    if rig.creases is not None:
+        creases = f", {int((rig.creases.vertex_depth > 0).sum())} crease vertices"
     print(f"wrote {report.output}: {rig.frame.side} hand {report.prim}, {rig.n_points} "
-          f"vertices bound to {len(rig.sweeps)} sweeps ({rig.weight_method} weights)")
+          f"vertices bound to {len(rig.sweeps)} sweeps ({rig.weight_method} weights){palm}"
+          f"{creases}; stack {', '.join(rig.deformers)}")
+    return EXIT_OK
+
+
+def _cmd_creases(args) -> int:
+    from usdhand.usd.authoring import write_crease_template
+
+    out = write_crease_template(args.input, args.template, args.size, args.prim)
+    print(f"wrote {out}: the palm's (u, v) square; paint creases in white, then "
+          f"`usdhand rig INPUT --creases {out.name}`")
     return EXIT_OK
 
 
@@ -87,7 +102,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sweep weights (default: skin when the input has skin weights)")
     p.add_argument("--joint-map", help="JSON file mapping rig joints to skeleton joints")
     p.add_argument("--prim", help="mesh prim path when the stage has several meshes")
+    p.add_argument("--creases", metavar="FILE",
+                   help="palm creases: a JSON crease file or a mask image painted on the "
+                   "template of `usdhand creases` (default: samples/creases.json)")
+    p.add_argument("--crease-depth", type=float, default=1.5, metavar="MM",
+                   help="maximum depth of creases read from a mask, millimetres (default 1.5)")
+    p.add_argument("--no-creases", action="store_true", help="rig without palm creases")
     p.set_defaults(func=_cmd_rig)
+
+    p = sub.add_parser("creases", help="write the palm (u, v) template to paint creases on")
+    p.add_argument("input", help="rigged USD layer")
+    p.add_argument("--template", required=True, metavar="OUT.png",
+                   help="image to write (PNG, TIFF or EXR)")
+    p.add_argument("--size", type=int, default=1024, help="template size in pixels")
+    p.add_argument("--prim", help="rigged mesh prim path")
+    p.set_defaults(func=_cmd_creases)
 
     p = sub.add_parser("animate", help="write a preset joint-angle animation")
     p.add_argument("input", help="rigged USD layer")

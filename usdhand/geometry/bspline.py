@@ -23,21 +23,23 @@ def chord_length_params(points: np.ndarray) -> np.ndarray:
     return u / u[-1]
 
 
-def interpolating_spline(params: np.ndarray, values: np.ndarray, k: int = 3) -> BSpline:
-    """The degree-k B-spline through ``values`` at ``params`` (not-a-knot ends)."""
+def interpolating_spline(params: np.ndarray, values: np.ndarray, k: int = 3,
+                         knots: np.ndarray | None = None) -> BSpline:
+    """The degree-k B-spline through ``values`` at ``params`` (not-a-knot ends unless
+    ``knots`` are given)."""
     return make_interp_spline(np.asarray(params, dtype=np.float64),
-                              np.asarray(values, dtype=np.float64), k=k)
+                              np.asarray(values, dtype=np.float64), k=k, t=knots)
 
 
-def interpolation_operator(params: np.ndarray, t: np.ndarray, k: int = 3,
-                           nu: int = 0) -> np.ndarray:
+def interpolation_operator(params: np.ndarray, t: np.ndarray, k: int = 3, nu: int = 0,
+                           knots: np.ndarray | None = None) -> np.ndarray:
     """Dense (len(t), n) matrix W with ``spline(t) == W @ values`` for any values at params.
 
     Built by interpolating the identity, so it is exactly the composition of the collocation
     inverse and the basis (design matrix) at t; ``nu`` gives derivative operators.
     """
     n = len(params)
-    spline = interpolating_spline(params, np.eye(n), k=k)
+    spline = interpolating_spline(params, np.eye(n), k=k, knots=knots)
     if nu:
         spline = spline.derivative(nu)
     return np.asarray(spline(np.asarray(t, dtype=np.float64)))

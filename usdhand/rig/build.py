@@ -2,25 +2,37 @@
 -> bound vertices)."""
 from __future__ import annotations
 
+import warnings
+from pathlib import Path
+
 import numpy as np
 
 from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset, joint_parents
 from usdhand.rig.binding import bind_sweep
+from usdhand.rig.creases import MP_DOFS, Crease, bind_creases, load_creases
 from usdhand.rig.keys import KEY_CAP, KEY_RATIO, sweep_keys
 from usdhand.rig.model import DEFAULT_STACK, HandRig
+from usdhand.rig.palm import build_palm
 from usdhand.rig.skeleton import dof_table, hand_frame, joint_axes
 from usdhand.rig.weights import funnel_weights, skin_weights
 
 WEIGHT_METHODS = ("funnel", "skin")
+DEFAULT_CREASES = Path(__file__).resolve().parents[2] / "samples" / "creases.json"
+"""The default crease set: thenar, proximal and distal transverse creases."""
 
 
 def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = KEY_RATIO,
-              key_cap: float = KEY_CAP) -> HandRig:
-    """Rig ``asset``: derive axes and limits, place the keys, bind every vertex, weight it.
+              key_cap: float = KEY_CAP, creases: list[Crease] | None = None,
+              crease_mask: np.ndarray | None = None, mask_depth: float | None = None,
+              crease_source: str = "") -> HandRig:
+    """Rig ``asset``: derive axes and limits, place the keys, bind every vertex, weight it,
+    then fit the palm surface and bind the palm vertices and creases to it.
 
     ``weights`` is ``"funnel"`` (section 2.4), ``"skin"`` (the input's skin weights summed per
     digit) or None: skin when the input carries skin weights (it folds less on a real skinned
-    hand, sweep-lessons 6), else funnel.
+    hand, sweep-lessons 6), else funnel. ``creases`` are curves in the palm's (u, v) domain
+    (None: the default set in ``samples/creases.json``; [] for none); ``crease_mask`` (H, W) is
+    a painted mask of that domain with maximum depth ``mask_depth`` (scene units).
     """
     points = np.asarray(asset.points, dtype=np.float64)
     joints = np.asarray(asset.joint_positions, dtype=np.float64)
@@ -45,8 +57,28 @@ def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = K
         w = skin_weights(points, joints, asset.skin_indices, asset.skin_weights)
     else:
         w = funnel_weights(points, joints)
+    dofs = dof_table(axes)
+    try:
+        palm = build_palm(points, triangles, joints, frame)
+    except ValueError as e:
+        warnings.warn(f"{asset.source or asset.name}: no palm surface ({e}); the palm and "
+                      "crease stages are off", stacklevel=2)
+        palm = None
+    crease_rig = None
+    if palm is not None:
+        if creases is None:
+            creases = load_creases(DEFAULT_CREASES, asset.meters_per_unit)
+            crease_source = crease_source or "default"
+        if creases or crease_mask is not None:
+            mp_max = np.array([dofs.upper[dofs.index(d)] for d in MP_DOFS])
+            depth = mask_depth if mask_depth is not None else 0.0
+            crease_rig = bind_creases(creases, palm.uv, palm.blend, mp_max, crease_source,
+                                      crease_mask, depth)
+    stack = [s for s in DEFAULT_STACK if (s != "palm" or palm is not None)
+             and (s != "crease" or crease_rig is not None)]
     return HandRig(
         rest_points=points, joint_names=JOINT_NAMES, parents=joint_parents(),
-        joint_positions=joints, axes=axes, frame=frame, dofs=dof_table(axes), sweeps=sweeps,
+        joint_positions=joints, axes=axes, frame=frame, dofs=dofs, sweeps=sweeps,
         bind_t=bind_t, bind_tdh=bind_tdh, weights=w, weight_method=weights,
-        deformers=list(DEFAULT_STACK), meters_per_unit=asset.meters_per_unit)
+        deformers=stack, meters_per_unit=asset.meters_per_unit, palm=palm,
+        creases=crease_rig)

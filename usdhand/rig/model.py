@@ -10,13 +10,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from usdhand.io.asset import FINGERS
+from usdhand.rig.creases import CreaseRig
 from usdhand.rig.keys import SweepKeys
+from usdhand.rig.palm import PalmRig
 from usdhand.rig.skeleton import DofTable, HandFrame, JointAxes
 
-SCHEMA_VERSION = 1
-"""Version of the ``hand:`` attribute layout this code writes and reads."""
+SCHEMA_VERSION = 2
+"""Version of the ``hand:`` attribute layout this code writes (and the newest it reads);
+2 added the palm surface and the creases."""
 
-DEFAULT_STACK: tuple[str, ...] = ("sweep",)
+DEFAULT_STACK: tuple[str, ...] = ("sweep", "palm", "crease")
 """Deformer stages a new rig runs, in order (`hand:deformers`)."""
 
 
@@ -27,6 +30,8 @@ class HandRig:
     Bindings are dense over the five sweeps: ``bind_t[i, k]`` and ``bind_tdh[i, k]`` =
     (theta, d, h) bind vertex i to sweep k (eq. 1); ``weights[i, k]`` (rows sum to 1) say how
     much sweep k moves it (section 2.4). Only pairs with a non-zero weight are evaluated.
+    ``palm`` is the palm surface and its bound vertices (section 3), ``creases`` the palm
+    creases bound to them (section 4); rigs of schema version 1 have neither.
     """
 
     rest_points: np.ndarray
@@ -45,6 +50,8 @@ class HandRig:
     meters_per_unit: float = 1.0
     source_joints: tuple[str, ...] = ()
     schema_version: int = SCHEMA_VERSION
+    palm: PalmRig | None = None
+    creases: CreaseRig | None = None
 
     @property
     def n_points(self) -> int:

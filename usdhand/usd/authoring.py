@@ -9,7 +9,9 @@ import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
 from usdhand.io.asset import JOINT_NAMES, HandAsset
+from usdhand.io.usdskel import find_hand_mesh
 from usdhand.rig.build import build_rig
+from usdhand.rig.creases import DEFAULT_MASK_DEPTH_MM
 from usdhand.rig.model import HandRig
 from usdhand.rig.pose import clamp_angles
 from usdhand.rig.presets import preset_angles
@@ -17,9 +19,16 @@ from usdhand.usd.assetio import new_stage_for
 from usdhand.usd.bake import find_rigged_mesh
 from usdhand.usd.pose import write_pose
 from usdhand.usd.rigio import read_rig, write_rig
-from usdhand.io.usdskel import find_hand_mesh
-from usdhand.usd.stage import (USD_EXTENSIONS, UsdInputError, check_output_path,
-                               export_layer, layer_paths, new_layer_over, open_stage)
+from usdhand.usd.stage import (
+    USD_EXTENSIONS,
+    UsdInputError,
+    check_output_path,
+    export_layer,
+    layer_paths,
+    new_layer_over,
+    open_stage,
+    write_atomically,
+)
 
 FPS = 24.0
 
@@ -63,12 +72,17 @@ class RigReport:
 
 
 def rig_file(input_path: str, output: str, weights: str | None = None,
-             joint_map: str | None = None, prim_path: str | None = None) -> RigReport:
+             joint_map: str | None = None, prim_path: str | None = None,
+             creases: str | None = None, crease_depth_mm: float = DEFAULT_MASK_DEPTH_MM,
+             no_creases: bool = False) -> RigReport:
     """Rig the hand of ``input_path`` (USD or glTF/GLB) into a new layer at ``output``.
 
     USD input: the new layer sublayers the input and adds the rig as an ``over`` on the mesh.
     glTF input: the new layer holds the converted mesh and skeleton with the rig on it.
+    ``creases``: a JSON crease file or a painted mask image of the palm's (u, v) square
+    (depth ``crease_depth_mm``); default: the crease set in ``samples/creases.json``.
     """
+    from usdhand.io.crease_files import load_crease_source
     from usdhand.io.jointmap import load_joint_map
     from usdhand.io.loaders import load_hand
 
@@ -80,16 +94,21 @@ def rig_file(input_path: str, output: str, weights: str | None = None,
     else:
         check_output_path(output, [input_path])
     asset = load_hand(input_path, prim_path=prim_path, joint_map=overrides)
+    crease_args: dict = {"creases": [] if no_creases else None}
+    if creases and not no_creases:
+        src = load_crease_source(creases, asset.meters_per_unit, crease_depth_mm)
+        crease_args = {"creases": src.curves, "crease_mask": src.mask,
+                       "mask_depth": src.mask_depth, "crease_source": src.source}
     if suffix in USD_EXTENSIONS:
         src_mesh = find_hand_mesh(src_stage, prim_path)
         _to_authored_space(asset, np.array(UsdGeom.Mesh(src_mesh).GetPointsAttr().Get(),
                                            dtype=np.float64))
-        rig = build_rig(asset, weights=weights)
+        rig = build_rig(asset, weights=weights, **crease_args)
         layer = new_layer_over(src_stage, input_path)
         stage = Usd.Stage.Open(layer)
         mesh = stage.GetPrimAtPath(src_mesh.GetPath())
     else:
-        rig = build_rig(asset, weights=weights)
+        rig = build_rig(asset, weights=weights, **crease_args)
         stage, mesh = _asset_stage(asset)
         layer = stage.GetRootLayer()
     rig.source_joints = _source_joints(mesh, asset)
@@ -147,3 +166,31 @@ def _frame_range(spec: str | None) -> tuple[int, int]:
     if b <= a:
         raise UsdInputError(f"--frames {spec!r}: need A < B")
     return a, b
+
+
+def write_crease_template(input_path: str, output: str, size: int = 1024,
+                          prim_path: str | None = None) -> Path:
+    """Write the palm's (u, v) square of a rigged mesh as an image to paint creases on."""
+    import OpenImageIO as oiio
+
+    from usdhand.io.crease_files import template_image
+
+    stage = open_stage(input_path)
+    check_output_path(output, [input_path, *layer_paths(stage)])
+    if not 64 <= size <= 8192:
+        raise UsdInputError(f"--size {size}: must be between 64 and 8192 pixels")
+    rig = read_rig(find_rigged_mesh(stage, prim_path))
+    pixels = template_image(rig, size)
+
+    def write(tmp: str) -> None:
+        out = oiio.ImageOutput.create(output)
+        if out is None:
+            raise UsdInputError(f"{output}: OpenImageIO cannot write this image format")
+        spec = oiio.ImageSpec(size, size, 3, oiio.UINT8 if Path(output).suffix.lower()
+                              in (".png", ".jpg", ".jpeg", ".tif", ".tiff") else oiio.FLOAT)
+        if not out.open(tmp, spec) or not out.write_image(pixels.astype(np.float32)):
+            raise OSError(f"{output}: cannot write ({out.geterror()})")
+        out.close()
+
+    write_atomically(output, write)
+    return Path(output)

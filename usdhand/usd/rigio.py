@@ -12,6 +12,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.model import SCHEMA_VERSION, HandRig
 from usdhand.rig.skeleton import JOINT_INDEX, DofTable, HandFrame, JointAxes, dof_joint
+from usdhand.usd.palmio import PalmReadError, read_palm, write_palm
 from usdhand.usd.schema import SCHEMA_NAME
 
 T = Sdf.ValueTypeNames
@@ -76,6 +77,8 @@ def write_rig(prim: Usd.Prim, rig: HandRig) -> None:
     pv = UsdGeom.PrimvarsAPI(prim).CreatePrimvar("hand:sweepWeights", T.FloatArray,
                                                  UsdGeom.Tokens.vertex, len(sw))
     pv.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(rig.weights, np.float32).reshape(-1)))
+    if rig.palm is not None:
+        write_palm(prim, rig.palm, rig.creases, rig.n_points)
     if not prim.GetAttribute("hand:pose:dofs").HasAuthoredValue():
         _set(prim, "hand:pose:dofs", T.TokenArray, list(rig.dofs.names))
 
@@ -153,10 +156,14 @@ def read_rig(prim: Usd.Prim) -> HandRig:
     tdh = np.stack([per_vertex(f"hand:binding:{x}") for x in ("theta", "d", "h")], axis=-1)
     weights = per_vertex("primvars:hand:sweepWeights")
     mpu = UsdGeom.GetStageMetersPerUnit(prim.GetStage())
+    try:
+        palm, creases = read_palm(prim, n)
+    except PalmReadError as e:
+        raise RigError(str(e)) from None
     return HandRig(points, joint_names, _array(prim, "hand:jointParents", np.int64),
                    _array(prim, "hand:jointRestPositions"), axes, frame, dofs, sweeps,
                    per_vertex("hand:binding:t"), tdh, weights,
                    str(_get(prim, "hand:weights:method")),
                    [str(x) for x in _get(prim, "hand:deformers")], mpu,
                    tuple(str(x) for x in (prim.GetAttribute("hand:sourceJoints").Get() or ())),
-                   version)
+                   version, palm, creases)

@@ -1,0 +1,47 @@
+"""The ``crease`` stage: palm lines deepening with the MP joints, eq. (4) (paper section 4).
+
+Each crease vertex moves WrkDepth(V_i) into the palm along the posed palm surface's normal
+N(u, v) at its bound (u, v).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from usdhand.deformers.base import Deformer, FrameBatch
+from usdhand.deformers.palm import PosedPalmGrid
+from usdhand.geometry.surface import unit_normals
+from usdhand.rig.creases import MP_DOFS, working_depth
+
+
+class CreaseDeformer(Deformer):
+    """Palm creases (paper section 4)."""
+
+    name = "crease"
+
+    def __init__(self, rig) -> None:
+        super().__init__(rig)
+        if rig.creases is None:
+            raise ValueError("this rig has no creases (re-run `usdhand rig`)")
+        self.grid = PosedPalmGrid(rig)
+        active = np.nonzero(rig.creases.vertex_depth > 0)[0]
+        palm = rig.palm
+        u, v = palm.uv[active, 0], palm.uv[active, 1]
+        self.ops = [palm.surface.operator(u, v, 1, 0), palm.surface.operator(u, v, 0, 1)]
+        self.vertices = palm.vertices[active]
+        self.max_depth = rig.creases.vertex_depth[active]
+        self.weights = rig.weights[self.vertices]
+        self.dofs = np.array([rig.dofs.index(d) for d in MP_DOFS])
+        self.mp_max = rig.creases.mp_max
+
+    def depths(self, angles: np.ndarray) -> np.ndarray:
+        """WrkDepth (F, n) of the crease vertices for clamped angles (F, 24), eq. (4)."""
+        return working_depth(self.max_depth, self.weights, angles[:, self.dofs], self.mp_max)
+
+    def deform(self, batch: FrameBatch) -> np.ndarray:
+        out = np.array(batch.points)
+        if len(self.vertices) == 0:
+            return out
+        grid = self.grid(batch)
+        normals = unit_normals(self.ops[0] @ grid, self.ops[1] @ grid, self.grid.sign)
+        out[:, self.vertices] -= self.depths(batch.angles)[..., None] * normals
+        return out
