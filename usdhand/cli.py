@@ -6,7 +6,9 @@ stderr (``--debug`` shows the traceback).
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 import traceback
 import warnings
 from pathlib import Path
@@ -52,6 +54,14 @@ def _cmd_bake(args) -> int:
     print(f"wrote {report.output}: {report.frames} frames x {report.vertices} points of "
           f"{report.prim} ({', '.join(report.deformers)})")
     return EXIT_OK
+
+
+def _cmd_info(args) -> int:
+    from usdhand.usd.info import rig_info
+
+    info = rig_info(args.input, args.prim)
+    print(info.text())
+    return EXIT_OK if info.ok else EXIT_CHECK
 
 
 def _cmd_demo(args) -> int:
@@ -105,6 +115,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--deformers", help="comma-separated stack (default: hand:deformers)")
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_bake)
+
+    p = sub.add_parser("info", help="rig summary and validation (exit 1 on an invalid rig)")
+    p.add_argument("input", help="rigged USD layer")
+    p.add_argument("--prim", help="rigged mesh prim path")
+    p.set_defaults(func=_cmd_info)
     return parser
 
 
@@ -112,15 +127,22 @@ def _warning_line(message, category, filename, lineno, file=None, line=None) -> 
     sys.stderr.write(f"usdhand: warning: {message}\n")
 
 
+def _terminate(signum, frame) -> None:
+    """SIGTERM unwinds like Ctrl-C, so atomic writes remove their temporary file."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.debug:
         warnings.showwarning = _warning_line
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.func(args)
     except KeyboardInterrupt:
-        sys.stderr.write("usdhand: interrupted\n")
+        sys.stderr.write("usdhand: interrupted; no output written\n")
         return 130
     except (FileNotFoundError, ValueError, OSError) as exc:
         if args.debug:

@@ -18,9 +18,10 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 from usdhand.deformers.stack import DeformerStack
 from usdhand.geometry.mesh import extent, triangulate, vertex_face_matrix, vertex_normals, weld
 from usdhand.usd.pose import pose_times, read_pose
-from usdhand.usd.rigio import has_rig, read_rig
+from usdhand.usd.rigio import has_rig
 from usdhand.usd.stage import (UsdInputError, check_output_path, export_layer, layer_paths,
                                new_layer_over, open_stage)
+from usdhand.usd.validate import check_rig_prim
 
 
 def find_rigged_mesh(stage: Usd.Stage, prim_path: str | None = None) -> Usd.Prim:
@@ -84,7 +85,7 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
     stage = open_stage(input_path)
     check_output_path(output_path, [input_path, *layer_paths(stage)])
     prim = find_rigged_mesh(stage, prim_path)
-    rig = read_rig(prim)
+    rig = check_rig_prim(prim, needs_pose=True)  # every problem found before any output
     times = parse_frames(frames, stage, prim)
     angles = read_pose(prim, times, rig)
     stack = DeformerStack(rig, deformers)

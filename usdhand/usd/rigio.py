@@ -12,13 +12,12 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.model import SCHEMA_VERSION, HandRig
 from usdhand.rig.skeleton import JOINT_INDEX, DofTable, HandFrame, JointAxes, dof_joint
+from usdhand.rig.validate import RigError
 from usdhand.usd.schema import SCHEMA_NAME
 
 T = Sdf.ValueTypeNames
 
-
-class RigError(ValueError):
-    """A prim that holds no usable rig."""
+__all__ = ["RigError", "has_rig", "read_rig", "write_rig"]
 
 
 def _set(prim: Usd.Prim, name: str, type_name, value) -> None:
@@ -97,8 +96,17 @@ def has_rig(prim: Usd.Prim) -> bool:
     return prim.HasAPI(SCHEMA_NAME) or prim.HasAttribute("hand:sweep:keyCounts")
 
 
-def read_rig(prim: Usd.Prim) -> HandRig:
-    """Rebuild the :class:`HandRig` stored on a mesh prim (its rest points: the default)."""
+def read_rig(prim: Usd.Prim, validate: bool = True) -> HandRig:
+    """Rebuild the :class:`HandRig` stored on a mesh prim (its rest points: the default).
+
+    With ``validate`` (the default) every attribute and rig rule of
+    :mod:`usdhand.usd.validate` runs first, so corrupted data raises a :class:`RigError`
+    naming the attribute instead of producing a broken rig.
+    """
+    if validate:
+        from usdhand.usd.validate import check_rig_prim
+
+        return check_rig_prim(prim)
     from usdhand.geometry.bspline import chord_length_params
     from usdhand.geometry.rotations import quats_to_matrices
 

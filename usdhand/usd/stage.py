@@ -68,13 +68,31 @@ def layer_paths(stage: Usd.Stage) -> list[str]:
     return [layer.realPath for layer in stage.GetUsedLayers() if layer.realPath]
 
 
+TEMP_MARK = ".tmp"
+"""Temporary outputs are hidden files ``.<name>.<pid>.<random>.tmp<ext>`` beside the output
+(while it writes a .usdc, USD itself writes ``<that name>.<random>`` and renames it)."""
+
+
+def temp_prefix(output: str | os.PathLike) -> tuple[str, str]:
+    """(prefix, suffix) of the temporary files written for ``output``, pid excluded."""
+    out = Path(output)
+    return f".{out.name}.", f"{TEMP_MARK}{out.suffix}"
+
+
 def write_atomically(output: str | os.PathLike, write: Callable[[str], None]) -> None:
     """Call ``write(tmp_path)`` for a temporary file beside ``output``, then rename it in place.
 
-    An interrupted write leaves the previous output (or none), never a partial file.
+    An interrupted write (an exception, Ctrl-C, SIGTERM: the CLI turns it into
+    KeyboardInterrupt) removes the temporary file and leaves the previous output, or none,
+    never a partial file. A process killed outright (SIGKILL) cannot clean up: its hidden
+    temporary file names its pid, is never at the output path, and is removed by the next
+    write of the same output once that process is gone (:func:`remove_stale_temps`).
     """
     out = Path(output)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent or ".")
+    folder = out.parent if str(out.parent) else Path(".")
+    remove_stale_temps(out)
+    prefix, suffix = temp_prefix(out)
+    fd, tmp = tempfile.mkstemp(prefix=f"{prefix}{os.getpid()}.", suffix=suffix, dir=folder)
     os.close(fd)
     try:
         write(tmp)
@@ -84,6 +102,40 @@ def write_atomically(output: str | os.PathLike, write: Callable[[str], None]) ->
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def remove_stale_temps(output: str | os.PathLike) -> list[Path]:
+    """Delete temporary files of ``output`` left by processes that no longer run."""
+    out = Path(output)
+    folder = out.parent if str(out.parent) else Path(".")
+    prefix, suffix = temp_prefix(out)
+    removed = []
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return removed
+    for name in names:
+        # ours end in .tmp<ext>; USD's own crate writer adds ".tmp.<random>" to that name
+        if not (name.startswith(prefix) and f"{TEMP_MARK}." in name[len(prefix):]):
+            continue
+        pid = name[len(prefix):].split(".", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            try:
+                os.unlink(folder / name)
+                removed.append(folder / name)
+            except OSError:
+                pass
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _file_mode(path: Path) -> int:

@@ -1,0 +1,448 @@
+"""Validation of a :class:`HandRig` and its mesh: one small rule object per check (no pxr).
+
+In the style of OpenUSD's validators: each rule has a name and a one-line description and
+yields every :class:`Problem` it finds; :func:`validate_rig` runs a list of rules and collects
+all problems at once instead of stopping at the first. Problems name the ``hand:`` attribute
+the offending field is stored in (:mod:`usdhand.usd.rigio`), so a message about a rig read
+from USD points the user at the attribute to look at.
+
+Adding a rule is adding an object to :data:`RIG_RULES` (or :data:`MESH_RULES`)::
+
+    class PalmParamsInDomain(RigRule):
+        name = "palmParamsInDomain"
+        description = "palm (u, v) bindings lie inside the surface's domain"
+
+        def check(self, rig):
+            if getattr(rig, "palm", None) is not None and ...:
+                yield self.error("hand:palm:binding:u", "...")
+
+    RIG_RULES.append(PalmParamsInDomain())
+"""
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from usdhand.io.asset import JOINT_NAMES
+from usdhand.rig.model import SCHEMA_VERSION
+from usdhand.rig.skeleton import DOF_NAMES
+
+ERROR, WARNING = "error", "warning"
+
+WEIGHT_SUM_TOL = 1e-4
+"""How far a vertex's sweep weights may sum from 1 (they are stored as float32)."""
+ORTHONORMAL_TOL = 1e-4
+"""How far a key frame may be from a rotation matrix (quaternions are stored as doubles)."""
+MIN_KEYS = 4
+"""A cubic position curve needs at least four keys."""
+
+
+class RigError(ValueError):
+    """A rig that cannot be used; the message names the prim or attribute."""
+
+
+class InvalidRigError(RigError):
+    """A rig that failed validation; ``problems`` lists every error found."""
+
+    def __init__(self, where: str, problems: Sequence["Problem"]) -> None:
+        self.problems = list(problems)
+        more = f" (and {len(self.problems) - 1} more problems: run `usdhand info`)" \
+            if len(self.problems) > 1 else ""
+        super().__init__(f"{where}: invalid rig: {self.problems[0]}{more}")
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One finding of a rule: ``where`` (an attribute name, or prim path + attribute) and
+    what is wrong."""
+
+    rule: str
+    where: str
+    message: str
+    severity: str = ERROR
+
+    def __str__(self) -> str:
+        return f"{self.where}: {self.message}"
+
+    def at(self, prefix: str) -> "Problem":
+        """The same problem located under ``prefix`` (e.g. the prim path)."""
+        return Problem(self.rule, f"{prefix}.{self.where}" if prefix else self.where,
+                       self.message, self.severity)
+
+
+class Rule:
+    """A check over one kind of object; subclasses set ``name``/``description`` and implement
+    ``check``, yielding problems made with :meth:`error` and :meth:`warning`."""
+
+    name: str = ""
+    description: str = ""
+
+    def error(self, where: str, message: str) -> Problem:
+        return Problem(self.name, where, message, ERROR)
+
+    def warning(self, where: str, message: str) -> Problem:
+        return Problem(self.name, where, message, WARNING)
+
+    def run(self, *args) -> list[Problem]:
+        """The rule's problems; an exception inside a rule is reported as a problem of that
+        rule (a malformed rig must never crash the validator)."""
+        try:
+            return list(self.check(*args))
+        except Exception as exc:  # noqa: BLE001 (any failure is a finding, not a crash)
+            return [self.error("(rule)", f"could not be checked ({type(exc).__name__}: {exc})")]
+
+    def check(self, *args) -> Iterator[Problem]:
+        raise NotImplementedError
+
+
+class RigRule(Rule):
+    """A rule over a :class:`usdhand.rig.model.HandRig`."""
+
+    def check(self, rig) -> Iterator[Problem]:
+        raise NotImplementedError
+
+
+def _bad_count(a: np.ndarray) -> int:
+    return int(np.size(a) - np.count_nonzero(np.isfinite(a)))
+
+
+def _shape(a) -> tuple[int, ...]:
+    return tuple(np.shape(a))
+
+
+class SchemaVersionSupported(RigRule):
+    name = "schemaVersionSupported"
+    description = "the rig's layout version is one this usdhand reads"
+
+    def check(self, rig):
+        v = rig.schema_version
+        if not (1 <= v <= SCHEMA_VERSION):
+            yield self.error("hand:schemaVersion", f"version {v} is not supported (this "
+                             f"usdhand reads 1..{SCHEMA_VERSION}; upgrade usdhand)")
+
+
+class RestPointsFinite(RigRule):
+    name = "restPointsFinite"
+    description = "the rest points are an (N, 3) array of finite numbers"
+
+    def check(self, rig):
+        p = np.asarray(rig.rest_points)
+        if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
+            yield self.error("points", f"shape {_shape(p)}, expected (N, 3) with N > 0")
+        elif bad := _bad_count(p):
+            yield self.error("points", f"{bad} values are NaN or infinite")
+
+
+class SkeletonValid(RigRule):
+    name = "skeletonValid"
+    description = ("the 25 canonical joints, parents before children, finite rest positions "
+                   "and axes")
+
+    def check(self, rig):
+        nj = len(JOINT_NAMES)
+        if tuple(rig.joint_names) != JOINT_NAMES:
+            yield self.error("hand:joints", f"{len(rig.joint_names)} joints, expected the "
+                             f"{nj} canonical joints in order ({', '.join(JOINT_NAMES[:3])}, ...)")
+        parents = np.asarray(rig.parents)
+        if _shape(parents) != (nj,):
+            yield self.error("hand:jointParents", f"shape {_shape(parents)}, expected ({nj},)")
+        elif parents[0] != -1 or np.any(parents[1:] < 0) or \
+                np.any(parents[1:] >= np.arange(1, nj)):
+            yield self.error("hand:jointParents", "must be -1 for the wrist and name an "
+                             "earlier joint for every other joint")
+        for attr, a in (("hand:jointRestPositions", rig.joint_positions),
+                        ("hand:jointFlexAxes", rig.axes.flex),
+                        ("hand:jointAbductionAxes", rig.axes.abd),
+                        ("hand:jointPalmSide", rig.axes.palm_side)):
+            a = np.asarray(a)
+            if _shape(a) != (nj, 3):
+                yield self.error(attr, f"shape {_shape(a)}, expected ({nj}, 3)")
+            elif bad := _bad_count(a):
+                yield self.error(attr, f"{bad} values are NaN or infinite")
+            elif attr != "hand:jointRestPositions":
+                norm = np.linalg.norm(a, axis=1)
+                off = (norm > 1e-9) & (np.abs(norm - 1.0) > 1e-4)
+                if np.any(off):
+                    j = int(np.nonzero(off)[0][0])
+                    yield self.error(attr, f"axis of {JOINT_NAMES[j]} has length "
+                                     f"{norm[j]:.4g}, expected 1 (or 0: no such DOF)")
+        rest = np.asarray(rig.axes.rest_flex_deg)
+        if _shape(rest) != (nj,) or _bad_count(rest):
+            yield self.error("hand:jointRestFlex", f"expected {nj} finite angles")
+
+
+class FrameValid(RigRule):
+    name = "frameValid"
+    description = "the hand frame is finite, has a positive size and a known side"
+
+    def check(self, rig):
+        f = rig.frame
+        for attr, v in (("hand:frame:origin", f.origin), ("hand:frame:fingerDirection",
+                        f.finger_dir), ("hand:frame:radial", f.radial),
+                        ("hand:frame:palmNormal", f.palm_normal)):
+            if _shape(v) != (3,) or _bad_count(np.asarray(v)):
+                yield self.error(attr, "expected 3 finite numbers")
+        for attr, v in (("hand:frame:length", f.length), ("hand:frame:palmWidth",
+                                                           f.palm_width)):
+            if not (np.isfinite(v) and v > 0):
+                yield self.error(attr, f"{v!r} is not a positive length")
+        if f.side not in ("left", "right"):
+            yield self.error("hand:side", f"{f.side!r}, expected left or right")
+        mpu = rig.meters_per_unit
+        if not (np.isfinite(mpu) and mpu > 0):
+            yield self.error("metersPerUnit", f"{mpu!r} is not a positive number")
+
+
+class DofsKnown(RigRule):
+    name = "dofsKnown"
+    description = "DOF names are known and unique"
+
+    def check(self, rig):
+        names = list(rig.dofs.names)
+        unknown = [d for d in names if d not in DOF_NAMES]
+        if unknown:
+            yield self.error("hand:dof:names", f"unknown DOF name(s) {', '.join(unknown)}")
+        if len(set(names)) != len(names):
+            yield self.error("hand:dof:names", "DOF names repeat")
+
+
+class LimitsSane(RigRule):
+    name = "limitsSane"
+    description = "one finite [lower, upper] range per DOF that contains the rest pose (0)"
+
+    def check(self, rig):
+        n = len(rig.dofs.names)
+        lo, hi = np.asarray(rig.dofs.lower), np.asarray(rig.dofs.upper)
+        for attr, a in (("hand:dof:lowerLimits", lo), ("hand:dof:upperLimits", hi)):
+            if _shape(a) != (n,):
+                yield self.error(attr, f"{a.size} values for {n} DOFs")
+                return
+            if bad := _bad_count(a):
+                yield self.error(attr, f"{bad} values are NaN or infinite")
+                return
+        wrong = [rig.dofs.names[i] for i in np.nonzero(~((lo <= 0) & (0 <= hi)
+                                                         & (hi - lo <= 360)))[0]]
+        if wrong:
+            yield self.error("hand:dof:lowerLimits", f"limits of {', '.join(wrong)} must "
+                             "satisfy lower <= 0 <= upper within one turn")
+
+
+class SweepKeysValid(RigRule):
+    name = "sweepKeysValid"
+    description = ("every sweep has at least four finite keys on rig joints, rotation key "
+                   "frames, blends in [0, 1] and strictly increasing parameters from 0 to 1")
+
+    def check(self, rig):
+        nj = len(rig.joint_names)
+        if not rig.sweeps:
+            yield self.error("hand:sweep:names", "no sweeps")
+        for s in rig.sweeps:
+            k = len(s.positions)
+            where = f"sweep {s.name!r}"
+            if k < MIN_KEYS:
+                yield self.error("hand:sweep:keyCounts", f"{where} has {k} keys, needs "
+                                 f">= {MIN_KEYS} (cubic curve)")
+                continue
+            if _shape(s.positions) != (k, 3) or _bad_count(s.positions):
+                yield self.error("hand:sweep:keyRestPositions",
+                                 f"{where}: expected {k} finite points")
+            frames = np.asarray(s.frames)
+            if _shape(frames) != (k, 3, 3) or _bad_count(frames):
+                yield self.error("hand:sweep:keyRestOrientations",
+                                 f"{where}: expected {k} finite rotations")
+            else:
+                err = np.abs(np.swapaxes(frames, 1, 2) @ frames - np.eye(3)).max()
+                if err > ORTHONORMAL_TOL or np.any(np.linalg.det(frames) < 0):
+                    yield self.error("hand:sweep:keyRestOrientations",
+                                     f"{where}: a key frame is not a rotation "
+                                     "(quaternion not unit length)")
+            joints = np.asarray(s.joints)
+            if _shape(joints) != (k,) or np.any(joints < -1) or np.any(joints >= nj):
+                yield self.error("hand:sweep:keyJoints",
+                                 f"{where}: key joints must index the {nj} joints (or -1)")
+            blend = np.asarray(s.blend)
+            if _shape(blend) != (k,) or not np.all((blend >= 0) & (blend <= 1)):
+                yield self.error("hand:sweep:keyBlend", f"{where}: blends must lie in [0, 1]")
+            p = np.asarray(s.params)
+            if _shape(p) != (k,) or _bad_count(p) or not np.all(np.diff(p) > 0) or \
+                    abs(p[0]) > 1e-12 or abs(p[-1] - 1) > 1e-12:
+                yield self.error("hand:sweep:keyRestPositions",
+                                 f"{where}: key parameters must increase strictly from 0 to "
+                                 "1 (two keys coincide?)")
+
+
+class BindingsValid(RigRule):
+    name = "bindingsValid"
+    description = "one finite (t, theta, d, h) binding per vertex and sweep, t in [0, 1]"
+
+    def check(self, rig):
+        n, s = rig.n_points, len(rig.sweeps)
+        t, tdh = np.asarray(rig.bind_t), np.asarray(rig.bind_tdh)
+        if _shape(t) != (n, s):
+            yield self.error("hand:binding:t", f"shape {_shape(t)}, expected ({n}, {s})")
+        elif bad := _bad_count(t):
+            yield self.error("hand:binding:t", f"{bad} values are NaN or infinite")
+        elif t.size and (t.min() < -1e-6 or t.max() > 1 + 1e-6):
+            yield self.error("hand:binding:t", f"values span [{t.min():.4g}, {t.max():.4g}], "
+                             "outside the curve's domain [0, 1]")
+        if _shape(tdh) != (n, s, 3):
+            yield self.error("hand:binding:theta", f"shape {_shape(tdh)[:2]}, expected "
+                             f"({n}, {s})")
+            return
+        for c, attr in enumerate(("hand:binding:theta", "hand:binding:d", "hand:binding:h")):
+            if bad := _bad_count(tdh[..., c]):
+                yield self.error(attr, f"{bad} values are NaN or infinite")
+        if np.any(tdh[..., 1] < 0):
+            yield self.error("hand:binding:d", "negative distances")
+
+
+class WeightsNormalized(RigRule):
+    name = "weightsNormalized"
+    description = "sweep weights are finite, non-negative and sum to 1 per vertex"
+
+    def check(self, rig):
+        attr = "primvars:hand:sweepWeights"
+        n, s = rig.n_points, len(rig.sweeps)
+        w = np.asarray(rig.weights)
+        if _shape(w) != (n, s):
+            yield self.error(attr, f"shape {_shape(w)}, expected ({n}, {s})")
+            return
+        if bad := _bad_count(w):
+            yield self.error(attr, f"{bad} values are NaN or infinite")
+            return
+        if np.any(w < 0):
+            yield self.error(attr, f"{int(np.sum(w < 0))} negative weights")
+        off = np.abs(w.sum(axis=1) - 1.0) > WEIGHT_SUM_TOL
+        if np.any(off):
+            i = int(np.nonzero(off)[0][0])
+            yield self.error(attr, f"{int(off.sum())} vertices' weights do not sum to 1 "
+                             f"(vertex {i}: {w[i].sum():.6g})")
+
+
+class DeformersKnown(RigRule):
+    name = "deformersKnown"
+    description = "the deformer stack is non-empty and names registered stages"
+
+    def check(self, rig):
+        from usdhand.deformers.registry import available
+
+        known = available()
+        if not rig.deformers:
+            yield self.error("hand:deformers", "empty deformer stack")
+        unknown = [d for d in rig.deformers if d not in known]
+        if unknown:
+            yield self.error("hand:deformers", f"unknown stage(s) {', '.join(unknown)}; "
+                             f"known: {', '.join(known)}")
+
+
+RIG_RULES: list[RigRule] = [
+    SchemaVersionSupported(), RestPointsFinite(), SkeletonValid(), FrameValid(), DofsKnown(),
+    LimitsSane(), SweepKeysValid(), BindingsValid(), WeightsNormalized(), DeformersKnown(),
+]
+"""The rules :func:`validate_rig` runs by default, in order; append to add one."""
+
+
+def validate_rig(rig, rules: Iterable[RigRule] | None = None) -> list[Problem]:
+    """Every problem the rules find in ``rig`` (errors and warnings), in rule order."""
+    return [p for rule in (RIG_RULES if rules is None else rules) for p in rule.run(rig)]
+
+
+def errors(problems: Iterable[Problem]) -> list[Problem]:
+    return [p for p in problems if p.severity == ERROR]
+
+
+def check_rig(rig, where: str = "rig") -> None:
+    """Raise :class:`InvalidRigError` listing every error :func:`validate_rig` finds."""
+    found = errors(validate_rig(rig))
+    if found:
+        raise InvalidRigError(where, found)
+
+
+# --- the mesh: warnings, the method goes on ------------------------------------------------
+
+class MeshRule(Rule):
+    """A rule over a triangle mesh: ``check(points (N, 3), triangles (T, 3))``."""
+
+    def check(self, points, triangles) -> Iterator[Problem]:
+        raise NotImplementedError
+
+
+class DegenerateTriangles(MeshRule):
+    name = "degenerateTriangles"
+    description = "triangles of (near) zero area (repeated or collinear corners)"
+    REL_AREA = 1e-12
+    """Area below this times the squared bounding-box diagonal is degenerate."""
+
+    def check(self, points, triangles):
+        from usdhand.geometry.mesh import face_normals
+
+        if not len(triangles):
+            return
+        diag = float(np.linalg.norm(np.ptp(points, axis=0))) or 1.0
+        area = 0.5 * np.linalg.norm(face_normals(points, triangles), axis=1)
+        bad = np.nonzero(area <= self.REL_AREA * diag * diag)[0]
+        if len(bad):
+            yield self.warning("faceVertexIndices", f"{len(bad)} degenerate triangle(s) "
+                               f"(zero area, e.g. triangle {int(bad[0])}); they are skipped "
+                               "by normals and binding continuity")
+
+
+class NonManifoldEdges(MeshRule):
+    name = "nonManifoldEdges"
+    description = "edges shared by more than two triangles"
+
+    def check(self, points, triangles):
+        from usdhand.geometry.mesh import edges, weld
+
+        if not len(triangles):
+            return
+        seam, _ = weld(points)  # UV-seam duplicates are one vertex of the surface
+        tri = seam[np.asarray(triangles)]
+        tri = tri[(tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])]
+        e, counts = edges(tri)
+        bad = counts > 2
+        if np.any(bad):
+            a, b = e[np.nonzero(bad)[0][0]]
+            yield self.warning("faceVertexIndices", f"{int(bad.sum())} non-manifold edge(s) "
+                               f"shared by more than two triangles (e.g. vertices {a}-{b})")
+
+
+class TopologyValid(MeshRule):
+    name = "topologyValid"
+    description = "triangle indices refer to existing points"
+
+    def check(self, points, triangles):
+        t = np.asarray(triangles)
+        if t.size and (t.min() < 0 or t.max() >= len(points)):
+            yield self.error("faceVertexIndices", f"indices reach {int(t.max())} but the mesh "
+                             f"has {len(points)} points")
+
+
+MESH_RULES: list[MeshRule] = [TopologyValid(), DegenerateTriangles(), NonManifoldEdges()]
+"""Mesh checks: bad indices are errors; degenerate triangles and non-manifold edges warn."""
+
+
+def validate_mesh(points: np.ndarray, triangles: np.ndarray,
+                  rules: Iterable[MeshRule] | None = None) -> list[Problem]:
+    """Every problem the mesh rules find (topology errors first, then warnings)."""
+    pts = np.asarray(points, dtype=np.float64)
+    tri = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    out = []
+    for rule in (MESH_RULES if rules is None else rules):
+        found = rule.run(pts, tri)
+        out += found
+        if errors(found):
+            break  # later rules assume valid indices
+    return out
+
+
+def warn_mesh(points: np.ndarray, triangles: np.ndarray, where: str) -> None:
+    """Raise on mesh errors, warn (one line each) about degenerate or non-manifold parts."""
+    found = validate_mesh(points, triangles)
+    if errors(found):
+        raise RigError(f"{where}: {errors(found)[0]}")
+    for p in found:
+        warnings.warn(f"{where}: {p}", stacklevel=2)
