@@ -496,7 +496,7 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
         if len(skinned) > 1:
             raise GltfError(f"{path}: several skinned meshes "
                             f"{[g.node_name(i) for i in skinned]}; exactly one is supported "
-                            "(choose one with mesh_node=/prim_path=)")
+                            "(choose one with --prim, or mesh_node= in Python)")
         if skinned:
             node_i = skinned[0]
         elif len(mesh_nodes) == 1:
@@ -504,7 +504,7 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
         else:
             raise GltfError(f"{path}: no skinned mesh and several mesh nodes "
                             f"{[g.node_name(i) for i in mesh_nodes]}; choose one with "
-                            "mesh_node=/prim_path=")
+                            "--prim NAME (mesh_node= in Python)")
     node = nodes[node_i]
     node_name = g.node_name(node_i)
     points, normals, st, tris, skin_attr, mesh_name = _read_primitives(

@@ -61,7 +61,9 @@ def load_hand(path, prim_path: str | None = None, joint_map=None) -> HandAsset:
     """Read a hand mesh with its skeleton from any supported file.
 
     Raises ``FileNotFoundError("<path>: no such file")`` for a missing file and ValueError
-    naming the file for an unsupported extension or an unreadable file.
+    naming the file for an unsupported extension, an unreadable file or non-finite points;
+    degenerate triangles and non-manifold edges give a warning
+    (:func:`usdhand.rig.validate.check_asset`).
     """
     p = Path(path)
     if not p.exists():
@@ -73,4 +75,8 @@ def load_hand(path, prim_path: str | None = None, joint_map=None) -> HandAsset:
                          f"supported: {', '.join(supported_extensions())}")
     if not p.is_file():
         raise ValueError(f"{p}: not a file")
-    return loader(p, prim_path=prim_path, joint_map=joint_map)
+    from usdhand.rig.validate import check_asset
+
+    asset = loader(p, prim_path=prim_path, joint_map=joint_map)
+    check_asset(asset, str(p))  # NaN points are errors; degenerate faces only warn
+    return asset

@@ -139,7 +139,7 @@ def _select(stage, prim_path, path):
     else:
         if len(bound) > 1:
             raise ValueError(f"{path}: several skinned meshes "
-                             f"{sorted(str(p) for p in bound)}; choose one with prim_path")
+                             f"{sorted(str(p) for p in bound)}; choose one with --prim")
         if bound:
             mesh_prim = stage.GetPrimAtPath(next(iter(bound)))
         else:
@@ -150,7 +150,7 @@ def _select(stage, prim_path, path):
             if len(meshes) > 1:
                 raise ValueError(f"{path}: no mesh is bound to a Skeleton and there are several "
                                  f"meshes {[str(p.GetPath()) for p in meshes]}; choose one "
-                                 "with prim_path")
+                                 "with --prim")
             mesh_prim = meshes[0]
     mesh_path = mesh_prim.GetPath()
     skel, query = bound.get(mesh_path, (None, None))

@@ -386,8 +386,8 @@ class DegenerateTriangles(MeshRule):
         bad = np.nonzero(area <= self.REL_AREA * diag * diag)[0]
         if len(bad):
             yield self.warning("faceVertexIndices", f"{len(bad)} degenerate triangle(s) "
-                               f"(zero area, e.g. triangle {int(bad[0])}); they are skipped "
-                               "by normals and binding continuity")
+                               f"(zero area, e.g. triangle {int(bad[0])}); they carry no normal, "
+                               "going on")
 
 
 class NonManifoldEdges(MeshRule):
@@ -407,7 +407,16 @@ class NonManifoldEdges(MeshRule):
         if np.any(bad):
             a, b = e[np.nonzero(bad)[0][0]]
             yield self.warning("faceVertexIndices", f"{int(bad.sum())} non-manifold edge(s) "
-                               f"shared by more than two triangles (e.g. vertices {a}-{b})")
+                               f"shared by more than two triangles (e.g. vertices {a}-{b}); going on")
+
+
+class PointsFinite(MeshRule):
+    name = "pointsFinite"
+    description = "the mesh points are finite"
+
+    def check(self, points, triangles):
+        if bad := _bad_count(points):
+            yield self.error("points", f"{bad} point coordinates are NaN or infinite")
 
 
 class TopologyValid(MeshRule):
@@ -421,7 +430,8 @@ class TopologyValid(MeshRule):
                              f"has {len(points)} points")
 
 
-MESH_RULES: list[MeshRule] = [TopologyValid(), DegenerateTriangles(), NonManifoldEdges()]
+MESH_RULES: list[MeshRule] = [PointsFinite(), TopologyValid(), DegenerateTriangles(),
+                              NonManifoldEdges()]
 """Mesh checks: bad indices are errors; degenerate triangles and non-manifold edges warn."""
 
 
@@ -439,10 +449,17 @@ def validate_mesh(points: np.ndarray, triangles: np.ndarray,
     return out
 
 
-def warn_mesh(points: np.ndarray, triangles: np.ndarray, where: str) -> None:
-    """Raise on mesh errors, warn (one line each) about degenerate or non-manifold parts."""
-    found = validate_mesh(points, triangles)
+def check_asset(asset, where: str) -> None:
+    """Before rigging an imported hand: raise :class:`RigError` on non-finite points or joints
+    or bad indices; warn (one line each) about degenerate triangles and non-manifold edges,
+    which the method tolerates."""
+    found = validate_mesh(asset.points, asset.triangles)
+    joints = np.asarray(asset.joint_positions, dtype=np.float64)
+    if _bad_count(joints):
+        found.append(Problem("jointsFinite", "joints", "rest joint positions contain NaN or "
+                             "infinite values"))
+    mesh = f"{where}: mesh {asset.name}"
     if errors(found):
-        raise RigError(f"{where}: {errors(found)[0]}")
+        raise RigError(f"{mesh}: {errors(found)[0]}")
     for p in found:
-        warnings.warn(f"{where}: {p}", stacklevel=2)
+        warnings.warn(f"{mesh}: {p.message}", stacklevel=2)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -15,21 +16,49 @@ class UsdInputError(ValueError):
     """A USD input that cannot be used; the message names the file or prim."""
 
 
+def usd_reason(exc: BaseException) -> str:
+    """The human part of a pxr error ("... at line N in file F : 'what went wrong'")."""
+    found = re.findall(r" : '(.*?)'\s*$", str(exc), flags=re.MULTILINE)
+    text = "; ".join(found) if found else str(exc)
+    return " ".join(text.split())
+
+
 def open_stage(path: str | os.PathLike) -> Usd.Stage:
-    """Open a stage read-only in spirit (never saved); errors name the file."""
+    """Open a stage read-only in spirit (never saved); errors name the file, or the sublayer
+    that is missing or unreadable (checked first, so USD prints no warnings of its own)."""
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such file")
     if not p.is_file():
         raise UsdInputError(f"{p}: not a file")
+    if not os.access(p, os.R_OK):
+        raise UsdInputError(f"{p}: not readable (permission denied)")
     try:
-        stage = Usd.Stage.Open(str(p))
+        root = Sdf.Layer.FindOrOpen(str(p))
+        if root is None:
+            raise UsdInputError(f"{p}: cannot open as USD (not a USD file?)")
+        _check_sublayers(p, root, set())
+        stage = Usd.Stage.Open(root)
     except Tf.ErrorException as exc:
-        first = str(exc).strip().splitlines()
-        raise UsdInputError(f"{p}: cannot open as USD ({first[-1].strip() if first else exc})")
+        raise UsdInputError(f"{p}: cannot open as USD: {usd_reason(exc)}") from None
     if stage is None:
         raise UsdInputError(f"{p}: cannot open as USD")
     return stage
+
+
+def _check_sublayers(path: Path, layer: Sdf.Layer, seen: set[str]) -> None:
+    """Every sublayer of ``layer`` (recursively) opens, or a UsdInputError names it."""
+    seen.add(layer.identifier)
+    for sub in layer.subLayerPaths:
+        try:
+            child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
+        except Tf.ErrorException as exc:
+            raise UsdInputError(f"{path}: sublayer {sub} cannot be opened: "
+                                f"{usd_reason(exc)}") from None
+        if child is None:
+            raise UsdInputError(f"{path}: sublayer {sub} (of {layer.identifier}) not found")
+        if child.identifier not in seen:
+            _check_sublayers(path, child, seen)
 
 
 def copy_stage_metadata(src: Usd.Stage, layer: Sdf.Layer) -> None:

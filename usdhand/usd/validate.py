@@ -23,7 +23,7 @@ from usdhand.rig.validate import (ERROR, RIG_RULES, InvalidRigError, Problem, Ri
 
 T = Sdf.ValueTypeNames
 
-J, D, S, K, NS = "joints", "dofs", "sweeps", "keys", "vertices x sweeps"
+J, D, S, K, NS = "joint", "DOF", "sweep", "key", "vertex and sweep"
 """Length kinds: an attribute holds one value per joint, DOF, sweep, key or (vertex, sweep)."""
 
 
