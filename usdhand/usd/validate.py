@@ -160,7 +160,7 @@ class AttributesPresent(PrimRule):
 
     def check(self, prim, context):
         want = context["lengths"]
-        for spec in context.get("attributes", ATTRIBUTES):
+        for spec in ATTRIBUTES:
             attr = prim.GetAttribute(spec.name)
             if not attr or not attr.HasAuthoredValue():
                 if spec.required:
@@ -173,6 +173,11 @@ class AttributesPresent(PrimRule):
             if value is None:
                 yield self.error(spec.name, "cannot be read (corrupted data)")
                 continue
+            if spec.type.type in _FLOATING:
+                a = np.asarray(value, dtype=np.float64)
+                if not np.all(np.isfinite(a)):
+                    yield self.error(spec.name, f"{int(np.sum(~np.isfinite(a)))} values are "
+                                     "NaN or infinite")
             if spec.length is None:
                 continue
             n, expected = _len(value), want.get(spec.length)
@@ -182,11 +187,6 @@ class AttributesPresent(PrimRule):
             elif expected is not None and n != expected:
                 yield self.error(spec.name, f"{n} values, expected {expected} (one per "
                                  f"{spec.length})")
-            if spec.type.type in _FLOATING and n > 0:
-                a = np.asarray(value, dtype=np.float64)
-                if not np.all(np.isfinite(a)):
-                    yield self.error(spec.name, f"{int(np.sum(~np.isfinite(a)))} values are "
-                                     "NaN or infinite")
             if spec.name == "hand:sweep:keyCounts" and n > 0 and min(value) < 4:
                 yield self.error(spec.name, f"a sweep has {min(value)} keys, needs >= 4")
             if spec.name == "hand:dof:names":
