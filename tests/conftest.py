@@ -6,8 +6,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 import usdhand  # noqa: F401  (registers the schema before any stage is opened)
+
+# Property/fuzz tests (tests/test_fuzz.py): a modest run by default; the documented fuzz run is
+# `.venv/bin/python -m pytest tests/test_fuzz.py --hypothesis-profile=fuzz` (>= 5,000 cases).
+settings.register_profile("usdhand", max_examples=25, deadline=None, derandomize=True)
+settings.register_profile("fuzz", max_examples=1500, deadline=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("usdhand")
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_GLB = ROOT.parent / "shared" / "data" / "webxr-generic-hand-right.glb"

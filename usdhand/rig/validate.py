@@ -286,7 +286,7 @@ class BindingsValid(RigRule):
         elif bad := _bad_count(t):
             yield self.error("hand:binding:t", f"{bad} values are NaN or infinite")
         elif t.size and (t.min() < -1e-6 or t.max() > 1 + 1e-6):
-            yield self.error("hand:binding:t", f"values span [{t.min():.4g}, {t.max():.4g}], "
+            yield self.error("hand:binding:t", f"values span [{t.min():.7g}, {t.max():.7g}], "
                              "outside the curve's domain [0, 1]")
         if _shape(tdh) != (n, s, 3):
             yield self.error("hand:binding:theta", f"shape {_shape(tdh)[:2]}, expected "

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import re
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -17,10 +16,15 @@ class UsdInputError(ValueError):
 
 
 def usd_reason(exc: BaseException) -> str:
-    """The human part of a pxr error ("... at line N in file F : 'what went wrong'")."""
-    found = re.findall(r" : '(.*?)'\s*$", str(exc), flags=re.MULTILINE)
-    text = "; ".join(found) if found else str(exc)
-    return " ".join(text.split())
+    """The human part of a pxr error (each Tf error's commentary), safe against messages that
+    quote invalid UTF-8 from a damaged file."""
+    parts = []
+    for err in getattr(exc, "args", ()) or (exc,):
+        try:
+            parts.append(str(getattr(err, "commentary", err)))
+        except UnicodeDecodeError:
+            parts.append("the file holds bytes that are not valid UTF-8 text")
+    return " ".join("; ".join(parts).split())
 
 
 def open_stage(path: str | os.PathLike) -> Usd.Stage:

@@ -23,8 +23,11 @@ from usdhand.rig.validate import (ERROR, RIG_RULES, InvalidRigError, Problem, Ri
 
 T = Sdf.ValueTypeNames
 
-J, D, S, K, NS = "joint", "DOF", "sweep", "key", "vertex and sweep"
-"""Length kinds: an attribute holds one value per joint, DOF, sweep, key or (vertex, sweep)."""
+J, D, S, K, NS = ("hand:joints entry", "hand:dof:names entry", "hand:sweep:names entry",
+                  "key: the sum of hand:sweep:keyCounts",
+                  "vertex and sweep: points x hand:sweep:names")
+"""Length kinds: an attribute holds one value per joint, DOF, sweep, key or (vertex, sweep);
+each names the attributes that define it, so a mismatch message points at both sides."""
 
 
 @dataclass(frozen=True)
