@@ -320,9 +320,9 @@ def test_degenerate_and_non_manifold_faces_warn_and_go_on(capsys, files, tmp_pat
 def test_debug_shows_the_traceback(files, tmp_path):
     args = ["bake", str(files["rigged"]), "-o", str(tmp_path / "o.usdc")]
     quiet = subprocess.run([sys.executable, "-m", "usdhand.cli", *args], capture_output=True,
-                           text=True)
+                           text=True, check=False)
     loud = subprocess.run([sys.executable, "-m", "usdhand.cli", "--debug", *args],
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, check=False)
     assert quiet.returncode == loud.returncode == 2
     assert "Traceback" not in quiet.stderr and len(quiet.stderr.strip().splitlines()) == 1
     assert "Traceback" in loud.stderr and "InvalidRigError" in loud.stderr

@@ -309,7 +309,7 @@ def test_corrupted_usd_files_never_crash_the_cli(anim_files, fmt, data):
     lines = [ln for ln in err.getvalue().splitlines() if not ln.startswith("usdhand: warning")]
     if rc == 0:
         stage = Usd.Stage.Open(str(out))
-        mesh = UsdGeom.Mesh([p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)][0])
+        mesh = UsdGeom.Mesh(next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)))
         for t in (1, 2):
             assert np.all(np.isfinite(np.array(mesh.GetPointsAttr().Get(t))))
         del stage

@@ -104,7 +104,7 @@ def _wait_for(master: int, pattern: str, proc: subprocess.Popen) -> str:
 
 
 def _temps(folder: Path, output: Path) -> list[str]:
-    prefix, suffix = temp_prefix(output)
+    prefix, _ = temp_prefix(output)
     return sorted(n for n in os.listdir(folder) if n.startswith(prefix) and ".tmp." in n)
 
 
@@ -208,7 +208,7 @@ def test_rig_and_animate_twice_are_byte_identical(tmp_path):
     usdhand.write_sample(usdhand.make_sample_hand(1500, "left"), str(tmp_path / "h.usda"))
     outs = []
     for name in ("r1", "r2"):
-        rigged, anim = tmp_path / f"{name}.usda", tmp_path / f"{name}_anim.usda"
+        rigged = tmp_path / f"{name}.usda"
         usdhand.rig_file(str(tmp_path / "h.usda"), str(rigged))
         outs.append(rigged.read_bytes())
     assert outs[0] == outs[1]
@@ -225,10 +225,10 @@ def test_bake_never_opens_an_input_for_writing(long_anim, tmp_path):
         pytest.skip("strace is not installed")
     out = tmp_path / "baked.usdc"
     log = tmp_path / "strace.log"
-    r = subprocess.run([strace, "-f", "-e", "trace=open,openat,creat,truncate,rename,renameat,"
-                        "renameat2", "-o", str(log), sys.executable, "-m", "usdhand.cli",
-                        "bake", str(long_anim), "-o", str(out), "--frames", "1:20"],
-                       capture_output=True, text=True)
+    calls = "trace=open,openat,creat,truncate,rename,renameat,renameat2"
+    r = subprocess.run([strace, "-f", "-e", calls, "-o", str(log), sys.executable, "-m",
+                        "usdhand.cli", "bake", str(long_anim), "-o", str(out), "--frames",
+                        "1:20"], capture_output=True, text=True, check=False)
     assert r.returncode == 0, r.stderr
     inputs = [str(p) for p in long_anim.parent.iterdir()]
     writes, renames = [], []

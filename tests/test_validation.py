@@ -318,6 +318,6 @@ def test_info_on_an_unreadable_rig_still_summarizes(files, capsys):
 
     problems, r = uv.validate_and_read(prim)
     assert r is None and [p.where for p in problems] == [f"{MESH}.hand:sweep:keyJoints"]
-    lines = dict((title, fn(prim, r)) for title, fn in SECTIONS)
+    lines = {title: fn(prim, r) for title, fn in SECTIONS}
     assert lines["joints"] == ["(rig not readable)"] and "stack: sweep" in lines["deformers"][0]
     assert UsdGeom.Mesh(prim)

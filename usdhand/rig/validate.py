@@ -47,7 +47,7 @@ class RigError(ValueError):
 class InvalidRigError(RigError):
     """A rig that failed validation; ``problems`` lists every error found."""
 
-    def __init__(self, where: str, problems: Sequence["Problem"]) -> None:
+    def __init__(self, where: str, problems: Sequence[Problem]) -> None:
         self.problems = list(problems)
         more = f" (and {len(self.problems) - 1} more problems: run `usdhand info`)" \
             if len(self.problems) > 1 else ""
@@ -67,7 +67,7 @@ class Problem:
     def __str__(self) -> str:
         return f"{self.where}: {self.message}"
 
-    def at(self, prefix: str) -> "Problem":
+    def at(self, prefix: str) -> Problem:
         """The same problem located under ``prefix`` (e.g. the prim path)."""
         return Problem(self.rule, f"{prefix}.{self.where}" if prefix else self.where,
                        self.message, self.severity)
@@ -407,7 +407,8 @@ class NonManifoldEdges(MeshRule):
         if np.any(bad):
             a, b = e[np.nonzero(bad)[0][0]]
             yield self.warning("faceVertexIndices", f"{int(bad.sum())} non-manifold edge(s) "
-                               f"shared by more than two triangles (e.g. vertices {a}-{b}); going on")
+                               f"shared by more than two triangles (e.g. vertices {a}-{b}); "
+                               "going on")
 
 
 class PointsFinite(MeshRule):

@@ -33,9 +33,9 @@ def mesh_section(prim, rig) -> list[str]:
     stage = prim.GetStage()
     side = prim.GetAttribute("hand:side").Get()
     return [f"prim {prim.GetPath()}: {len(pts)} vertices, {len(faces)} faces, {side} hand",
-            f"units: metersPerUnit {UsdGeom.GetStageMetersPerUnit(stage):g}, upAxis "
-            f"{UsdGeom.GetStageUpAxis(stage)}, hand:schemaVersion "
-            f"{prim.GetAttribute('hand:schemaVersion').Get()}"]
+            (f"units: metersPerUnit {UsdGeom.GetStageMetersPerUnit(stage):g}, upAxis "
+             f"{UsdGeom.GetStageUpAxis(stage)}, hand:schemaVersion "
+             f"{prim.GetAttribute('hand:schemaVersion').Get()}")]
 
 
 def joints_section(prim, rig) -> list[str]:
@@ -67,8 +67,8 @@ def dofs_section(prim, rig) -> list[str]:
 def sweeps_section(prim, rig) -> list[str]:
     if rig is None:
         return ["(rig not readable)"]
-    lines = [f"{len(rig.sweeps)} sweeps ({rig.weight_method} weights); vertices bound = "
-             "non-zero weight, main = weight >= 0.5"]
+    lines = [(f"{len(rig.sweeps)} sweeps ({rig.weight_method} weights); vertices bound = "
+              "non-zero weight, main = weight >= 0.5")]
     for k, s in enumerate(rig.sweeps):
         w = rig.weights[:, k]
         runs = [[int(j), 1] for j in s.joints[:1]]
@@ -117,7 +117,7 @@ def other_attributes_section(prim, rig) -> list[str]:
     lines = []
     for attr in prim.GetAttributes():
         name = attr.GetName()
-        if not (name.startswith("hand:") or name.startswith("primvars:hand:")) or \
+        if not name.startswith(("hand:", "primvars:hand:")) or \
                 name in known or name.startswith(_KNOWN_PREFIXES):
             continue
         value = attr.Get()

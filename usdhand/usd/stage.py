@@ -141,7 +141,7 @@ def remove_stale_temps(output: str | os.PathLike) -> list[Path]:
     """Delete temporary files of ``output`` left by processes that no longer run."""
     out = Path(output)
     folder = out.parent if str(out.parent) else Path(".")
-    prefix, suffix = temp_prefix(out)
+    prefix, _ = temp_prefix(out)
     removed = []
     try:
         names = os.listdir(folder)

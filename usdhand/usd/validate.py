@@ -14,12 +14,21 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from pxr import Sdf, Tf, Usd, UsdGeom
+from pxr import Sdf, Tf, Usd
 
 from usdhand.rig.model import SCHEMA_VERSION
 from usdhand.rig.skeleton import DOF_NAMES
-from usdhand.rig.validate import (ERROR, RIG_RULES, InvalidRigError, Problem, RigError, Rule,
-                                  errors, validate_mesh, validate_rig)
+from usdhand.rig.validate import (
+    ERROR,
+    RIG_RULES,
+    InvalidRigError,
+    Problem,
+    RigError,
+    Rule,
+    errors,
+    validate_mesh,
+    validate_rig,
+)
 
 T = Sdf.ValueTypeNames
 
@@ -83,7 +92,10 @@ _FLOATING = {t.type for t in (T.Float, T.Double, T.Half, T.FloatArray, T.DoubleA
                               T.Vector3fArray, T.QuatdArray, T.QuatfArray, T.QuathArray)}
 
 
-def _get(prim: Usd.Prim, name: str, time=Usd.TimeCode.Default()):
+_DEFAULT = Usd.TimeCode.Default()
+
+
+def _get(prim: Usd.Prim, name: str, time: Usd.TimeCode = _DEFAULT):
     """An attribute's value, or None when it is missing or unreadable (corrupt data)."""
     attr = prim.GetAttribute(name)
     if not attr:
