@@ -321,3 +321,29 @@ def test_info_on_an_unreadable_rig_still_summarizes(files, capsys):
     lines = {title: fn(prim, r) for title, fn in SECTIONS}
     assert lines["joints"] == ["(rig not readable)"] and "stack: sweep" in lines["deformers"][0]
     assert UsdGeom.Mesh(prim)
+
+
+def test_the_real_glb_hand_validates_through_the_cli(glb_path, tmp_path, capsys):
+    rigged, anim, baked = tmp_path / "r.usda", tmp_path / "a.usda", tmp_path / "b.usdc"
+    assert main(["rig", str(glb_path), "-o", str(rigged)]) == 0
+    assert main(["animate", str(rigged), "--preset", "grasp", "-o", str(anim),
+                 "--frames", "1:5"]) == 0
+    assert main(["bake", str(anim), "-o", str(baked)]) == 0
+    capsys.readouterr()
+    assert main(["info", str(baked)]) == 0
+    out = capsys.readouterr().out
+    assert "1360 vertices" in out and "(skin weights)" in out
+    assert "baked points: 5 samples, time 1 to 5" in out and "validation: ok (0 errors" in out
+    # a damaged copy of the rigged layer is refused, naming the attribute
+    bad = over_text(rigged, tmp_path / "bad.usda", "hand:binding:d", "-1")
+    assert main(["info", str(bad)]) == 1
+    assert "hand:binding:d: negative distances" in capsys.readouterr().out
+
+
+def over_text(src, out, attr, value):
+    """A copy of a .usda layer with the first number of ``attr``'s array replaced."""
+    text = src.read_text()
+    i = text.index(f" {attr} = [") + len(f" {attr} = [")
+    j = text.index(",", i)
+    out.write_text(text[:i] + value + text[j:])
+    return out

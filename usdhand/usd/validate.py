@@ -150,12 +150,14 @@ class PointsValid(PrimRule):
         counts, idx = _get(prim, "faceVertexCounts"), _get(prim, "faceVertexIndices")
         if counts is None or idx is None:
             yield self.error("faceVertexIndices", "the mesh has no topology")
-        elif int(np.sum(counts)) != len(idx) or (len(counts) and min(counts) < 3):
-            yield self.error("faceVertexCounts", f"counts sum to {int(np.sum(counts))} for "
+            return
+        counts, idx = np.asarray(counts, dtype=np.int64), np.asarray(idx, dtype=np.int64)
+        if int(counts.sum()) != len(idx) or (len(counts) and counts.min() < 3):
+            yield self.error("faceVertexCounts", f"counts sum to {int(counts.sum())} for "
                              f"{len(idx)} indices (or a face has fewer than 3 corners)")
-        elif len(idx) and (min(idx) < 0 or max(idx) >= len(a)):
-            yield self.error("faceVertexIndices", f"indices reach {max(idx)} but the mesh has "
-                             f"{len(a)} points")
+        elif len(idx) and (idx.min() < 0 or idx.max() >= len(a)):
+            yield self.error("faceVertexIndices", f"indices reach {int(idx.max())} but the "
+                             f"mesh has {len(a)} points")
 
 
 def lengths(prim: Usd.Prim) -> dict[str, int | None]:
