@@ -217,20 +217,25 @@ def test_rig_and_animate_twice_are_byte_identical(tmp_path):
     assert (tmp_path / "a1.usda").read_bytes() == (tmp_path / "a2.usda").read_bytes()
 
 
-def test_bake_never_opens_an_input_for_writing(long_anim, tmp_path):
-    """Every file open of a bake, seen by strace (C++ and Python alike): the inputs are only
+@pytest.mark.parametrize("verb", ["rig", "animate", "bake"])
+def test_inputs_are_never_opened_for_writing(long_anim, tmp_path, verb):
+    """Every file open of a verb, seen by strace (C++ and Python alike): the inputs are only
     ever opened read-only, and the output is only written through a temporary file."""
     strace = "/usr/bin/strace"
     if not os.path.exists(strace):
         pytest.skip("strace is not installed")
-    out = tmp_path / "baked.usdc"
+    folder = long_anim.parent
+    src, ext, extra = {"rig": (folder / "hand.usda", "usda", []),
+                       "animate": (folder / "rigged.usda", "usda", ["--preset", "fist"]),
+                       "bake": (long_anim, "usdc", ["--frames", "1:20"])}[verb]
+    out = tmp_path / f"out.{ext}"
     log = tmp_path / "strace.log"
     calls = "trace=open,openat,creat,truncate,rename,renameat,renameat2"
     r = subprocess.run([strace, "-f", "-e", calls, "-o", str(log), sys.executable, "-m",
-                        "usdhand.cli", "bake", str(long_anim), "-o", str(out), "--frames",
-                        "1:20"], capture_output=True, text=True, check=False)
+                        "usdhand.cli", verb, str(src), "-o", str(out), *extra],
+                       capture_output=True, text=True, check=False)
     assert r.returncode == 0, r.stderr
-    inputs = [str(p) for p in long_anim.parent.iterdir()]
+    inputs = [str(p) for p in folder.iterdir()]
     writes, renames = [], []
     for line in log.read_text().splitlines():
         m = re.search(r'open(?:at)?\((?:AT_FDCWD|\d+), "([^"]+)", ([A-Z_|]+)', line)
@@ -238,13 +243,13 @@ def test_bake_never_opens_an_input_for_writing(long_anim, tmp_path):
             writes.append(m.group(1))
         if "rename" in line and str(tmp_path) in line:
             renames.append(line)
-    opened = [line for line in log.read_text().splitlines()
-              if any(f'"{p}"' in line for p in inputs)]
-    assert opened, "strace saw no open of the inputs"
+    opened = [line for line in log.read_text().splitlines() if f'"{src}"' in line]
+    assert opened, "strace saw no open of the input"
     assert not [w for w in writes if w in inputs], writes
     out_writes = [w for w in writes if w.startswith(str(tmp_path)) and "strace" not in w]
-    assert out_writes and all(Path(w).name.startswith(".baked.usdc.") for w in out_writes)
-    # USD renames its own scratch file onto our temp; we rename the temp onto the output
+    assert out_writes and all(Path(w).name.startswith(f".out.{ext}.") for w in out_writes)
+    # (for .usdc, USD renames its own scratch file onto our temp first) we rename the temp
+    # onto the output, last
     assert renames and f'"{out}"' in renames[-1]
     assert all(f'"{out}"' not in r for r in renames[:-1])
-    assert re.search(r'rename\("[^"]*/\.baked\.usdc\.\d+\.\w+\.tmp\.usdc", "', renames[-1])
+    assert re.search(rf'rename\("[^"]*/\.out\.{ext}\.\d+\.\w+\.tmp\.{ext}", "', renames[-1])
