@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, event, given
 from hypothesis import strategies as st
 from pxr import Sdf, Usd, UsdGeom, Vt
 
@@ -267,6 +267,7 @@ def test_corrupted_rig_arrays_are_rejected_with_a_clear_error(anim_files, data):
         r = read_rig(prim)
         _deform_finite(prim, r)
     except CLEAN_ERRORS as exc:
+        event(f"rejected ({'must' if kind in MUST_REJECT else 'may'} reject)")
         assert MESH in str(exc)
         if kind in MUST_REJECT or _names_attribute(exc, name):
             assert _names_attribute(exc, name), (name, kind, str(exc))
@@ -276,6 +277,7 @@ def test_corrupted_rig_arrays_are_rejected_with_a_clear_error(anim_files, data):
     must = kind in MUST_REJECT and required and not (
         kind in ("truncate", "extend") and name in NOT_LENGTH_CHECKED)
     assert not must, f"{kind} of {name} was accepted"
+    event("accepted, deforms to finite points")
 
 
 # --- corruption of whole files, through the CLI ---------------------------------------------
@@ -307,6 +309,7 @@ def test_corrupted_usd_files_never_crash_the_cli(anim_files, fmt, data):
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
         rc = main(["bake", str(src), "-o", str(out), "--frames", "1:2"])
     lines = [ln for ln in err.getvalue().splitlines() if not ln.startswith("usdhand: warning")]
+    event(f"exit {rc}")
     if rc == 0:
         stage = Usd.Stage.Open(str(out))
         mesh = UsdGeom.Mesh(next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)))
