@@ -95,6 +95,11 @@ def test_not_usd_or_gltf(capsys, tmp_path, name, content, words):
     assert not (tmp_path / "o.usda").exists()
 
 
+def test_gltf_where_usd_is_needed(capsys, glb_path, tmp_path):
+    one_line_error(capsys, ["bake", str(glb_path), "-o", str(tmp_path / "o.usdc")],
+                   glb_path.name, "not USD", "usdhand rig")
+
+
 @pytest.mark.parametrize("cut", [0.5, 0.99])
 def test_corrupted_usdc(capsys, files, tmp_path, cut):
     data = files["baked"].read_bytes()

@@ -37,6 +37,8 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
         raise UsdInputError(f"{p}: not a file")
     if not os.access(p, os.R_OK):
         raise UsdInputError(f"{p}: not readable (permission denied)")
+    if p.suffix.lower() in (".glb", ".gltf"):
+        raise UsdInputError(f"{p}: a glTF file, not USD; run `usdhand rig` on it first")
     try:
         root = Sdf.Layer.FindOrOpen(str(p))
         if root is None:
