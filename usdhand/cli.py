@@ -6,7 +6,9 @@ stderr (``--debug`` shows the traceback).
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 import traceback
 import warnings
 from pathlib import Path
@@ -67,6 +69,14 @@ def _cmd_bake(args) -> int:
     print(f"wrote {report.output}: {report.frames} frames x {report.vertices} points of "
           f"{report.prim} ({', '.join(report.deformers)})")
     return EXIT_OK
+
+
+def _cmd_info(args) -> int:
+    from usdhand.usd.info import rig_info
+
+    info = rig_info(args.input, args.prim)
+    print(info.text())
+    return EXIT_OK if info.ok else EXIT_CHECK
 
 
 def _cmd_demo(args) -> int:
@@ -134,6 +144,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--deformers", help="comma-separated stack (default: hand:deformers)")
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_bake)
+
+    p = sub.add_parser("info", help="rig summary and validation (exit 1 on an invalid rig)")
+    p.add_argument("input", help="rigged USD layer")
+    p.add_argument("--prim", help="rigged mesh prim path")
+    p.set_defaults(func=_cmd_info)
     return parser
 
 
@@ -141,15 +156,22 @@ def _warning_line(message, category, filename, lineno, file=None, line=None) -> 
     sys.stderr.write(f"usdhand: warning: {message}\n")
 
 
+def _terminate(signum, frame) -> None:
+    """SIGTERM unwinds like Ctrl-C, so atomic writes remove their temporary file."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.debug:
         warnings.showwarning = _warning_line
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     try:
         return args.func(args)
     except KeyboardInterrupt:
-        sys.stderr.write("usdhand: interrupted\n")
+        sys.stderr.write("usdhand: interrupted; no output written\n")
         return 130
     except (FileNotFoundError, ValueError, OSError) as exc:
         if args.debug:
@@ -157,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
         msg = " ".join(str(exc).split())
         sys.stderr.write(f"usdhand {args.verb}: error: {msg}\n")
         return EXIT_INPUT
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -13,12 +13,9 @@ from usdhand.geometry.surface import SplineSurface
 from usdhand.io.asset import JOINT_NAMES
 from usdhand.rig.creases import Crease, CreaseRig
 from usdhand.rig.palm import PalmRig
+from usdhand.rig.validate import RigError
 
 T = Sdf.ValueTypeNames
-
-
-class PalmReadError(ValueError):
-    """Palm or crease attributes that do not fit together (raised as a RigError by rigio)."""
 
 
 def _set(prim: Usd.Prim, name: str, type_name, value) -> None:
@@ -86,15 +83,15 @@ def _get(prim: Usd.Prim, name: str, dtype=np.float64) -> np.ndarray:
     attr = prim.GetAttribute(name)
     value = attr.Get() if attr else None
     if value is None:
-        raise PalmReadError(f"{prim.GetPath()}: rig attribute {name} is missing")
+        raise RigError(f"{prim.GetPath()}: rig attribute {name} is missing")
     return np.array(value, dtype=dtype)
 
 
 def _check(prim: Usd.Prim, name: str, a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     if a.shape != shape:
-        raise PalmReadError(f"{prim.GetPath()}: {name} has shape {a.shape}, expected {shape}")
+        raise RigError(f"{prim.GetPath()}: {name} has shape {a.shape}, expected {shape}")
     if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
-        raise PalmReadError(f"{prim.GetPath()}: {name} holds NaN or infinite values")
+        raise RigError(f"{prim.GetPath()}: {name} holds NaN or infinite values")
     return a
 
 
@@ -107,18 +104,18 @@ def read_palm(prim: Usd.Prim, n_points: int) -> tuple[PalmRig | None, CreaseRig 
     host = _get(prim, "hand:palm:hostTriangles", np.int64)
     _check(prim, "hand:palm:hostTriangles", host, (p * 3,))
     if host.size and (host.min() < 0 or host.max() >= n_points):
-        raise PalmReadError(f"{prim.GetPath()}: hand:palm:hostTriangles indexes outside the "
+        raise RigError(f"{prim.GetPath()}: hand:palm:hostTriangles indexes outside the "
                             f"mesh's {n_points} points")
     bary = _check(prim, "hand:palm:hostBarycentrics",
                   _get(prim, "hand:palm:hostBarycentrics"), (p, 3))
     changeable = _get(prim, "hand:palm:changeable", np.int64)
     m = len(changeable)
     if m and (changeable.min() < 0 or changeable.max() >= p):
-        raise PalmReadError(f"{prim.GetPath()}: hand:palm:changeable indexes outside the grid")
+        raise RigError(f"{prim.GetPath()}: hand:palm:changeable indexes outside the grid")
     joint_names = [str(x) for x in prim.GetAttribute("hand:palm:changeableJoints").Get() or ()]
     unknown = [j for j in joint_names if j not in JOINT_NAMES]
     if len(joint_names) != m or unknown:
-        raise PalmReadError(f"{prim.GetPath()}: hand:palm:changeableJoints must name {m} "
+        raise RigError(f"{prim.GetPath()}: hand:palm:changeableJoints must name {m} "
                             f"joints of hand:joints (unknown: {unknown})")
     samples = _get(prim, "hand:palm:bulgeSamples")
     paths = _check(prim, "hand:palm:bulgePaths", _get(prim, "hand:palm:bulgePaths"),
@@ -131,7 +128,7 @@ def read_palm(prim: Usd.Prim, n_points: int) -> tuple[PalmRig | None, CreaseRig 
     vertices = _get(prim, "hand:palm:vertices", np.int64)
     n = len(vertices)
     if n and (vertices.min() < 0 or vertices.max() >= n_points):
-        raise PalmReadError(f"{prim.GetPath()}: hand:palm:vertices indexes outside the mesh's "
+        raise RigError(f"{prim.GetPath()}: hand:palm:vertices indexes outside the mesh's "
                             f"{n_points} points")
     uv = _check(prim, "hand:palm:uv", _get(prim, "hand:palm:uv"), (n, 2))
     offsets = _check(prim, "hand:palm:offsets", _get(prim, "hand:palm:offsets"), (n, 3))

@@ -12,14 +12,13 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.model import SCHEMA_VERSION, HandRig
 from usdhand.rig.skeleton import JOINT_INDEX, DofTable, HandFrame, JointAxes, dof_joint
-from usdhand.usd.palmio import PalmReadError, read_palm, write_palm
+from usdhand.rig.validate import RigError
+from usdhand.usd.palmio import read_palm, write_palm
 from usdhand.usd.schema import SCHEMA_NAME
 
 T = Sdf.ValueTypeNames
 
-
-class RigError(ValueError):
-    """A prim that holds no usable rig."""
+__all__ = ["RigError", "has_rig", "read_rig", "write_rig"]
 
 
 def _set(prim: Usd.Prim, name: str, type_name, value) -> None:
@@ -100,8 +99,17 @@ def has_rig(prim: Usd.Prim) -> bool:
     return prim.HasAPI(SCHEMA_NAME) or prim.HasAttribute("hand:sweep:keyCounts")
 
 
-def read_rig(prim: Usd.Prim) -> HandRig:
-    """Rebuild the :class:`HandRig` stored on a mesh prim (its rest points: the default)."""
+def read_rig(prim: Usd.Prim, validate: bool = True) -> HandRig:
+    """Rebuild the :class:`HandRig` stored on a mesh prim (its rest points: the default).
+
+    With ``validate`` (the default) every attribute and rig rule of
+    :mod:`usdhand.usd.validate` runs first, so corrupted data raises a :class:`RigError`
+    naming the attribute instead of producing a broken rig.
+    """
+    if validate:
+        from usdhand.usd.validate import check_rig_prim
+
+        return check_rig_prim(prim)
     from usdhand.geometry.bspline import chord_length_params
     from usdhand.geometry.rotations import quats_to_matrices
 
@@ -156,10 +164,7 @@ def read_rig(prim: Usd.Prim) -> HandRig:
     tdh = np.stack([per_vertex(f"hand:binding:{x}") for x in ("theta", "d", "h")], axis=-1)
     weights = per_vertex("primvars:hand:sweepWeights")
     mpu = UsdGeom.GetStageMetersPerUnit(prim.GetStage())
-    try:
-        palm, creases = read_palm(prim, n)
-    except PalmReadError as e:
-        raise RigError(str(e)) from None
+    palm, creases = read_palm(prim, n)
     return HandRig(points, joint_names, _array(prim, "hand:jointParents", np.int64),
                    _array(prim, "hand:jointRestPositions"), axes, frame, dofs, sweeps,
                    per_vertex("hand:binding:t"), tdh, weights,

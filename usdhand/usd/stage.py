@@ -15,21 +15,56 @@ class UsdInputError(ValueError):
     """A USD input that cannot be used; the message names the file or prim."""
 
 
+def usd_reason(exc: BaseException) -> str:
+    """The human part of a pxr error (each Tf error's commentary), safe against messages that
+    quote invalid UTF-8 from a damaged file."""
+    parts = []
+    for err in getattr(exc, "args", ()) or (exc,):
+        try:
+            parts.append(str(getattr(err, "commentary", err)))
+        except UnicodeDecodeError:
+            parts.append("the file holds bytes that are not valid UTF-8 text")
+    return " ".join("; ".join(parts).split())
+
+
 def open_stage(path: str | os.PathLike) -> Usd.Stage:
-    """Open a stage read-only in spirit (never saved); errors name the file."""
+    """Open a stage read-only in spirit (never saved); errors name the file, or the sublayer
+    that is missing or unreadable (checked first, so USD prints no warnings of its own)."""
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such file")
     if not p.is_file():
         raise UsdInputError(f"{p}: not a file")
+    if not os.access(p, os.R_OK):
+        raise UsdInputError(f"{p}: not readable (permission denied)")
+    if p.suffix.lower() in (".glb", ".gltf"):
+        raise UsdInputError(f"{p}: a glTF file, not USD; run `usdhand rig` on it first")
     try:
-        stage = Usd.Stage.Open(str(p))
+        root = Sdf.Layer.FindOrOpen(str(p))
+        if root is None:
+            raise UsdInputError(f"{p}: cannot open as USD (not a USD file?)")
+        _check_sublayers(p, root, set())
+        stage = Usd.Stage.Open(root)
     except Tf.ErrorException as exc:
-        first = str(exc).strip().splitlines()
-        raise UsdInputError(f"{p}: cannot open as USD ({first[-1].strip() if first else exc})")
+        raise UsdInputError(f"{p}: cannot open as USD: {usd_reason(exc)}") from None
     if stage is None:
         raise UsdInputError(f"{p}: cannot open as USD")
     return stage
+
+
+def _check_sublayers(path: Path, layer: Sdf.Layer, seen: set[str]) -> None:
+    """Every sublayer of ``layer`` (recursively) opens, or a UsdInputError names it."""
+    seen.add(layer.identifier)
+    for sub in layer.subLayerPaths:
+        try:
+            child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
+        except Tf.ErrorException as exc:
+            raise UsdInputError(f"{path}: sublayer {sub} cannot be opened: "
+                                f"{usd_reason(exc)}") from None
+        if child is None:
+            raise UsdInputError(f"{path}: sublayer {sub} (of {layer.identifier}) not found")
+        if child.identifier not in seen:
+            _check_sublayers(path, child, seen)
 
 
 def copy_stage_metadata(src: Usd.Stage, layer: Sdf.Layer) -> None:
@@ -68,13 +103,31 @@ def layer_paths(stage: Usd.Stage) -> list[str]:
     return [layer.realPath for layer in stage.GetUsedLayers() if layer.realPath]
 
 
+TEMP_MARK = ".tmp"
+"""Temporary outputs are hidden files ``.<name>.<pid>.<random>.tmp<ext>`` beside the output
+(while it writes a .usdc, USD itself writes ``<that name>.<random>`` and renames it)."""
+
+
+def temp_prefix(output: str | os.PathLike) -> tuple[str, str]:
+    """(prefix, suffix) of the temporary files written for ``output``, pid excluded."""
+    out = Path(output)
+    return f".{out.name}.", f"{TEMP_MARK}{out.suffix}"
+
+
 def write_atomically(output: str | os.PathLike, write: Callable[[str], None]) -> None:
     """Call ``write(tmp_path)`` for a temporary file beside ``output``, then rename it in place.
 
-    An interrupted write leaves the previous output (or none), never a partial file.
+    An interrupted write (an exception, Ctrl-C, SIGTERM: the CLI turns it into
+    KeyboardInterrupt) removes the temporary file and leaves the previous output, or none,
+    never a partial file. A process killed outright (SIGKILL) cannot clean up: its hidden
+    temporary file names its pid, is never at the output path, and is removed by the next
+    write of the same output once that process is gone (:func:`remove_stale_temps`).
     """
     out = Path(output)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent or ".")
+    folder = out.parent if str(out.parent) else Path(".")
+    remove_stale_temps(out)
+    prefix, suffix = temp_prefix(out)
+    fd, tmp = tempfile.mkstemp(prefix=f"{prefix}{os.getpid()}.", suffix=suffix, dir=folder)
     os.close(fd)
     try:
         write(tmp)
@@ -84,6 +137,40 @@ def write_atomically(output: str | os.PathLike, write: Callable[[str], None]) ->
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def remove_stale_temps(output: str | os.PathLike) -> list[Path]:
+    """Delete temporary files of ``output`` left by processes that no longer run."""
+    out = Path(output)
+    folder = out.parent if str(out.parent) else Path(".")
+    prefix, _ = temp_prefix(out)
+    removed = []
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return removed
+    for name in names:
+        # ours end in .tmp<ext>; USD's own crate writer adds ".tmp.<random>" to that name
+        if not (name.startswith(prefix) and f"{TEMP_MARK}." in name[len(prefix):]):
+            continue
+        pid = name[len(prefix):].split(".", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            try:
+                os.unlink(folder / name)
+                removed.append(folder / name)
+            except OSError:
+                pass
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _file_mode(path: Path) -> int:
