@@ -1,51 +1,115 @@
 """The ``sweep`` stage: eq. (1) on every bound sweep, blended by the sweep weights (2.4).
 
-V' = sum_k w_k S'_k(t_k, theta_k, d_k). Each sweep evaluates only the points with a
-non-zero weight on it; the position curve is a precomputed operator on the keys.
+V' = sum_k w_k S'_k(t_k, theta_k, d_k). Everything fixed at bind time is folded into one
+sparse operator: each sweep's rest-to-posed motion is evaluated per frame at a fixed grid of
+curve parameters (:class:`~usdhand.geometry.sweep.SweepSamples`, a few hundred rigid motions
+per frame), and every bound point is a fixed combination of those motions (its sweep weights
+times hat functions in t), so a batch of frames is one sparse-dense matrix product.
+:meth:`SweepBlend.exact` evaluates eq. (1) directly, as the reference the tests hold it to.
 """
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from usdhand.deformers.base import Deformer, FrameBatch
-from usdhand.geometry.sweep import BoundSweep
-from usdhand.rig.pose import pose_keys
+from usdhand.geometry.sweep import BoundSweep, SweepSamples, hat_weights, reconstruct_rest
+from usdhand.rig.pose import concatenated_keys, pose_keys
+
+SAMPLES_PER_SEGMENT = 8
+"""Orientation/position samples per key segment. The hat interpolation between them is exact
+at rest; at a full fist it stays within 1e-4 of the hand length of exact eq. (1) (measured by
+``tests/test_speed_paths.py`` and reported in the README's Speed section)."""
 
 
 class SweepBlend:
     """Weighted sweep reconstruction of any set of bound points (mesh vertices, or the palm's
     fixed interpolation points): built once from bindings, then evaluated per batch of poses.
 
-    ``bind_t`` (M, S), ``bind_tdh`` (M, S, 3) and ``weights`` (M, S) over the S sweeps.
+    ``bind_t`` (M, S), ``bind_tdh`` (M, S, 3) and ``weights`` (M, S) over the S sweeps; only
+    pairs with a non-zero weight are evaluated. ``dtype`` is the arithmetic of the per-frame
+    product (float32 halves its memory traffic; the rest pose stays exact to ~1e-7 relative).
     """
 
     def __init__(self, sweeps, parents: np.ndarray, bind_t: np.ndarray, bind_tdh: np.ndarray,
-                 weights: np.ndarray) -> None:
+                 weights: np.ndarray, per_segment: int = SAMPLES_PER_SEGMENT,
+                 dtype=np.float64) -> None:
+        self.sweeps = list(sweeps)
         self.parents = parents
         self.n_points = len(bind_t)
-        self.parts = []
-        for k, keys in enumerate(sweeps):
+        self.dtype = np.dtype(dtype)
+        self._bindings = (bind_t, bind_tdh, weights)
+        self._exact_parts = None
+        self.keys = concatenated_keys(self.sweeps)
+        self.grid = SweepSamples.build([(k.params, k.positions, k.frames) for k in self.sweeps],
+                                       per_segment)
+        self.n_samples = len(self.grid)
+        rows, cols, vals = [], [], []
+        for k, keys in enumerate(self.sweeps):
             idx = np.nonzero(weights[:, k] > 0)[0]
-            bound = BoundSweep.build(keys.params, bind_t[idx, k], bind_tdh[idx, k])
-            self.parts.append((keys, idx, weights[idx, k][None, :, None], bound))
+            t = bind_t[idx, k]
+            rest = reconstruct_rest(keys.params, keys.positions, keys.frames, t,
+                                    bind_tdh[idx, k])
+            j, lam = hat_weights(self.grid.samples[k], t)
+            for node, h in ((j, 1.0 - lam), (j + 1, lam)):
+                q = self.grid.sample_start[k] + node
+                # rows of the motion: R(u_q)'s columns, times the offset; T(u_q), times 1
+                coef = np.hstack([self.grid.offsets(k, node, rest), np.ones((len(idx), 1))])
+                rows.append(np.repeat(idx, 4))
+                cols.append((4 * q[:, None] + np.arange(4)).reshape(-1))
+                vals.append(((weights[idx, k] * h)[:, None] * coef).reshape(-1))
+        rows = np.concatenate(rows)
+        order = np.argsort(rows, kind="stable")  # no duplicates: sweeps own their samples
+        op = sp.csr_matrix((np.concatenate(vals)[order].astype(self.dtype),
+                            np.concatenate(cols)[order].astype(np.int32),
+                            np.searchsorted(rows[order], np.arange(self.n_points + 1))),
+                           shape=(self.n_points, 4 * self.n_samples))
+        op.eliminate_zeros()
+        self.operator = op
+
+    def motions(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
+        """The sampled sweep frames and points, stacked for the operator: (4 Q, 3, F)."""
+        pos, key_frames = pose_keys(self.keys, self.parents, rotations, translations)
+        x = self.grid.motions(pos, key_frames, self.dtype)
+        return x.reshape(4 * self.n_samples, 3, len(rotations))
 
     def __call__(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
-        """Posed points (F, M, 3) for joint rotations (F, J, 3, 3) and translations (F, J, 3)."""
+        """Posed points (F, M, 3) for joint rotations (F, J, 3, 3) and translations (F, J, 3).
+
+        The result is a transposed view of a C-contiguous (M, 3, F) array (frames innermost,
+        the layout the product yields); ``np.ascontiguousarray(out.transpose(1, 2, 0))``
+        recovers it without a copy.
+        """
+        frames = len(rotations)
+        x = self.motions(rotations, translations).reshape(4 * self.n_samples, 3 * frames)
+        y = self.operator @ x
+        return y.reshape(self.n_points, 3, frames).transpose(2, 0, 1)
+
+    def exact(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
+        """Eq. (1) evaluated directly at every bound t in float64 (the reference)."""
+        bind_t, bind_tdh, weights = self._bindings
+        if self._exact_parts is None:
+            self._exact_parts = []
+            for k, keys in enumerate(self.sweeps):
+                idx = np.nonzero(weights[:, k] > 0)[0]
+                bound = BoundSweep.build(keys.params, bind_t[idx, k], bind_tdh[idx, k])
+                self._exact_parts.append((keys, idx, weights[idx, k][None, :, None], bound))
         out = np.zeros((len(rotations), self.n_points, 3))
-        for keys, idx, w, bound in self.parts:
+        for keys, idx, w, bound in self._exact_parts:
             pos, frames = pose_keys(keys, self.parents, rotations, translations)
             out[:, idx] += w * bound.reconstruct(pos, frames)
         return out
 
 
 class SweepDeformer(Deformer):
-    """Sweep-based skin deformation (paper section 2)."""
+    """Sweep-based skin deformation (paper section 2), in float32."""
 
     name = "sweep"
 
     def __init__(self, rig) -> None:
         super().__init__(rig)
-        self.blend = SweepBlend(rig.sweeps, rig.parents, rig.bind_t, rig.bind_tdh, rig.weights)
+        self.blend = SweepBlend(rig.sweeps, rig.parents, rig.bind_t, rig.bind_tdh, rig.weights,
+                                dtype=np.float32)
 
     def deform(self, batch: FrameBatch) -> np.ndarray:
         return self.blend(batch.rotations, batch.translations)

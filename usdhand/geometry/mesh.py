@@ -4,6 +4,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from usdhand.geometry import kernels
+
 
 def triangulate(face_counts: np.ndarray, face_indices: np.ndarray) -> np.ndarray:
     """Fan-triangulate USD-style polygons into a (T, 3) int array."""
@@ -57,28 +59,68 @@ def face_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return np.cross(b - a, c - a)
 
 
+class VertexNormals:
+    """Unit area-weighted vertex normals of one mesh, precomputed for many frames.
+
+    Face normals are cross products of edge vectors; one sparse (N, T) matrix sums them onto
+    the vertices, with ``seam`` duplicates (the ``unique_index`` of :func:`weld`) already
+    merged into it so that they share one normal. Works on the frames-innermost layout
+    (N, 3, F), where every operation runs over whole rows of frames. With numba installed
+    the same sums run as one compiled loop (:mod:`usdhand.geometry.kernels`).
+    """
+
+    def __init__(self, triangles: np.ndarray, n_vertices: int,
+                 seam: np.ndarray | None = None, dtype=np.float64) -> None:
+        triangles = np.asarray(triangles, dtype=np.int64)
+        # faces in vertex order: neighbouring faces then touch neighbouring memory
+        triangles = triangles[np.argsort(triangles.min(axis=1), kind="stable")]
+        self.triangles = np.ascontiguousarray(triangles.T)
+        inc = vertex_face_matrix(triangles, n_vertices)
+        if seam is not None:
+            groups = int(seam.max()) + 1
+            merge = sp.csr_matrix((np.ones(n_vertices), (seam, np.arange(n_vertices))),
+                                  shape=(groups, n_vertices))
+            inc = merge.T @ (merge @ inc)
+        self.incidence = sp.csr_matrix(inc, dtype=dtype)
+        self.group = np.arange(n_vertices) if seam is None else np.asarray(seam, np.int64)
+        self.tri_rows = np.ascontiguousarray(self.triangles.T)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """Normals (N, 3, F) of points (N, 3, F)."""
+        if kernels.NUMBA:
+            return kernels.vertex_normals_kernel(np.ascontiguousarray(points), self.tri_rows,
+                                                 self.group, int(self.group.max()) + 1)
+        return self.numpy(points)
+
+    def numpy(self, points: np.ndarray) -> np.ndarray:
+        """The numpy path of :meth:`__call__`."""
+        coords = np.ascontiguousarray(points.transpose(1, 0, 2))  # (3, N, F): whole rows
+        a, b, c = (np.take(coords, i, axis=1) for i in self.triangles)  # (3, T, F) each
+        b -= a
+        c -= a
+        vn = np.empty_like(coords)
+        for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
+            fn = b[i] * c[j]
+            fn -= b[j] * c[i]
+            vn[k] = self.incidence @ fn
+        norm = np.sqrt(np.einsum("knf,knf->nf", vn, vn))
+        vn /= np.where(norm > 0, norm, 1.0)
+        return vn.transpose(1, 0, 2)
+
+
 def vertex_normals(points: np.ndarray, triangles: np.ndarray,
                    incidence: sp.csr_matrix | None = None,
                    seam: np.ndarray | None = None) -> np.ndarray:
     """Unit area-weighted vertex normals for points shaped (N, 3) or (F, N, 3).
 
     ``seam`` (the ``unique_index`` of :func:`weld`) makes seam duplicates share one normal.
+    ``incidence`` is accepted for compatibility and ignored (:class:`VertexNormals` builds
+    its own); keep a :class:`VertexNormals` to normalise many batches of one mesh.
     """
-    n_vertices = points.shape[-2]
-    if incidence is None:
-        incidence = vertex_face_matrix(triangles, n_vertices)
-    fn = face_normals(points, triangles)
-    lead = fn.shape[:-2]
-    flat = np.moveaxis(fn.reshape((-1,) + fn.shape[-2:]), 1, 0).reshape(fn.shape[-2], -1)
-    vn = incidence @ flat
-    if seam is not None:
-        groups = seam.max() + 1
-        merge = sp.csr_matrix((np.ones(n_vertices), (seam, np.arange(n_vertices))),
-                              shape=(groups, n_vertices))
-        vn = (merge.T @ (merge @ vn))
-    vn = np.moveaxis(vn.reshape(n_vertices, -1, 3), 1, 0).reshape(lead + (n_vertices, 3))
-    norm = np.linalg.norm(vn, axis=-1, keepdims=True)
-    return vn / np.where(norm > 0, norm, 1.0)
+    p = np.asarray(points, dtype=np.float64)
+    frames = np.moveaxis(p.reshape((-1,) + p.shape[-2:]), 0, -1)  # (N, 3, F)
+    vn = VertexNormals(triangles, p.shape[-2], seam)(np.ascontiguousarray(frames))
+    return np.moveaxis(vn, -1, 0).reshape(p.shape)
 
 
 def edges(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -13,9 +13,53 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from usdhand.geometry.bspline import interpolation_operator
-from usdhand.geometry.rotations import rodrigues, rotvecs, slerp_matrices
+from usdhand.geometry.rotations import rodrigues, rotvecs
+
+
+def _skew(u: np.ndarray) -> np.ndarray:
+    """Cross-product matrices [u]x of vectors (..., 3) -> (..., 3, 3)."""
+    z = np.zeros(u.shape[:-1])
+    return np.stack([np.stack([z, -u[..., 2], u[..., 1]], -1),
+                     np.stack([u[..., 2], z, -u[..., 0]], -1),
+                     np.stack([-u[..., 1], u[..., 0], z], -1)], -2)
+
+
+def _axis_angle(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit axes (..., 3) and angles (...) of rotation matrices, shortest arc.
+
+    Closed form from the trace and the skew part (10x cheaper than scipy's Rotation on small
+    batches); rotations within 0.3 rad of a half turn, where the skew part vanishes, go
+    through :func:`rotvecs`. A zero rotation gets axis 0.
+    """
+    skew = np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
+                     m[..., 1, 0] - m[..., 0, 1]], -1)
+    two_sin = np.linalg.norm(skew, axis=-1)
+    cos = (np.trace(m, axis1=-2, axis2=-1) - 1.0) / 2.0
+    angle = np.arctan2(two_sin / 2.0, cos)
+    axis = skew / np.where(two_sin > 1e-300, two_sin, 1.0)[..., None]
+    near_half_turn = angle > np.pi - 0.3
+    if np.any(near_half_turn):
+        rv = rotvecs(m[near_half_turn])
+        angle[near_half_turn] = np.linalg.norm(rv, axis=-1)
+        axis[near_half_turn] = rv / angle[near_half_turn][..., None]
+    return axis, angle
+
+
+def slerp_basis(key_frames: np.ndarray, left: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The slerp from key ``left`` to the next, in Rodrigues form (section 2.2).
+
+    Between keys a and b the orientation curve is R_a exp(s w), w = log(R_a^T R_b) (shortest
+    arc), i.e. R_a + sin(s|w|) R_a [n]x + (1 - cos(s|w|)) R_a [n]x^2. Returns R_a, R_a [n]x,
+    R_a [n]x^2 (..., P, 3, 3) and |w| (..., P) for key frames (..., K, 3, 3).
+    """
+    frames_a = key_frames[..., left, :, :]
+    axis, angle = _axis_angle(np.swapaxes(frames_a, -1, -2) @ key_frames[..., left + 1, :, :])
+    k = _skew(axis)
+    a1 = frames_a @ k
+    return frames_a, a1, a1 @ k, angle
 
 
 def orientation_segments(params: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -28,7 +72,10 @@ def orientation_segments(params: np.ndarray, t: np.ndarray) -> tuple[np.ndarray,
 def orientation_at(key_frames: np.ndarray, params: np.ndarray, t: np.ndarray) -> np.ndarray:
     """R(t): slerp of the key frames (K, 3, 3) at parameters t -> (n, 3, 3)."""
     seg, s = orientation_segments(params, t)
-    return slerp_matrices(key_frames[seg], key_frames[seg + 1], s)
+    left, a1, a2, angle = slerp_basis(key_frames, np.arange(len(params) - 1))
+    phi = angle[seg] * s
+    return (left[seg] + np.sin(phi)[:, None, None] * a1[seg]
+            + (1.0 - np.cos(phi))[:, None, None] * a2[seg])
 
 
 def local_offsets(tdh: np.ndarray) -> np.ndarray:
@@ -65,3 +112,114 @@ class BoundSweep:
         rotated = rodrigues(twist, self.offsets[None])
         world = np.einsum("fnij,fnj->fni", key_frames[:, self.segment], rotated)
         return world + np.einsum("nk,fkc->fnc", self.position_operator, key_positions)
+
+
+def reconstruct_rest(params: np.ndarray, key_positions: np.ndarray, key_frames: np.ndarray,
+                     t: np.ndarray, tdh: np.ndarray) -> np.ndarray:
+    """Eq. (1) on the rest keys: the rest point each (t, theta, d, h) binding stands for."""
+    local = local_offsets(tdh)
+    rot = orientation_at(key_frames, params, t)
+    return np.einsum("nij,nj->ni", rot, local) + interpolation_operator(params, t) @ key_positions
+
+
+def sample_params(params: np.ndarray, per_segment: int) -> np.ndarray:
+    """``per_segment`` equal steps across every key segment of the curve (keys included)."""
+    s = np.linspace(0.0, 1.0, per_segment + 1)[:-1]
+    inner = params[:-1, None] + s[None] * np.diff(params)[:, None]
+    return np.concatenate([inner.reshape(-1), params[-1:]])
+
+
+def hat_weights(samples: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Piecewise-linear (hat-function) interpolation at t from the sample grid: the left
+    sample index j (t lies in [samples[j], samples[j + 1]]) and the weight of j + 1."""
+    j = np.clip(np.searchsorted(samples, t, side="right") - 1, 0, len(samples) - 2)
+    lam = (t - samples[j]) / (samples[j + 1] - samples[j])
+    return j, np.clip(lam, 0.0, 1.0)
+
+
+@dataclass
+class SweepSamples:
+    """The sweeps' posed frames R(u) and curve points T(u) at a fixed grid of parameters u.
+
+    A point V bound to sweep k at t has, for any sample u, the offset
+    l_u = R0(u)^T (V - T0(u)) in the sample's rest frame (R0, T0 the rest curves), and
+    V' = R(u) l_u + T(u) is where the sweep carries it if it were bound at u; at u = t this is
+    eq. (1) exactly. Between two samples the result is interpolated linearly
+    (:func:`hat_weights`), so the sweep stage becomes linear blend skinning over the samples
+    with fixed weights and offsets, one sparse product per batch. At rest R = R0 and T = T0 at
+    every sample, so the rest pose is reproduced exactly whatever the spacing. All sweeps are
+    held in one set of arrays (keys concatenated; ``sample_start[k]`` is the first sample of
+    sweep k) so that a batch costs a few array operations.
+    """
+
+    samples: list[np.ndarray]
+    sample_start: np.ndarray
+    pair_left: np.ndarray
+    pair: np.ndarray
+    fraction: np.ndarray
+    position_operator: sp.csr_matrix
+    rest_rotation: np.ndarray
+    rest_position: np.ndarray
+
+    @classmethod
+    def build(cls, sweeps, per_segment: int) -> SweepSamples:
+        """``sweeps``: (params, key positions, key frames) per sweep."""
+        samples, lefts, pairs, fracs, ops, rots, sample_start = ([] for _ in range(7))
+        keys = samples_total = pair_total = 0
+        for params, _, frames in sweeps:
+            u = sample_params(params, per_segment)
+            seg, s = orientation_segments(params, u)
+            samples.append(u)
+            sample_start.append(samples_total)
+            lefts.append(keys + np.arange(len(params) - 1))
+            pairs.append(pair_total + seg)
+            fracs.append(s)
+            ops.append(interpolation_operator(params, u))
+            rots.append(orientation_at(frames, params, u))
+            keys += len(params)
+            pair_total += len(params) - 1
+            samples_total += len(u)
+        op = sp.block_diag(ops, format="csr")
+        key_positions = np.concatenate([p for _, p, _ in sweeps])
+        return cls(samples, np.array(sample_start), np.concatenate(lefts),
+                   np.concatenate(pairs), np.concatenate(fracs), op, np.concatenate(rots),
+                   op @ key_positions)
+
+    def __len__(self) -> int:
+        return len(self.fraction)
+
+    def offsets(self, sweep: int, node: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Rest offsets l_u = R0(u)^T (V - T0(u)) of points (n, 3) at samples ``node`` of
+        ``sweep`` (indices into ``samples[sweep]``)."""
+        q = self.sample_start[sweep] + node
+        return np.einsum("nji,nj->ni", self.rest_rotation[q], points - self.rest_position[q])
+
+    def motions(self, key_positions: np.ndarray, key_frames: np.ndarray,
+                dtype=np.float64) -> np.ndarray:
+        """Posed R(u) and T(u) at every sample, laid out for the blend operator: (Q, 4, 3, F)
+        with [q, c, :, f] the column c of R(u_q) in frame f (c < 3) and [q, 3, :, f] T(u_q)
+        (frames innermost, so each multiply-add runs over whole rows).
+
+        Inputs are every sweep's posed keys, concatenated: positions (F, K, 3), frames
+        (F, K, 3, 3). The orientation curve between keys a and b is R_a exp(s w) with
+        w = log(R_a^T R_b); its three Rodrigues matrices (:func:`slerp_basis`) are formed once
+        per key pair and frame, so a sample costs two multiply-adds.
+        """
+        frames = len(key_frames)
+        left, a1, a2, angle = slerp_basis(key_frames, self.pair_left)
+        basis = np.stack([left, a1, a2], axis=1)            # (F, 3, P, i, c)
+        basis = np.ascontiguousarray(basis.transpose(2, 1, 4, 3, 0), dtype=dtype)  # (P, 3, c, i, F)
+        phi = (angle[:, self.pair] * self.fraction).T       # (Q, F)
+        sin = np.sin(phi).astype(dtype)[:, None, None, :]
+        vers = (1.0 - np.cos(phi)).astype(dtype)[:, None, None, :]
+        b = basis[self.pair]
+        out = np.empty((len(self), 4, 3, frames), dtype=dtype)
+        rot = out[:, :3]
+        np.multiply(b[:, 1], sin, out=rot)
+        rot += b[:, 0]
+        b[:, 2] *= vers
+        rot += b[:, 2]
+        pos = self.position_operator @ key_positions.transpose(1, 2, 0).reshape(
+            key_positions.shape[1], -1)
+        out[:, 3] = pos.reshape(len(self), 3, frames)
+        return out

@@ -73,6 +73,14 @@ def pose_skeleton(rig, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return forward_kinematics(rig.parents, rig.joint_positions, local)
 
 
+def concatenated_keys(sweeps: Sequence[SweepKeys]) -> SweepKeys:
+    """Every sweep's keys as one :class:`SweepKeys` (in order), so that one
+    :func:`pose_keys` call poses them all; ``params`` are each sweep's own, concatenated."""
+    cat = [np.concatenate([getattr(k, f) for k in sweeps])
+           for f in ("positions", "frames", "joints", "blend", "params", "joint_params")]
+    return SweepKeys("+".join(k.name for k in sweeps), *cat)
+
+
 def pose_keys(keys: SweepKeys, parents: np.ndarray, rot: np.ndarray,
               trans: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Posed key positions (F, K, 3) and frames (F, K, 3, 3) of one sweep.

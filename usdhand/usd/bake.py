@@ -7,8 +7,10 @@ write is atomic.
 """
 from __future__ import annotations
 
+import queue
 import sys
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,11 +18,12 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
 from usdhand.deformers.stack import DeformerStack
-from usdhand.geometry.mesh import extent, triangulate, vertex_face_matrix, vertex_normals, weld
+from usdhand.geometry.mesh import VertexNormals, triangulate, weld
 from usdhand.usd.pose import pose_times, read_pose
 from usdhand.usd.rigio import has_rig, read_rig
 from usdhand.usd.stage import (UsdInputError, check_output_path, export_layer, layer_paths,
-                               new_layer_over, open_stage)
+                               new_layer_over, open_stage, relative_sublayers,
+                               write_atomically)
 
 
 def find_rigged_mesh(stage: Usd.Stage, prim_path: str | None = None) -> Usd.Prim:
@@ -79,8 +82,14 @@ class BakeReport:
 
 def bake(input_path: str, output_path: str, frames: str | None = None,
          deformers: list[str] | None = None, prim_path: str | None = None,
-         progress: Callable[[int, int], None] | None = None) -> BakeReport:
-    """Bake the rigged, posed mesh of ``input_path`` into a new layer at ``output_path``."""
+         progress: Callable[[int, int], None] | None = None,
+         threads: int = 2) -> BakeReport:
+    """Bake the rigged, posed mesh of ``input_path`` into a new layer at ``output_path``.
+
+    Frames are deformed and written in batches; a .usdc (or .usd) output is written straight
+    to its file batch by batch, so memory stays bounded whatever the frame count. With
+    ``threads`` > 1 the next batch is deformed while the previous one is written.
+    """
     stage = open_stage(input_path)
     check_output_path(output_path, [input_path, *layer_paths(stage)])
     prim = find_rigged_mesh(stage, prim_path)
@@ -93,40 +102,120 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
                        np.array(mesh.GetFaceVertexIndicesAttr().Get()))
     normals_attr, face_varying = _normals_target(mesh)
     face_idx = np.array(mesh.GetFaceVertexIndicesAttr().Get()) if face_varying else None
-    seam, _ = weld(rig.rest_points)
-    incidence = vertex_face_matrix(tris, rig.n_points)
+    normals = VertexNormals(tris, rig.n_points, weld(rig.rest_points)[0], np.float32) \
+        if normals_attr else None
 
     layer = new_layer_over(stage, input_path)
     layer.startTimeCode, layer.endTimeCode = times[0], times[-1]
     out_stage = Usd.Stage.Open(layer)
     out_mesh = UsdGeom.Mesh(out_stage.OverridePrim(prim.GetPath()))
     _unbind_skeleton(out_stage.GetPrimAtPath(prim.GetPath()))
-    points_attr = out_mesh.CreatePointsAttr()
-    extent_attr = out_mesh.CreateExtentAttr()
-    out_normals = out_stage.GetPrimAtPath(prim.GetPath()).GetAttribute(normals_attr) \
-        if normals_attr else None
-    done = 0
-    for sl, pts in stack.batches(angles, times):
-        pts = np.asarray(pts)
-        if not np.all(np.isfinite(pts)):
-            raise ValueError(f"{prim.GetPath()}: the deformer produced non-finite points at "
-                             f"time {times[sl.start]:g}; nothing written")
-        nrm = vertex_normals(pts, tris, incidence, seam) if normals_attr else None
-        ext = extent(pts)
-        with Sdf.ChangeBlock():
-            for i, f in enumerate(range(sl.start, sl.stop)):
-                tc = Usd.TimeCode(times[f])
-                points_attr.Set(Vt.Vec3fArray.FromNumpy(pts[i].astype(np.float32)), tc)
-                extent_attr.Set(Vt.Vec3fArray.FromNumpy(ext[i].astype(np.float32)), tc)
-                if nrm is not None:
-                    n = nrm[i][face_idx] if face_varying else nrm[i]
-                    out_normals.Set(Vt.Vec3fArray.FromNumpy(n.astype(np.float32)), tc)
-        done = sl.stop
-        if progress:
-            progress(done, len(times))
-    export_layer(layer, output_path)
+    paths = [out_mesh.CreatePointsAttr().GetPath(), out_mesh.CreateExtentAttr().GetPath()]
+    if normals_attr:  # an attribute spec in the new layer, with the input's type
+        src = prim.GetAttribute(normals_attr)
+        paths.append(out_mesh.GetPrim().CreateAttribute(
+            normals_attr, src.GetTypeName(), custom=src.IsCustom()).GetPath())
+    del out_stage
+
+    def computed() -> Iterator[tuple[slice, np.ndarray, np.ndarray | None, np.ndarray]]:
+        """Per batch: points, normals (N, 3, F) and extents (2, 3, F), float32."""
+        for sl, pts in stack.batches(angles, times):
+            # frames innermost (N, 3, F): free for the sweep stage's output, a copy otherwise
+            pts = np.ascontiguousarray(np.asarray(pts).transpose(1, 2, 0), dtype=np.float32)
+            if not np.all(np.isfinite(pts)):
+                raise ValueError(f"{prim.GetPath()}: the deformer produced non-finite points "
+                                 f"at time {times[sl.start]:g}; nothing written")
+            nrm = normals(pts) if normals is not None else None
+            yield sl, pts, nrm, np.stack([pts.min(axis=0), pts.max(axis=0)])
+
+    def write_frames(target: Sdf.Layer, flush: Callable[[], None]) -> None:
+        for sl, pts, nrm, ext in (_ahead(computed()) if threads > 1 else computed()):
+            with Sdf.ChangeBlock():
+                for i, f in enumerate(range(sl.start, sl.stop)):
+                    values = [pts[:, :, i], ext[:, :, i]]
+                    if nrm is not None:
+                        values.append(nrm[face_idx, :, i] if face_varying else nrm[:, :, i])
+                    for path, v in zip(paths, values):
+                        target.SetTimeSample(path, times[f], Vt.Vec3fArray.FromNumpy(
+                            np.ascontiguousarray(v)))
+            flush()
+            if progress:
+                progress(sl.stop, len(times))
+
+    if Path(output_path).suffix.lower() in (".usdc", ".usd"):
+        _stream_to_crate(layer, output_path, write_frames)
+    else:
+        write_frames(layer, lambda: None)
+        export_layer(layer, output_path)
     return BakeReport(Path(output_path), str(prim.GetPath()), len(times), rig.n_points,
                       stack.names)
+
+
+def _ahead(items: Iterator) -> Iterator:
+    """Iterate ``items`` in a second thread, one item ahead of the consumer.
+
+    The deformer and the normals (numpy/scipy, which release the GIL in their loops) then
+    run while the caller converts and saves the previous batch; at most two batches are
+    alive at once. An exception in the producer is raised in the consumer.
+    """
+    box: queue.Queue = queue.Queue(maxsize=1)
+    done = object()
+    stop = threading.Event()
+
+    def produce() -> None:
+        try:
+            for item in items:
+                while not stop.is_set():
+                    try:
+                        box.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+            box.put(done)
+        except BaseException as exc:  # noqa: BLE001  (handed to the consumer)
+            box.put(exc)
+
+    worker = threading.Thread(target=produce, name="usdhand-bake", daemon=True)
+    worker.start()
+    try:
+        while True:
+            item = box.get()
+            if item is done:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        worker.join()
+
+
+def _stream_to_crate(layer: Sdf.Layer, output_path: str,
+                     write_frames: Callable[[Sdf.Layer, Callable[[], None]], None]) -> None:
+    """Write the bake straight into the output's .usdc file, saving after every batch.
+
+    A crate file saved again appends only the new samples and drops them from memory, so the
+    bake's memory stays proportional to one batch of frames whatever the frame count. The
+    file is the temporary of :func:`write_atomically`, renamed into place at the end.
+    """
+
+    def write(tmp: str) -> None:
+        target = Sdf.Layer.CreateNew(tmp, args={"format": "usdc"})
+        if target is None:
+            raise OSError(f"{output_path}: could not write the layer")
+        target.TransferContent(layer)
+        relative_sublayers(target, output_path)
+
+        def flush() -> None:
+            if not target.Save():
+                raise OSError(f"{output_path}: could not write the layer")
+
+        write_frames(target, flush)
+        flush()
+
+    write_atomically(output_path, write)
 
 
 def _unbind_skeleton(prim: Usd.Prim) -> None:

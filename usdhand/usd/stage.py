@@ -101,7 +101,7 @@ def export_layer(layer: Sdf.Layer, output: str | os.PathLike) -> None:
     # rewrite a copy: a stage open on ``layer`` would recompose against the new paths
     final = Sdf.Layer.CreateAnonymous(Path(output).suffix)
     final.TransferContent(layer)
-    _relative_sublayers(final, output)
+    relative_sublayers(final, output)
 
     def write(tmp: str) -> None:
         args = {"format": "usdc"} if Path(output).suffix == ".usd" else {}
@@ -120,7 +120,7 @@ def new_layer_over(src: Usd.Stage, input_path: str | os.PathLike) -> Sdf.Layer:
     return layer
 
 
-def _relative_sublayers(layer: Sdf.Layer, output: str | os.PathLike) -> None:
+def relative_sublayers(layer: Sdf.Layer, output: str | os.PathLike) -> None:
     """Rewrite absolute sublayer paths relative to the output's folder (portable files)."""
     folder = os.path.dirname(os.path.realpath(output))
     paths = list(layer.subLayerPaths)

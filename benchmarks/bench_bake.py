@@ -1,0 +1,269 @@
+"""usdhand's deformer and bake against UsdSkel.BakeSkinning (C++ linear blend skinning).
+
+    .venv/bin/python benchmarks/bench_bake.py [--quick] [--json PATH] [--sizes 1500,7500,...]
+                                              [--frames 120] [--rounds 5]
+
+For the sample hand at each size and the fist animation it times, in ONE process and
+interleaved round by round: (a) the deformer alone, per stage (every stage of the default
+stack, plus the posing of the skeleton) and for the whole stack; (b) ``usdhand.bake`` to a
+.usdc layer (points + normals + extent, written), as it runs by default (two threads: the
+next batch is deformed while the last is written) and with ``threads=1``; (c) ``UsdSkel.BakeSkinning`` of the same
+mesh, skeleton and animation (a SkelAnimation of the rig's posed joints, LBS weights = the
+rig's sweep weights given to the joint of the key nearest each bound t) into a .usdc layer,
+saved. Both read .usdc inputs, and both bakes include opening the input and writing a new
+file. It prints ms per frame
+(median of rounds), ns per vertex per frame, the peak memory the usdhand bake allocates in
+numpy (tracemalloc) and the ratio usdhand / UsdSkel (the median of the per-round ratios:
+absolute times on shared machines move by up to 40% between runs). ``--quick``: 7,500 and
+30,000 vertices, 3 rounds. ``--memory N:F`` bakes N vertices x F frames in a child process
+and prints its peak RSS instead. Threads are pinned to 1 (printed) unless set beforehand.
+"""
+from __future__ import annotations
+
+import os
+
+THREAD_VARS = ("PXR_WORK_THREAD_LIMIT", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+               "MKL_NUM_THREADS")
+for _var in THREAD_VARS:
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import resource  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+import tracemalloc  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+from pxr import Gf, Sdf, Usd, UsdSkel, Vt  # noqa: E402
+
+import usdhand  # noqa: E402
+from usdhand.deformers.base import FrameBatch  # noqa: E402
+from usdhand.deformers.stack import BATCH, DeformerStack  # noqa: E402
+from usdhand.geometry import kernels  # noqa: E402
+from usdhand.rig.pose import clamp_angles, pose_skeleton  # noqa: E402
+from usdhand.rig.presets import preset_angles  # noqa: E402
+from usdhand.usd.assetio import bone_frames, joint_paths, new_stage_for  # noqa: E402
+
+
+def lbs_weights(rig, influences: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Skin weights (N, K) for UsdSkel from the rig: each sweep's weight goes to the joint
+    that moves the key nearest the vertex's t on that sweep (the forearm key: the wrist)."""
+    joints = np.zeros((rig.n_points, len(rig.sweeps)), dtype=np.int32)
+    for k, keys in enumerate(rig.sweeps):
+        nearest = np.abs(rig.bind_t[:, k, None] - keys.params[None]).argmin(axis=1)
+        joints[:, k] = np.maximum(keys.joints[nearest], 0)
+    dense = np.zeros((rig.n_points, len(rig.joint_names)))
+    np.add.at(dense, (np.arange(rig.n_points)[:, None], joints), rig.weights)
+    order = np.argsort(-dense, axis=1)[:, :influences]
+    w = np.take_along_axis(dense, order, axis=1)
+    return order.astype(np.int32), (w / w.sum(axis=1, keepdims=True)).astype(np.float32)
+
+
+def write_usdskel_input(asset, rig, angles: np.ndarray, times: np.ndarray, path: Path) -> None:
+    """The asset as a UsdSkel-bound mesh with a SkelAnimation of the rig's pose."""
+    asset.skin_indices, asset.skin_weights = lbs_weights(rig)
+    stage = new_stage_for(asset, path)
+    stage.SetStartTimeCode(float(times[0]))
+    stage.SetEndTimeCode(float(times[-1]))
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/Hand/Skeleton"))
+    anim = UsdSkel.Animation.Define(stage, "/Hand/Skeleton/Anim")
+    anim.CreateJointsAttr(Vt.TokenArray(joint_paths()))
+    UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets(
+        [anim.GetPath()])
+    bind = (np.asarray(asset.joint_matrices) if asset.joint_matrices is not None
+            else bone_frames(asset.joint_positions, asset.side))
+    rot, trans = pose_skeleton(rig, angles)
+    for f, t in enumerate(times):
+        motion = np.zeros((len(bind), 4, 4))
+        motion[:, :3, :3] = np.swapaxes(rot[f], -1, -2)  # row-vector convention
+        motion[:, 3, :3] = trans[f]
+        motion[:, 3, 3] = 1.0
+        world = bind @ motion
+        local = np.array([world[j] if p < 0 else world[j] @ np.linalg.inv(world[p])
+                          for j, p in enumerate(rig.parents)])
+        anim.SetTransforms(Vt.Matrix4dArray.FromNumpy(local), Usd.TimeCode(float(t)))
+    stage.GetRootLayer().Save()
+
+
+def usdskel_bake(src: Path, out: Path, times: np.ndarray) -> None:
+    """UsdSkel.BakeSkinning of ``src`` into a new .usdc layer over it, saved."""
+    layer = Sdf.Layer.CreateNew(str(out))
+    layer.subLayerPaths.append(str(src))
+    stage = Usd.Stage.Open(layer)
+    stage.SetEditTarget(layer)
+    root = UsdSkel.Root(stage.GetPrimAtPath("/Hand"))
+    if not UsdSkel.BakeSkinning(root, Gf.Interval(float(times[0]), float(times[-1]))):
+        raise RuntimeError("UsdSkel.BakeSkinning failed")
+    layer.Save()
+
+
+def stage_times(stack: DeformerStack, angles: np.ndarray) -> dict[str, float]:
+    """Seconds spent posing the skeleton and in each stage over all frames (batched)."""
+    spent = dict.fromkeys(["pose", *stack.names], 0.0)
+    rest = stack.rig.rest_points
+    for start in range(0, len(angles), BATCH):
+        a = angles[start:start + BATCH]
+        t0 = time.perf_counter()
+        rot, trans = pose_skeleton(stack.rig, a)
+        spent["pose"] += time.perf_counter() - t0
+        fb = FrameBatch(a, rot, trans, np.broadcast_to(rest, (len(a),) + rest.shape))
+        for name, stage in zip(stack.names, stack.stages):
+            t0 = time.perf_counter()
+            fb.points = stage.deform(fb)
+            spent[name] += time.perf_counter() - t0
+    return spent
+
+
+def prepare(n: int, frames: int, tmp: Path) -> dict:
+    asset = usdhand.make_sample_hand(n)
+    base = tmp / f"hand{n}"
+    usdhand.write_sample(asset, f"{base}.usdc")
+    rigged = usdhand.rig_file(f"{base}.usdc", f"{base}_rig.usdc")
+    usdhand.animate_file(f"{base}_rig.usdc", "fist", f"{base}_fist.usdc", frames=f"1:{frames}")
+    rig = rigged.rig
+    times = np.arange(1, frames + 1, dtype=np.float64)
+    angles = clamp_angles(rig.dofs, preset_angles("fist", frames))
+    write_usdskel_input(asset, rig, angles, times, Path(f"{base}_skel.usdc"))
+    usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc")  # warm-up (numba's cache)
+    return {"rig": rig, "angles": angles, "times": times, "base": base,
+            "stack": DeformerStack(rig)}
+
+
+def measure_round(case: dict) -> dict:
+    base, frames = case["base"], len(case["times"])
+    stack, angles = case["stack"], case["angles"]
+    out = {}
+    t0 = time.perf_counter()
+    for _ in stack.batches(angles):
+        pass
+    out["deform"] = time.perf_counter() - t0
+    out.update({f"stage:{k}": v for k, v in stage_times(stack, angles).items()})
+    for old in (Path(f"{base}_baked.usdc"), Path(f"{base}_skelbaked.usdc")):
+        old.unlink(missing_ok=True)  # both bakes write a new file
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc")
+    out["bake"] = time.perf_counter() - t0
+    out["bake_peak_mib"] = tracemalloc.get_traced_memory()[1] / 2**20
+    tracemalloc.stop()
+    Path(f"{base}_baked.usdc").unlink()
+    t0 = time.perf_counter()
+    usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc", threads=1)
+    out["bake_1t"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    usdskel_bake(Path(f"{base}_skel.usdc"), Path(f"{base}_skelbaked.usdc"), case["times"])
+    out["usdskel"] = time.perf_counter() - t0
+    out["frames"] = frames
+    return out
+
+
+def summarize(n_vertices: int, rounds: list[dict]) -> dict:
+    frames = rounds[0]["frames"]
+
+    def ms(key: str) -> float:
+        return 1e3 * float(np.median([r[key] for r in rounds])) / frames
+
+    row = {"vertices": n_vertices, "frames": frames, "rounds": len(rounds),
+           "deform_ms_per_frame": ms("deform"), "bake_ms_per_frame": ms("bake"),
+           "usdskel_bake_ms_per_frame": ms("usdskel"),
+           "ratio_bake_vs_usdskel": float(np.median([r["bake"] / r["usdskel"]
+                                                     for r in rounds])),
+           "bake_single_thread_ms_per_frame": ms("bake_1t"),
+           "ratio_bake_single_thread_vs_usdskel": float(np.median(
+               [r["bake_1t"] / r["usdskel"] for r in rounds])),
+           "bake_peak_numpy_mib": float(np.max([r["bake_peak_mib"] for r in rounds])),
+           "stages_ms_per_frame": {k[6:]: ms(k) for k in rounds[0] if k.startswith("stage:")},
+           "ratio_stage_vs_usdskel": {k[6:]: float(np.median([r[k] / r["usdskel"]
+                                                               for r in rounds]))
+                                      for k in rounds[0] if k.startswith("stage:")}}
+    row["deform_fps"] = 1e3 / row["deform_ms_per_frame"]
+    row["ns_per_vertex_frame"] = {
+        k: 1e6 * row[f"{k}_ms_per_frame"] / n_vertices for k in ("deform", "bake", "usdskel_bake")}
+    return row
+
+
+def print_table(rows: list[dict]) -> None:
+    stages = list(rows[0]["stages_ms_per_frame"])
+    head = (f"{'vertices':>8} {'deform':>8} {'fps':>7} " + " ".join(f"{s:>8}" for s in stages)
+            + f" {'bake':>8} {'bake 1t':>8} {'usdskel':>8} {'ratio':>6} {'ratio1t':>7}"
+            f" {'sweep/sk':>8}"
+            f" {'ns/v/f':>7} {'sk ns/v':>7} {'np MiB':>7}")
+    print(head)
+    print("  (ms per frame, median of rounds; bake = usdhand.bake deforming the next batch in a "
+          "second thread while writing, bake 1t = threads=1; ratio = usdhand bake / UsdSkel "
+          "bake, median of per-round ratios; sweep/sk = sweep stage / UsdSkel bake; "
+          "ns/v/f = usdhand bake per vertex per frame)")
+    for r in rows:
+        st = " ".join(f"{r['stages_ms_per_frame'][s]:>8.3f}" for s in stages)
+        sweep = r["ratio_stage_vs_usdskel"].get("sweep", float("nan"))
+        print(f"{r['vertices']:>8,} {r['deform_ms_per_frame']:>8.3f} {r['deform_fps']:>7.0f} "
+              f"{st} {r['bake_ms_per_frame']:>8.3f} "
+              f"{r['bake_single_thread_ms_per_frame']:>8.3f} "
+              f"{r['usdskel_bake_ms_per_frame']:>8.3f} "
+              f"{r['ratio_bake_vs_usdskel']:>6.2f} "
+              f"{r['ratio_bake_single_thread_vs_usdskel']:>7.2f} {sweep:>8.2f} "
+              f"{r['ns_per_vertex_frame']['bake']:>7.1f} "
+              f"{r['ns_per_vertex_frame']['usdskel_bake']:>7.1f} "
+              f"{r['bake_peak_numpy_mib']:>7.1f}")
+
+
+def memory_child(n: int, frames: int) -> None:
+    """Bake n vertices x frames and print the peak RSS (run in a child process)."""
+    with tempfile.TemporaryDirectory() as d:
+        base = Path(d) / "hand"
+        usdhand.write_sample(usdhand.make_sample_hand(n), f"{base}.usdc")
+        usdhand.rig_file(f"{base}.usdc", f"{base}_rig.usdc")
+        usdhand.animate_file(f"{base}_rig.usdc", "fist", f"{base}_fist.usdc",
+                             frames=f"1:{frames}")
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        t0 = time.perf_counter()
+        rep = usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc")
+        spent = time.perf_counter() - t0
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        size = Path(f"{base}_baked.usdc").stat().st_size / 2**20
+        print(f"bake {rep.vertices:,} vertices x {rep.frames} frames: {spent:.1f} s, "
+              f"{1e3 * spent / frames:.2f} ms/frame, output {size:,.0f} MiB, peak RSS "
+              f"{peak:,.0f} MiB (before the bake {before:,.0f} MiB)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="7,500 and 30,000 vertices, 3 rounds")
+    ap.add_argument("--sizes", default="1500,7500,30000,120000")
+    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--json", help="write the figures as a JSON list, one object per size")
+    ap.add_argument("--memory", metavar="N:F", help="peak RSS of one N-vertex, F-frame bake")
+    ap.add_argument("--memory-child", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.memory_child:
+        memory_child(*(int(x) for x in args.memory_child.split(":")))
+        return
+    print("threads: " + ", ".join(f"{v}={os.environ[v]}" for v in THREAD_VARS)
+          + f"; kernels: {kernels.backend()}; numpy {np.__version__}, usd-core {'.'.join(map(str, Usd.GetVersion()))}; "
+          f"{os.cpu_count()} CPUs")
+    if args.memory:
+        subprocess.run([sys.executable, __file__, "--memory-child", args.memory], check=True)
+        return
+    sizes = [7500, 30000] if args.quick else [int(s) for s in args.sizes.split(",")]
+    rounds = 3 if args.quick else args.rounds
+    with tempfile.TemporaryDirectory() as d:
+        cases = {n: prepare(n, args.frames, Path(d)) for n in sizes}
+        results: dict[int, list[dict]] = {n: [] for n in sizes}
+        for _ in range(rounds):  # interleaved: every size and method once per round
+            for n in sizes:
+                results[n].append(measure_round(cases[n]))
+        rows = [summarize(cases[n]["rig"].n_points, results[n]) for n in sizes]
+    print(f"{args.frames} frames of the fist, sample hand, {rounds} rounds, stack "
+          f"{','.join(cases[sizes[0]]['stack'].names)}")
+    print_table(rows)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,175 @@
+"""The fast paths (issue 6) against the reference evaluations they replace.
+
+- the sweep stage's sparse sampled operator vs eq. (1) evaluated exactly in float64;
+- the batched normals (numpy and, when installed, numba) vs per-frame float64 normals;
+- the streamed (chunked, incremental-save) .usdc bake vs the in-memory layer path, and vs
+  the deformer and normals evaluated directly.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pxr import Usd, UsdGeom
+
+import usdhand
+from usdhand.deformers.stack import DeformerStack
+from usdhand.deformers.sweep import SweepBlend
+from usdhand.geometry import kernels
+from usdhand.geometry.mesh import VertexNormals, face_normals, vertex_face_matrix, weld
+from usdhand.geometry.sweep import orientation_at, reconstruct_rest
+from usdhand.rig.pose import clamp_angles, pose_skeleton
+from usdhand.rig.presets import preset_angles
+
+POSED_TOLERANCE = 1e-3
+"""Max deviation of the sampled sweep from exact eq. (1), in hand lengths, over the presets
+(measured: 4.2e-4 at the fist on the sample and glTF hands with 8 samples per segment)."""
+
+
+@pytest.fixture(params=["sample_rig", "glb_rig"])
+def rig(request):
+    return request.getfixturevalue(request.param)
+
+
+def _poses(rig, preset: str, frames: int = 12):
+    angles = clamp_angles(rig.dofs, preset_angles(preset, frames))
+    return pose_skeleton(rig, angles)
+
+
+def _blend(rig, **kw) -> SweepBlend:
+    return SweepBlend(rig.sweeps, rig.parents, rig.bind_t, rig.bind_tdh, rig.weights, **kw)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_sampled_sweep_is_exact_at_rest(rig, dtype):
+    blend = _blend(rig, dtype=dtype)
+    rot, trans = _poses(rig, "fist", 2)
+    rot[:], trans[:] = np.eye(3), 0.0
+    fast = blend(rot, trans)
+    assert np.abs(fast - blend.exact(rot, trans)).max() <= 1e-6 * rig.frame.length
+    assert np.abs(fast[0] - rig.rest_points).max() <= 1e-5 * rig.frame.length
+
+
+@pytest.mark.parametrize("preset", ["fist", "grasp", "wave"])
+def test_sampled_sweep_follows_exact_eq1(rig, preset):
+    blend = _blend(rig, dtype=np.float32)
+    rot, trans = _poses(rig, preset)
+    err = np.abs(blend(rot, trans) - blend.exact(rot, trans)).max()
+    assert err <= POSED_TOLERANCE * rig.frame.length
+
+
+def test_finer_sampling_converges_to_exact(sample_rig):
+    rot, trans = _poses(sample_rig, "fist", 2)
+    errs = []
+    for per in (2, 4, 8):
+        blend = _blend(sample_rig, per_segment=per)
+        errs.append(np.abs(blend(rot, trans) - blend.exact(rot, trans)).max())
+    # hat interpolation: the error falls ~4x per halving of the spacing
+    assert errs[1] < errs[0] / 2.5 and errs[2] < errs[1] / 2.5
+
+
+def test_sweep_stage_output_layout(sample_rig):
+    stack = DeformerStack(sample_rig)
+    angles = clamp_angles(sample_rig.dofs, preset_angles("fist", 5))
+    out = stack.evaluate(angles)
+    assert out.shape == (5, sample_rig.n_points, 3)
+    (_, pts), = list(stack.batches(angles))
+    # the stage returns a transposed view of a frames-innermost array (no copy needed)
+    assert np.ascontiguousarray(pts.transpose(1, 2, 0)).base is not None
+
+
+def test_orientation_at_matches_slerp(sample_rig):
+    from usdhand.geometry.rotations import slerp_matrices
+
+    keys = sample_rig.sweeps[2]
+    t = np.linspace(0, 1, 301)
+    seg = np.clip(np.searchsorted(keys.params, t, side="right") - 1, 0, len(keys.params) - 2)
+    s = np.clip((t - keys.params[seg]) / np.diff(keys.params)[seg], 0, 1)
+    ref = slerp_matrices(keys.frames[seg], keys.frames[seg + 1], s)
+    np.testing.assert_allclose(orientation_at(keys.frames, keys.params, t), ref, atol=1e-12)
+
+
+def test_rest_reconstruction_matches_rest_points(sample_rig):
+    k = 1
+    idx = np.nonzero(sample_rig.weights[:, k] > 0)[0]
+    keys = sample_rig.sweeps[k]
+    rest = reconstruct_rest(keys.params, keys.positions, keys.frames,
+                            sample_rig.bind_t[idx, k], sample_rig.bind_tdh[idx, k])
+    assert np.abs(rest - sample_rig.rest_points[idx]).max() <= 1e-5 * sample_rig.frame.length
+
+
+def _reference_normals(points: np.ndarray, triangles: np.ndarray, seam: np.ndarray):
+    """Per-frame float64 normals the straightforward way (faces -> vertices -> welded)."""
+    n = points.shape[-2]
+    fn = face_normals(points, triangles)
+    vn = np.einsum("nt,ftc->fnc", vertex_face_matrix(triangles, n).toarray(), fn)
+    groups = np.zeros((points.shape[0], seam.max() + 1, 3))
+    np.add.at(groups, (slice(None), seam), vn)
+    vn = groups[:, seam]
+    return vn / np.linalg.norm(vn, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_batched_normals_match_reference(glb_rig, glb_asset, dtype):
+    stack = DeformerStack(glb_rig)
+    pts = stack.evaluate(clamp_angles(glb_rig.dofs, preset_angles("fist", 6)))
+    tris = glb_asset.triangles
+    seam, _ = weld(glb_rig.rest_points)
+    ref = _reference_normals(pts, tris, seam)
+    vn = VertexNormals(tris, glb_rig.n_points, seam, dtype)
+    layout = np.ascontiguousarray(pts.transpose(1, 2, 0), dtype=dtype)
+    tol = 1e-5 if dtype == np.float32 else 1e-10
+    np.testing.assert_allclose(vn.numpy(layout).transpose(2, 0, 1), ref, atol=tol)
+    np.testing.assert_allclose(vn(layout).transpose(2, 0, 1), ref, atol=tol)
+
+
+@pytest.mark.skipif(not kernels.NUMBA, reason="numba not installed (optional extra)")
+def test_numba_and_numpy_normals_agree(sample_rig, sample_asset):
+    seam, _ = weld(sample_rig.rest_points)
+    vn = VertexNormals(sample_asset.triangles, sample_rig.n_points, seam, np.float32)
+    pts = DeformerStack(sample_rig).evaluate(
+        clamp_angles(sample_rig.dofs, preset_angles("grasp", 4)))
+    layout = np.ascontiguousarray(pts.transpose(1, 2, 0), dtype=np.float32)
+    np.testing.assert_allclose(vn(layout), vn.numpy(layout), atol=1e-5)
+
+
+def _samples(path):
+    stage = Usd.Stage.Open(str(path))
+    mesh = UsdGeom.Mesh(next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)))
+    out = {}
+    for attr in (mesh.GetPointsAttr(), mesh.GetNormalsAttr(), mesh.GetExtentAttr()):
+        out[attr.GetName()] = {t: np.array(attr.Get(t)) for t in attr.GetTimeSamples()}
+    return stage, out
+
+
+def test_streamed_bake_equals_in_memory_bake(tmp_path, sample_asset, sample_rig):
+    src = tmp_path / "hand.usdc"
+    usdhand.write_sample(sample_asset, str(src))
+    usdhand.rig_file(str(src), str(tmp_path / "rig.usdc"))
+    usdhand.animate_file(str(tmp_path / "rig.usdc"), "fist", str(tmp_path / "fist.usdc"),
+                         frames="1:40")  # 40 frames: several batches and saves
+    usdhand.bake(str(tmp_path / "fist.usdc"), str(tmp_path / "streamed.usdc"))
+    usdhand.bake(str(tmp_path / "fist.usdc"), str(tmp_path / "memory.usda"))
+    stage, streamed = _samples(tmp_path / "streamed.usdc")
+    _, memory = _samples(tmp_path / "memory.usda")
+    assert list(streamed["points"]) == [float(t) for t in range(1, 41)]
+    for name in ("points", "normals", "extent"):
+        assert list(streamed[name]) == list(memory[name])
+        for t in streamed[name]:
+            np.testing.assert_array_equal(streamed[name][t], memory[name][t])
+    assert stage.GetRootLayer().subLayerPaths[0] == "./fist.usdc"
+    # and both hold what the deformer and the normals give directly
+    from usdhand.usd.bake import find_rigged_mesh
+    from usdhand.usd.rigio import read_rig
+
+    rig_stage = Usd.Stage.Open(str(tmp_path / "rig.usdc"))
+    rig = read_rig(find_rigged_mesh(rig_stage))
+    angles = clamp_angles(rig.dofs, preset_angles("fist", 40))
+    pts = DeformerStack(rig).evaluate(angles)
+    seam, _ = weld(rig.rest_points)
+    nrm = _reference_normals(pts[[0, 20, 39]], sample_asset.triangles, seam)
+    for i, f in enumerate((0, 20, 39)):
+        t = float(f + 1)
+        np.testing.assert_allclose(streamed["points"][t], pts[f], atol=1e-5 * 20)
+        np.testing.assert_allclose(streamed["normals"][t], nrm[i], atol=1e-5)
+        np.testing.assert_allclose(streamed["extent"][t],
+                                   [pts[f].min(0), pts[f].max(0)], atol=1e-4)
