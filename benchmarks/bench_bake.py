@@ -6,8 +6,7 @@
 For the sample hand at each size and the fist animation it times, in ONE process and
 interleaved round by round: (a) the deformer alone, per stage (every stage of the default
 stack, plus the posing of the skeleton) and for the whole stack; (b) ``usdhand.bake`` to a
-.usdc layer (points + normals + extent, written), as it runs by default (two threads: the
-next batch is deformed while the last is written) and with ``threads=1``; (c) ``UsdSkel.BakeSkinning`` of the same
+.usdc layer (points + normals + extent, written); (c) ``UsdSkel.BakeSkinning`` of the same
 mesh, skeleton and animation (a SkelAnimation of the rig's posed joints, LBS weights = the
 rig's sweep weights given to the joint of the key nearest each bound t) into a .usdc layer,
 saved. Both read .usdc inputs, and both bakes include opening the input and writing a new
@@ -15,8 +14,8 @@ file. It prints ms per frame
 (median of rounds), ns per vertex per frame, the peak memory the usdhand bake allocates in
 numpy (tracemalloc) and the ratio usdhand / UsdSkel (the median of the per-round ratios:
 absolute times on shared machines move by up to 40% between runs). ``--quick``: 7,500 and
-30,000 vertices, 3 rounds. ``--memory N:F`` bakes N vertices x F frames in a child process
-and prints its peak RSS instead. Threads are pinned to 1 (printed) unless set beforehand.
+30,000 vertices, 3 rounds. ``--memory N:F`` bakes N vertices x F frames in a fresh child process
+and prints that process's peak RSS instead. Threads are pinned to 1 (printed) unless set beforehand.
 """
 from __future__ import annotations
 
@@ -150,10 +149,7 @@ def measure_round(case: dict) -> dict:
     out["bake"] = time.perf_counter() - t0
     out["bake_peak_mib"] = tracemalloc.get_traced_memory()[1] / 2**20
     tracemalloc.stop()
-    Path(f"{base}_baked.usdc").unlink()
-    t0 = time.perf_counter()
-    usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc", threads=1)
-    out["bake_1t"] = time.perf_counter() - t0
+
     t0 = time.perf_counter()
     usdskel_bake(Path(f"{base}_skel.usdc"), Path(f"{base}_skelbaked.usdc"), case["times"])
     out["usdskel"] = time.perf_counter() - t0
@@ -172,9 +168,7 @@ def summarize(n_vertices: int, rounds: list[dict]) -> dict:
            "usdskel_bake_ms_per_frame": ms("usdskel"),
            "ratio_bake_vs_usdskel": float(np.median([r["bake"] / r["usdskel"]
                                                      for r in rounds])),
-           "bake_single_thread_ms_per_frame": ms("bake_1t"),
-           "ratio_bake_single_thread_vs_usdskel": float(np.median(
-               [r["bake_1t"] / r["usdskel"] for r in rounds])),
+
            "bake_peak_numpy_mib": float(np.max([r["bake_peak_mib"] for r in rounds])),
            "stages_ms_per_frame": {k[6:]: ms(k) for k in rounds[0] if k.startswith("stage:")},
            "ratio_stage_vs_usdskel": {k[6:]: float(np.median([r[k] / r["usdskel"]
@@ -189,45 +183,44 @@ def summarize(n_vertices: int, rounds: list[dict]) -> dict:
 def print_table(rows: list[dict]) -> None:
     stages = list(rows[0]["stages_ms_per_frame"])
     head = (f"{'vertices':>8} {'deform':>8} {'fps':>7} " + " ".join(f"{s:>8}" for s in stages)
-            + f" {'bake':>8} {'bake 1t':>8} {'usdskel':>8} {'ratio':>6} {'ratio1t':>7}"
-            f" {'sweep/sk':>8}"
+            + f" {'bake':>8} {'usdskel':>8} {'ratio':>6} {'sweep/sk':>8}"
             f" {'ns/v/f':>7} {'sk ns/v':>7} {'np MiB':>7}")
     print(head)
-    print("  (ms per frame, median of rounds; bake = usdhand.bake deforming the next batch in a "
-          "second thread while writing, bake 1t = threads=1; ratio = usdhand bake / UsdSkel "
-          "bake, median of per-round ratios; sweep/sk = sweep stage / UsdSkel bake; "
-          "ns/v/f = usdhand bake per vertex per frame)")
+    print("  (ms per frame, median of rounds; ratio = usdhand bake / UsdSkel bake and "
+          "sweep/sk = sweep stage / UsdSkel bake, medians of per-round ratios; "
+          "ns/v/f = usdhand bake per vertex per frame; np MiB = numpy peak in the bake)")
     for r in rows:
         st = " ".join(f"{r['stages_ms_per_frame'][s]:>8.3f}" for s in stages)
         sweep = r["ratio_stage_vs_usdskel"].get("sweep", float("nan"))
         print(f"{r['vertices']:>8,} {r['deform_ms_per_frame']:>8.3f} {r['deform_fps']:>7.0f} "
-              f"{st} {r['bake_ms_per_frame']:>8.3f} "
-              f"{r['bake_single_thread_ms_per_frame']:>8.3f} "
-              f"{r['usdskel_bake_ms_per_frame']:>8.3f} "
-              f"{r['ratio_bake_vs_usdskel']:>6.2f} "
-              f"{r['ratio_bake_single_thread_vs_usdskel']:>7.2f} {sweep:>8.2f} "
+              f"{st} {r['bake_ms_per_frame']:>8.3f} {r['usdskel_bake_ms_per_frame']:>8.3f} "
+              f"{r['ratio_bake_vs_usdskel']:>6.2f} {sweep:>8.2f} "
               f"{r['ns_per_vertex_frame']['bake']:>7.1f} "
               f"{r['ns_per_vertex_frame']['usdskel_bake']:>7.1f} "
               f"{r['bake_peak_numpy_mib']:>7.1f}")
 
 
-def memory_child(n: int, frames: int) -> None:
-    """Bake n vertices x frames and print the peak RSS (run in a child process)."""
-    with tempfile.TemporaryDirectory() as d:
-        base = Path(d) / "hand"
+def memory_child(spec: str) -> None:
+    """``prepare:N:F:DIR`` writes the inputs; ``bake:DIR`` bakes them and prints the peak RSS
+    of this (fresh) process, so the figure is the bake's own."""
+    step, *rest = spec.split(":")
+    if step == "prepare":
+        n, frames, folder = int(rest[0]), int(rest[1]), Path(rest[2])
+        base = folder / "hand"
         usdhand.write_sample(usdhand.make_sample_hand(n), f"{base}.usdc")
         usdhand.rig_file(f"{base}.usdc", f"{base}_rig.usdc")
         usdhand.animate_file(f"{base}_rig.usdc", "fist", f"{base}_fist.usdc",
                              frames=f"1:{frames}")
-        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        t0 = time.perf_counter()
-        rep = usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc")
-        spent = time.perf_counter() - t0
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        size = Path(f"{base}_baked.usdc").stat().st_size / 2**20
-        print(f"bake {rep.vertices:,} vertices x {rep.frames} frames: {spent:.1f} s, "
-              f"{1e3 * spent / frames:.2f} ms/frame, output {size:,.0f} MiB, peak RSS "
-              f"{peak:,.0f} MiB (before the bake {before:,.0f} MiB)")
+        return
+    base = Path(rest[0]) / "hand"
+    t0 = time.perf_counter()
+    rep = usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc")
+    spent = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    size = Path(f"{base}_baked.usdc").stat().st_size / 2**20
+    print(f"bake {rep.vertices:,} vertices x {rep.frames} frames: {spent:.1f} s "
+          f"({1e3 * spent / rep.frames:.2f} ms/frame), output {size:,.0f} MiB, peak RSS of "
+          f"the baking process {peak:,.0f} MiB")
 
 
 def main() -> None:
@@ -241,13 +234,15 @@ def main() -> None:
     ap.add_argument("--memory-child", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.memory_child:
-        memory_child(*(int(x) for x in args.memory_child.split(":")))
+        memory_child(args.memory_child)
         return
     print("threads: " + ", ".join(f"{v}={os.environ[v]}" for v in THREAD_VARS)
           + f"; kernels: {kernels.backend()}; numpy {np.__version__}, usd-core {'.'.join(map(str, Usd.GetVersion()))}; "
           f"{os.cpu_count()} CPUs")
     if args.memory:
-        subprocess.run([sys.executable, __file__, "--memory-child", args.memory], check=True)
+        with tempfile.TemporaryDirectory() as d:
+            for step in (f"prepare:{args.memory}:{d}", f"bake:{d}"):
+                subprocess.run([sys.executable, __file__, "--memory-child", step], check=True)
         return
     sizes = [7500, 30000] if args.quick else [int(s) for s in args.sizes.split(",")]
     rounds = 3 if args.quick else args.rounds

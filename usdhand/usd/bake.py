@@ -7,9 +7,7 @@ write is atomic.
 """
 from __future__ import annotations
 
-import queue
 import sys
-import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -82,13 +80,11 @@ class BakeReport:
 
 def bake(input_path: str, output_path: str, frames: str | None = None,
          deformers: list[str] | None = None, prim_path: str | None = None,
-         progress: Callable[[int, int], None] | None = None,
-         threads: int = 2) -> BakeReport:
+         progress: Callable[[int, int], None] | None = None) -> BakeReport:
     """Bake the rigged, posed mesh of ``input_path`` into a new layer at ``output_path``.
 
     Frames are deformed and written in batches; a .usdc (or .usd) output is written straight
-    to its file batch by batch, so memory stays bounded whatever the frame count. With
-    ``threads`` > 1 the next batch is deformed while the previous one is written.
+    to its file batch by batch, so memory stays bounded whatever the frame count.
     """
     stage = open_stage(input_path)
     check_output_path(output_path, [input_path, *layer_paths(stage)])
@@ -117,27 +113,28 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
             normals_attr, src.GetTypeName(), custom=src.IsCustom()).GetPath())
     del out_stage
 
-    def computed() -> Iterator[tuple[slice, np.ndarray, np.ndarray | None, np.ndarray]]:
-        """Per batch: points, normals (N, 3, F) and extents (2, 3, F), float32."""
+    def computed() -> Iterator[tuple[slice, list[np.ndarray]]]:
+        """Per batch: the arrays to write, each (F, ., 3) float32 and C-contiguous per frame:
+        points, extents and (when the mesh has them) normals."""
         for sl, pts in stack.batches(angles, times):
             # frames innermost (N, 3, F): free for the sweep stage's output, a copy otherwise
             pts = np.ascontiguousarray(np.asarray(pts).transpose(1, 2, 0), dtype=np.float32)
             if not np.all(np.isfinite(pts)):
                 raise ValueError(f"{prim.GetPath()}: the deformer produced non-finite points "
                                  f"at time {times[sl.start]:g}; nothing written")
-            nrm = normals(pts) if normals is not None else None
-            yield sl, pts, nrm, np.stack([pts.min(axis=0), pts.max(axis=0)])
+            ext = np.stack([pts.min(axis=0), pts.max(axis=0)])  # (2, 3, F)
+            values = [pts.transpose(2, 0, 1), ext.transpose(2, 0, 1)]
+            if normals is not None:
+                nrm = normals(pts)
+                values.append((nrm[face_idx] if face_varying else nrm).transpose(2, 0, 1))
+            yield sl, [np.ascontiguousarray(v) for v in values]
 
     def write_frames(target: Sdf.Layer, flush: Callable[[], None]) -> None:
-        for sl, pts, nrm, ext in (_ahead(computed()) if threads > 1 else computed()):
+        for sl, values in computed():
             with Sdf.ChangeBlock():
                 for i, f in enumerate(range(sl.start, sl.stop)):
-                    values = [pts[:, :, i], ext[:, :, i]]
-                    if nrm is not None:
-                        values.append(nrm[face_idx, :, i] if face_varying else nrm[:, :, i])
                     for path, v in zip(paths, values):
-                        target.SetTimeSample(path, times[f], Vt.Vec3fArray.FromNumpy(
-                            np.ascontiguousarray(v)))
+                        target.SetTimeSample(path, times[f], Vt.Vec3fArray.FromNumpy(v[i]))
             flush()
             if progress:
                 progress(sl.stop, len(times))
@@ -149,47 +146,6 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
         export_layer(layer, output_path)
     return BakeReport(Path(output_path), str(prim.GetPath()), len(times), rig.n_points,
                       stack.names)
-
-
-def _ahead(items: Iterator) -> Iterator:
-    """Iterate ``items`` in a second thread, one item ahead of the consumer.
-
-    The deformer and the normals (numpy/scipy, which release the GIL in their loops) then
-    run while the caller converts and saves the previous batch; at most two batches are
-    alive at once. An exception in the producer is raised in the consumer.
-    """
-    box: queue.Queue = queue.Queue(maxsize=1)
-    done = object()
-    stop = threading.Event()
-
-    def produce() -> None:
-        try:
-            for item in items:
-                while not stop.is_set():
-                    try:
-                        box.put(item, timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
-                if stop.is_set():
-                    return
-            box.put(done)
-        except BaseException as exc:  # noqa: BLE001  (handed to the consumer)
-            box.put(exc)
-
-    worker = threading.Thread(target=produce, name="usdhand-bake", daemon=True)
-    worker.start()
-    try:
-        while True:
-            item = box.get()
-            if item is done:
-                return
-            if isinstance(item, BaseException):
-                raise item
-            yield item
-    finally:
-        stop.set()
-        worker.join()
 
 
 def _stream_to_crate(layer: Sdf.Layer, output_path: str,
