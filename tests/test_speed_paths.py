@@ -122,7 +122,7 @@ def test_batched_normals_match_reference(glb_rig, glb_asset, dtype):
     np.testing.assert_allclose(vn(layout).transpose(2, 0, 1), ref, atol=tol)
 
 
-@pytest.mark.skipif(not kernels.NUMBA, reason="numba not installed (optional extra)")
+@pytest.mark.skipif(not kernels.available(), reason="numba not installed (optional extra)")
 def test_numba_and_numpy_normals_agree(sample_rig, sample_asset):
     seam, _ = weld(sample_rig.rest_points)
     vn = VertexNormals(sample_asset.triangles, sample_rig.n_points, seam, np.float32)

@@ -44,6 +44,7 @@ class SweepBlend:
         self.grid = SweepSamples.build([(k.params, k.positions, k.frames) for k in self.sweeps],
                                        per_segment)
         self.n_samples = len(self.grid)
+        # 8 entries per (point, sweep) pair: two hat nodes x (R(u)'s 3 columns, T(u))
         rows, cols, vals = [], [], []
         for k, keys in enumerate(self.sweeps):
             idx = np.nonzero(weights[:, k] > 0)[0]
@@ -51,21 +52,22 @@ class SweepBlend:
             rest = reconstruct_rest(keys.params, keys.positions, keys.frames, t,
                                     bind_tdh[idx, k])
             j, lam = hat_weights(self.grid.samples[k], t)
+            pair_cols, pair_vals = [], []
             for node, h in ((j, 1.0 - lam), (j + 1, lam)):
                 q = self.grid.sample_start[k] + node
-                # rows of the motion: R(u_q)'s columns, times the offset; T(u_q), times 1
-                coef = np.hstack([self.grid.offsets(k, node, rest), np.ones((len(idx), 1))])
-                rows.append(np.repeat(idx, 4))
-                cols.append((4 * q[:, None] + np.arange(4)).reshape(-1))
-                vals.append(((weights[idx, k] * h)[:, None] * coef).reshape(-1))
+                w = weights[idx, k] * h
+                pair_vals += [w[:, None] * self.grid.offsets(k, node, rest), w[:, None]]
+                pair_cols.append(4 * q[:, None] + np.arange(4))
+            rows.append(idx)
+            cols.append(np.hstack(pair_cols))
+            vals.append(np.hstack(pair_vals))
         rows = np.concatenate(rows)
-        order = np.argsort(rows, kind="stable")  # no duplicates: sweeps own their samples
-        op = sp.csr_matrix((np.concatenate(vals)[order].astype(self.dtype),
-                            np.concatenate(cols)[order].astype(np.int32),
-                            np.searchsorted(rows[order], np.arange(self.n_points + 1))),
-                           shape=(self.n_points, 4 * self.n_samples))
-        op.eliminate_zeros()
-        self.operator = op
+        order = np.argsort(rows, kind="stable")
+        indptr = np.concatenate([[0], np.cumsum(8 * np.bincount(rows, minlength=self.n_points))])
+        self.operator = sp.csr_matrix(
+            (np.concatenate(vals)[order].reshape(-1).astype(self.dtype),
+             np.concatenate(cols)[order].reshape(-1).astype(np.int32), indptr),
+            shape=(self.n_points, 4 * self.n_samples))
 
     def motions(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
         """The sampled sweep frames and points, stacked for the operator: (4 Q, 3, F)."""

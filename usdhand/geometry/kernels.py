@@ -1,35 +1,42 @@
 """Optional compiled kernels (numba), each with a numpy twin that gives the same results.
 
-numba is an optional extra (``pip install usdhand[fast]``); without it, or with
-``USDHAND_NUMPY=1`` in the environment, :data:`NUMBA` is False and callers use their numpy
-path. :func:`backend` says which one runs (the benchmarks print it).
+numba is an optional extra (``pip install 'usdhand[fast]'``). It is imported on first use,
+not with usdhand (the import alone takes ~0.3 s); with ``USDHAND_NUMPY=1`` in the
+environment, or without numba, :func:`available` is False and callers take their numpy path.
+:func:`backend` says which one runs (the benchmarks print it).
 """
 from __future__ import annotations
 
+import importlib.util
 import os
+from collections.abc import Callable
+from functools import cache
 
 import numpy as np
 
-try:  # pragma: no cover - depends on the environment
-    if os.environ.get("USDHAND_NUMPY"):
-        raise ImportError("USDHAND_NUMPY is set")
-    from numba import njit, prange
-    NUMBA = True
-except ImportError:  # pragma: no cover
-    NUMBA = False
+
+def available() -> bool:
+    """Whether the numba kernels can run (installed, and not switched off)."""
+    return not os.environ.get("USDHAND_NUMPY") and importlib.util.find_spec("numba") is not None
 
 
 def backend() -> str:
     """``"numba"`` when the compiled kernels run, else ``"numpy"``."""
-    return "numba" if NUMBA else "numpy"
+    return "numba" if available() else "numpy"
 
 
-if NUMBA:
-    @njit(cache=True, nogil=True, parallel=False)
-    def vertex_normals_kernel(points: np.ndarray, triangles: np.ndarray, group: np.ndarray,
-                              n_groups: int) -> np.ndarray:  # pragma: no cover - compiled
-        """Unit area-weighted vertex normals (N, 3, F) of points (N, 3, F): face cross
-        products summed per ``group`` (welded vertex), then normalised per vertex."""
+@cache
+def vertex_normals_kernel() -> Callable[[np.ndarray, np.ndarray, np.ndarray, int], np.ndarray]:
+    """The compiled vertex-normal loop (compiled once, cached on disk by numba).
+
+    ``kernel(points (N, 3, F), triangles (T, 3), group (N,), n_groups)`` -> unit normals
+    (N, 3, F): face cross products summed per ``group`` (welded vertex), normalised per
+    vertex; the same sums as :meth:`usdhand.geometry.mesh.VertexNormals.numpy`.
+    """
+    from numba import njit
+
+    @njit(cache=True, nogil=True)
+    def kernel(points, triangles, group, n_groups):  # pragma: no cover - compiled
         n, _, frames = points.shape
         acc = np.zeros((n_groups, 3, frames), dtype=points.dtype)
         face = np.empty((3, frames), dtype=points.dtype)
@@ -48,7 +55,7 @@ if NUMBA:
             for k in range(3):
                 acc[group[triangles[t, k]]] += face
         out = np.empty_like(points)
-        for i in prange(n):
+        for i in range(n):
             g = group[i]
             for f in range(frames):
                 x, y, z = acc[g, 0, f], acc[g, 1, f], acc[g, 2, f]
@@ -59,3 +66,5 @@ if NUMBA:
                 out[i, 1, f] = y / norm
                 out[i, 2, f] = z / norm
         return out
+
+    return kernel

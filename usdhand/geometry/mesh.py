@@ -87,9 +87,9 @@ class VertexNormals:
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Normals (N, 3, F) of points (N, 3, F)."""
-        if kernels.NUMBA:
-            return kernels.vertex_normals_kernel(np.ascontiguousarray(points), self.tri_rows,
-                                                 self.group, int(self.group.max()) + 1)
+        if kernels.available():
+            return kernels.vertex_normals_kernel()(np.ascontiguousarray(points), self.tri_rows,
+                                                   self.group, int(self.group.max()) + 1)
         return self.numpy(points)
 
     def numpy(self, points: np.ndarray) -> np.ndarray:
