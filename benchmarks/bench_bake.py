@@ -11,8 +11,8 @@ mesh, skeleton and animation (a SkelAnimation of the rig's posed joints, LBS wei
 rig's sweep weights given to the joint of the key nearest each bound t) into a .usdc layer,
 saved. Both read .usdc inputs, and both bakes include opening the input and writing a new
 file. It prints ms per frame
-(median of rounds), ns per vertex per frame, the peak memory the usdhand bake allocates in
-numpy (tracemalloc) and the ratio usdhand / UsdSkel (the median of the per-round ratios:
+(median of rounds), ns per vertex per frame, the peak memory a usdhand bake allocates in
+numpy (tracemalloc, in an untimed warm-up bake) and the ratio usdhand / UsdSkel (the median of the per-round ratios:
 absolute times on shared machines move by up to 40% between runs). ``--quick``: 7,500 and
 30,000 vertices, 3 rounds. ``--memory N:F`` bakes N vertices x F frames in a fresh child process
 and prints that process's peak RSS instead. Threads are pinned to 1 (printed) unless set beforehand.
@@ -127,9 +127,14 @@ def prepare(n: int, frames: int, tmp: Path) -> dict:
     times = np.arange(1, frames + 1, dtype=np.float64)
     angles = clamp_angles(rig.dofs, preset_angles("fist", frames))
     write_usdskel_input(asset, rig, angles, times, Path(f"{base}_skel.usdc"))
-    usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc")  # warm-up (numba's cache)
+    # warm-up (numba's cache), and the numpy memory of a bake (tracemalloc slows the code it
+    # traces, so this run is not timed)
+    tracemalloc.start()
+    usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc")
+    peak = tracemalloc.get_traced_memory()[1] / 2**20
+    tracemalloc.stop()
     return {"rig": rig, "angles": angles, "times": times, "base": base,
-            "stack": DeformerStack(rig)}
+            "stack": DeformerStack(rig), "bake_peak_mib": peak}
 
 
 def measure_round(case: dict) -> dict:
@@ -143,12 +148,9 @@ def measure_round(case: dict) -> dict:
     out.update({f"stage:{k}": v for k, v in stage_times(stack, angles).items()})
     for old in (Path(f"{base}_baked.usdc"), Path(f"{base}_skelbaked.usdc")):
         old.unlink(missing_ok=True)  # both bakes write a new file
-    tracemalloc.start()
     t0 = time.perf_counter()
     usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc")
     out["bake"] = time.perf_counter() - t0
-    out["bake_peak_mib"] = tracemalloc.get_traced_memory()[1] / 2**20
-    tracemalloc.stop()
 
     t0 = time.perf_counter()
     usdskel_bake(Path(f"{base}_skel.usdc"), Path(f"{base}_skelbaked.usdc"), case["times"])
@@ -157,7 +159,7 @@ def measure_round(case: dict) -> dict:
     return out
 
 
-def summarize(n_vertices: int, rounds: list[dict]) -> dict:
+def summarize(n_vertices: int, rounds: list[dict], peak_mib: float) -> dict:
     frames = rounds[0]["frames"]
 
     def ms(key: str) -> float:
@@ -169,7 +171,7 @@ def summarize(n_vertices: int, rounds: list[dict]) -> dict:
            "ratio_bake_vs_usdskel": float(np.median([r["bake"] / r["usdskel"]
                                                      for r in rounds])),
 
-           "bake_peak_numpy_mib": float(np.max([r["bake_peak_mib"] for r in rounds])),
+           "bake_peak_numpy_mib": peak_mib,
            "stages_ms_per_frame": {k[6:]: ms(k) for k in rounds[0] if k.startswith("stage:")},
            "ratio_stage_vs_usdskel": {k[6:]: float(np.median([r[k] / r["usdskel"]
                                                                for r in rounds]))
@@ -252,7 +254,8 @@ def main() -> None:
         for _ in range(rounds):  # interleaved: every size and method once per round
             for n in sizes:
                 results[n].append(measure_round(cases[n]))
-        rows = [summarize(cases[n]["rig"].n_points, results[n]) for n in sizes]
+        rows = [summarize(cases[n]["rig"].n_points, results[n], cases[n]["bake_peak_mib"])
+                for n in sizes]
     print(f"{args.frames} frames of the fist, sample hand, {rounds} rounds, stack "
           f"{','.join(cases[sizes[0]]['stack'].names)}")
     print_table(rows)

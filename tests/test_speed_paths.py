@@ -122,8 +122,10 @@ def test_batched_normals_match_reference(glb_rig, glb_asset, dtype):
     np.testing.assert_allclose(vn(layout).transpose(2, 0, 1), ref, atol=tol)
 
 
-@pytest.mark.skipif(not kernels.available(), reason="numba not installed (optional extra)")
-def test_numba_and_numpy_normals_agree(sample_rig, sample_asset):
+@pytest.mark.skipif(not kernels.installed(), reason="numba not installed (optional extra)")
+def test_numba_and_numpy_normals_agree(sample_rig, sample_asset, monkeypatch):
+    monkeypatch.setenv("USDHAND_NUMBA", "1")
+    assert kernels.backend() == "numba"
     seam, _ = weld(sample_rig.rest_points)
     vn = VertexNormals(sample_asset.triangles, sample_rig.n_points, seam, np.float32)
     pts = DeformerStack(sample_rig).evaluate(

@@ -18,8 +18,9 @@ from usdhand.rig.pose import concatenated_keys, pose_keys
 
 SAMPLES_PER_SEGMENT = 8
 """Orientation/position samples per key segment. The hat interpolation between them is exact
-at rest; at a full fist it stays within 1e-4 of the hand length of exact eq. (1) (measured by
-``tests/test_speed_paths.py`` and reported in the README's Speed section)."""
+at rest; at a full fist it departs from exact eq. (1) by at most 4.2e-4 of the hand length
+(0.08 mm on the 18 cm sample hand), falling 4x per doubling of the samples (measured by
+``tests/test_speed_paths.py``; figures in the README's Speed section)."""
 
 
 class SweepBlend:

@@ -1,9 +1,10 @@
 """Optional compiled kernels (numba), each with a numpy twin that gives the same results.
 
-numba is an optional extra (``pip install 'usdhand[fast]'``). It is imported on first use,
-not with usdhand (the import alone takes ~0.3 s); with ``USDHAND_NUMPY=1`` in the
-environment, or without numba, :func:`available` is False and callers take their numpy path.
-:func:`backend` says which one runs (the benchmarks print it).
+numba is an optional extra (``pip install 'usdhand[fast]'``) and opt-in: the kernels run only
+with ``USDHAND_NUMBA=1`` in the environment. A fresh process pays ~0.4 s to import numba and
+load the cached kernel, more than the kernel saves on a bake below ~40 million
+vertex-frames, so the numpy path is the default. :func:`backend` says which one runs (the
+benchmarks print it).
 """
 from __future__ import annotations
 
@@ -15,9 +16,15 @@ from functools import cache
 import numpy as np
 
 
+@cache
+def installed() -> bool:
+    """Whether numba can be imported."""
+    return importlib.util.find_spec("numba") is not None
+
+
 def available() -> bool:
-    """Whether the numba kernels can run (installed, and not switched off)."""
-    return not os.environ.get("USDHAND_NUMPY") and importlib.util.find_spec("numba") is not None
+    """Whether the numba kernels run: installed, and asked for with ``USDHAND_NUMBA=1``."""
+    return os.environ.get("USDHAND_NUMBA", "") not in ("", "0") and installed()
 
 
 def backend() -> str:

@@ -65,8 +65,8 @@ class VertexNormals:
     Face normals are cross products of edge vectors; one sparse (N, T) matrix sums them onto
     the vertices, with ``seam`` duplicates (the ``unique_index`` of :func:`weld`) already
     merged into it so that they share one normal. Works on the frames-innermost layout
-    (N, 3, F), where every operation runs over whole rows of frames. With numba installed
-    the same sums run as one compiled loop (:mod:`usdhand.geometry.kernels`).
+    (N, 3, F), where every operation runs over whole rows of frames. With numba (opt-in,
+    :mod:`usdhand.geometry.kernels`) the same sums run as one compiled loop.
     """
 
     def __init__(self, triangles: np.ndarray, n_vertices: int,
@@ -75,15 +75,23 @@ class VertexNormals:
         # faces in vertex order: neighbouring faces then touch neighbouring memory
         triangles = triangles[np.argsort(triangles.min(axis=1), kind="stable")]
         self.triangles = np.ascontiguousarray(triangles.T)
-        inc = vertex_face_matrix(triangles, n_vertices)
-        if seam is not None:
-            groups = int(seam.max()) + 1
-            merge = sp.csr_matrix((np.ones(n_vertices), (seam, np.arange(n_vertices))),
-                                  shape=(groups, n_vertices))
-            inc = merge.T @ (merge @ inc)
-        self.incidence = sp.csr_matrix(inc, dtype=dtype)
+        self.tri_rows = np.ascontiguousarray(triangles)
+        self.n_vertices = n_vertices
         self.group = np.arange(n_vertices) if seam is None else np.asarray(seam, np.int64)
-        self.tri_rows = np.ascontiguousarray(self.triangles.T)
+        self.dtype = dtype
+        self._incidence: sp.csr_matrix | None = None
+
+    @property
+    def incidence(self) -> sp.csr_matrix:
+        """(N, T) sums of face values onto vertices, seam duplicates merged (built on use)."""
+        if self._incidence is None:
+            inc = vertex_face_matrix(self.tri_rows, self.n_vertices)
+            groups = int(self.group.max()) + 1
+            merge = sp.csr_matrix((np.ones(self.n_vertices), (self.group,
+                                                              np.arange(self.n_vertices))),
+                                  shape=(groups, self.n_vertices))
+            self._incidence = sp.csr_matrix(merge.T @ (merge @ inc), dtype=self.dtype)
+        return self._incidence
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Normals (N, 3, F) of points (N, 3, F)."""

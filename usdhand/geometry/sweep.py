@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from usdhand.geometry.bspline import interpolation_operator
+from usdhand.geometry.bspline import interpolating_spline, interpolation_operator
 from usdhand.geometry.rotations import rodrigues, rotvecs
 
 
@@ -117,9 +117,9 @@ class BoundSweep:
 def reconstruct_rest(params: np.ndarray, key_positions: np.ndarray, key_frames: np.ndarray,
                      t: np.ndarray, tdh: np.ndarray) -> np.ndarray:
     """Eq. (1) on the rest keys: the rest point each (t, theta, d, h) binding stands for."""
-    local = local_offsets(tdh)
     rot = orientation_at(key_frames, params, t)
-    return np.einsum("nij,nj->ni", rot, local) + interpolation_operator(params, t) @ key_positions
+    curve = interpolating_spline(params, key_positions)(np.asarray(t, dtype=np.float64))
+    return np.einsum("nij,nj->ni", rot, local_offsets(tdh)) + curve
 
 
 def sample_params(params: np.ndarray, per_segment: int) -> np.ndarray:
