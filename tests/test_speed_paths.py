@@ -49,6 +49,7 @@ def test_sampled_sweep_is_exact_at_rest(rig, dtype):
     assert np.abs(fast[0] - rig.rest_points).max() <= 1e-5 * rig.frame.length
 
 
+@pytest.mark.filterwarnings("ignore:.*outside its limits")
 @pytest.mark.parametrize("preset", ["fist", "grasp", "wave"])
 def test_sampled_sweep_follows_exact_eq1(rig, preset):
     blend = _blend(rig, dtype=np.float32)
