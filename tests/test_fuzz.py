@@ -24,7 +24,7 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 import usdhand
 from usdhand.cli import main
-from usdhand.deformers.sweep import SweepDeformer
+from usdhand.geometry.bspline import interpolation_operator
 from usdhand.rig.pose import PoseError
 from usdhand.rig.skeleton import DOF_NAMES
 from usdhand.usd.pose import read_pose
@@ -70,8 +70,9 @@ def bound_terms(rig):
                 j = int(rig.parents[j])
             best = max(best, length)
         reach.append(best)
-    lebesgue = np.array([np.abs(bound.position_operator).sum(axis=1).max()
-                         for _, _, _, bound in SweepDeformer(rig).blend.parts])
+    lebesgue = np.array([
+        np.abs(interpolation_operator(s.params, rig.bind_t[rig.weights[:, k] > 0, k]))
+        .sum(axis=1).max() for k, s in enumerate(rig.sweeps)])
     offset = np.hypot(rig.bind_tdh[..., 1], rig.bind_tdh[..., 2])
     return on_chain, np.array(reach), lebesgue, offset
 

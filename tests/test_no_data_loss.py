@@ -68,6 +68,8 @@ def _paused(output, write):
         time.sleep(600)
     _orig(output, w)
 st.write_atomically = _paused
+import usdhand.usd.bake as bk
+bk.write_atomically = _paused  # bake imports the writer by name
 from usdhand.cli import main
 sys.exit(main(sys.argv[1:]))
 """
@@ -139,11 +141,16 @@ def test_killed_bake_leaves_the_previous_output(long_anim, previous_output, tmp_
     assert out.read_bytes() == previous_output  # the previous output, unchanged
     assert {p: p.read_bytes() for p in long_anim.parent.iterdir()} == inputs
     left = _temps(tmp_path, out)
-    if sig != signal.SIGKILL or phase == "deforming":
+    if sig != signal.SIGKILL:
         assert left == [] and sorted(os.listdir(tmp_path)) == ["baked.usdc"]
     else:
-        # SIGKILL mid-write: the hidden temp names the dead pid; the next write removes it
-        assert left == [tmp.name] and tmp.name.startswith(f".baked.usdc.{proc.pid}.")
+        # SIGKILL: a .usdc bake streams into its hidden temp from the first batch on, so the
+        # temp (named for the dead pid, never the output's name) stays; the next write
+        # removes it
+        assert len(left) == 1 and left[0].startswith(f".baked.usdc.{proc.pid}.")
+        if phase == "writing":
+            assert left == [tmp.name]
+        tmp = tmp_path / left[0]
         usd_scratch = tmp_path / f"{tmp.name}.Xy12Zq"  # as USD's crate writer would leave
         usd_scratch.write_bytes(b"partial")
         assert main(["bake", str(long_anim), "-o", str(out), "--frames", "1:2"]) == 0

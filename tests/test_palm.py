@@ -123,22 +123,32 @@ def test_no_seam_at_the_palm_border(hand):
 
 
 def test_crease_depth_is_equation_4(hand):
+    """The crease stage's depth is eq. (4) to 1e-6 (relative), and it is what moves the
+    vertices (to the resolution of float32 points)."""
+    from usdhand.deformers.crease import CreaseDeformer
+    from usdhand.rig.pose import angles_from_mapping
+
     rig, _ = hand
-    stage_angles = {"thumb_mp_flex": 30.0, "index_mp_flex": 70.0, "ring_mp_flex": 20.0}
-    before = rig.deform(stage_angles, ["sweep", "palm"])[0]
-    after = rig.deform(stage_angles)[0]
+    pose = {"thumb_mp_flex": 30.0, "index_mp_flex": 70.0, "ring_mp_flex": 20.0}
     palm, creases = rig.palm, rig.creases
-    depth = np.linalg.norm(after - before, axis=1)[palm.vertices]
     # eq. (4), written out independently of the crease stage
-    ang = np.array([stage_angles.get(d, 0.0) for d in MP_DOFS])
+    ang = np.array([pose.get(d, 0.0) for d in MP_DOFS])
     mp_max = np.array([rig.dofs.upper[rig.dofs.index(d)] for d in MP_DOFS])
     assert np.allclose(creases.mp_max, mp_max)
     profile = np.max([c.depth * crease_profile(palm.uv, c) for c in creases.curves], axis=0)
     expected = profile * palm.blend * (rig.weights[palm.vertices] @ (ang / mp_max))
+    stage = CreaseDeformer(rig)
+    got = np.zeros(len(palm.vertices))
+    on = np.isin(palm.vertices, stage.vertices)
+    got[on] = stage.depths(angles_from_mapping(pose))[0]
     sample = np.nonzero(expected > 1e-3 * expected.max())[0]
     assert len(sample) > 5
-    np.testing.assert_allclose(depth[sample], expected[sample], rtol=1e-6)
-    assert np.all(depth[expected == 0] == 0)
+    np.testing.assert_allclose(got[sample], expected[sample], rtol=1e-6)
+    assert np.all(got[expected == 0] == 0)
+    before = rig.deform(pose, ["sweep", "palm"])[0]
+    after = rig.deform(pose)[0]
+    moved = np.linalg.norm(after - before, axis=1)[palm.vertices]
+    np.testing.assert_allclose(moved, expected, rtol=0, atol=2e-6 * rig.frame.length)
 
 
 def test_creases_are_flat_at_rest_and_follow_their_joints(hand):
