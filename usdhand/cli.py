@@ -54,6 +54,33 @@ def _cmd_bake(args) -> int:
     return EXIT_OK
 
 
+def _cmd_render(args) -> int:
+    from usdhand.render.job import parse_size, render_file
+    from usdhand.usd.bake import terminal_progress
+
+    report = render_file(args.input, args.output, frames=args.frames, turntable=args.turntable,
+                         size=parse_size(args.size), fmt=args.format, sheet=args.sheet,
+                         color=args.color, guides=args.guides, prim_path=args.prim,
+                         progress=terminal_progress("rendering"))
+    print(f"wrote {len(report.images)} images to {args.output}"
+          + (f" and the contact sheet {report.sheet}" if report.sheet else ""))
+    return EXIT_OK
+
+
+def _cmd_compare(args) -> int:
+    from usdhand.render.compare import Thresholds, compare_paths
+
+    th = Thresholds(fail=args.fail, failpercent=args.failpercent, hardfail=args.hardfail,
+                    warn=args.warn)
+    results = compare_paths(args.a, args.b, th, diff=args.diff, scale=args.scale)
+    for r in results:
+        print(r.report())
+    failed = [r for r in results if not r.passed]
+    if len(results) > 1:
+        print(f"{len(results) - len(failed)} of {len(results)} images pass")
+    return EXIT_CHECK if failed else EXIT_OK
+
+
 def _cmd_demo(args) -> int:
     from usdhand.demo import run_demo
 
@@ -105,6 +132,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--deformers", help="comma-separated stack (default: hand:deformers)")
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_bake)
+
+    p = sub.add_parser("render", help="render frames or a turntable with pyrender (headless)")
+    p.add_argument("input", help="posed or baked, rigged USD layer")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--frames", help="time codes A:B, or one time T (default: all)")
+    p.add_argument("--turntable", type=int, metavar="N",
+                   help="N views around the up axis at one frame (the last)")
+    p.add_argument("--size", default="512x512", help="image size WxH (default 512x512)")
+    p.add_argument("--format", choices=("png", "exr"), default="png")
+    p.add_argument("--sheet", action="store_true", help="also write a labelled contact sheet")
+    p.add_argument("--color", default="skin",
+                   help="skin (the material) or weights (sweep weights as colours, paper "
+                   "Fig. 7)")
+    p.add_argument("--guides", action="store_true",
+                   help="draw the rig's guides (sweep curves, keys) over the mesh")
+    p.add_argument("--prim", help="rigged mesh prim path")
+    p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("compare", help="compare images or folders of images (idiff-like)")
+    p.add_argument("a", help="image or folder")
+    p.add_argument("b", help="image or folder (same names)")
+    p.add_argument("--fail", type=float, default=0.004, help="per-channel fail threshold")
+    p.add_argument("--failpercent", type=float, default=0.02,
+                   help="percent of pixels allowed over --fail")
+    p.add_argument("--hardfail", type=float, default=float("inf"),
+                   help="fail if any pixel differs by more")
+    p.add_argument("--warn", type=float, default=1e-6, help="warn threshold")
+    p.add_argument("--diff", help="write |A - B| x --scale here (a folder for folders)")
+    p.add_argument("--scale", type=float, default=10.0, help="diff image scale (default 10)")
+    p.set_defaults(func=_cmd_compare)
     return parser
 
 

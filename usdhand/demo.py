@@ -4,19 +4,23 @@ from __future__ import annotations
 from pathlib import Path
 
 from usdhand.io.sample import make_sample_hand
+from usdhand.render.job import render_file
 from usdhand.usd.authoring import animate_file, rig_file, write_sample
 from usdhand.usd.bake import bake, terminal_progress
 from usdhand.usd.schema import schema_dir
 
 
 def run_demo(folder: Path, vertices: int = 7500) -> dict[str, Path]:
-    """sample -> rig -> fist animation -> bake; returns the files written."""
+    """sample -> rig -> fist animation -> bake -> a turntable of the fist and a contact sheet
+    of the animation; returns the files and folders written."""
     folder.mkdir(parents=True, exist_ok=True)
     files = {
         "sample": folder / "hand.usda",
         "rigged": folder / "hand_rigged.usda",
         "animation": folder / "hand_fist.usda",
         "baked": folder / "hand_fist_baked.usdc",
+        "turntable": folder / "turntable",
+        "frames": folder / "frames",
     }
     write_sample(make_sample_hand(vertices, "right"), str(files["sample"]))
     print(f"sample hand      {files['sample']}")
@@ -27,5 +31,13 @@ def run_demo(folder: Path, vertices: int = 7500) -> dict[str, Path]:
     report = bake(str(files["animation"]), str(files["baked"]),
                   progress=terminal_progress("baking"))
     print(f"baked            {files['baked']} ({report.frames} frames)")
+    spin = render_file(str(files["baked"]), str(files["turntable"]), turntable=8, sheet=True,
+                       progress=terminal_progress("turntable"))
+    print(f"turntable        {files['turntable']}/ ({len(spin.images)} views of the fist, "
+          f"{spin.sheet.name})")
+    anim = render_file(str(files["baked"]), str(files["frames"]), size=(256, 256),
+                       sheet=True, progress=terminal_progress("rendering"))
+    files["sheet"] = anim.sheet
+    print(f"contact sheet    {anim.sheet} ({len(anim.images)} frames)")
     print(f"open it with:    PXR_PLUGINPATH_NAME={schema_dir()} usdview {files['baked']}")
     return files

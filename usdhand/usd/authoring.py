@@ -15,6 +15,7 @@ from usdhand.rig.pose import clamp_angles
 from usdhand.rig.presets import preset_angles
 from usdhand.usd.assetio import new_stage_for
 from usdhand.usd.bake import find_rigged_mesh
+from usdhand.usd.guides import write_guides
 from usdhand.usd.pose import write_pose
 from usdhand.usd.rigio import read_rig, write_rig
 from usdhand.io.usdskel import find_hand_mesh
@@ -94,6 +95,7 @@ def rig_file(input_path: str, output: str, weights: str | None = None,
         layer = stage.GetRootLayer()
     rig.source_joints = _source_joints(mesh, asset)
     write_rig(mesh, rig)
+    write_guides(stage, mesh, rig)
     export_layer(layer, output)
     return RigReport(Path(output), str(mesh.GetPath()), rig)
 

@@ -17,6 +17,7 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 from usdhand.deformers.stack import DeformerStack
 from usdhand.geometry.mesh import extent, triangulate, vertex_face_matrix, vertex_normals, weld
+from usdhand.usd.guides import animate_guides
 from usdhand.usd.pose import pose_times, read_pose
 from usdhand.usd.rigio import has_rig, read_rig
 from usdhand.usd.stage import (UsdInputError, check_output_path, export_layer, layer_paths,
@@ -124,6 +125,7 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
         done = sl.stop
         if progress:
             progress(done, len(times))
+    animate_guides(out_stage, prim.GetPath(), rig, angles, times)
     export_layer(layer, output_path)
     return BakeReport(Path(output_path), str(prim.GetPath()), len(times), rig.n_points,
                       stack.names)

@@ -1,0 +1,88 @@
+"""Writing rendered images with OpenImageIO, and the labelled contact sheet.
+
+PNG holds the display-referred 8-bit pixels the renderer produced; EXR holds the same pixels
+converted to scene-linear half floats (OpenImageIO's sRGB -> linear transform), as
+compositing tools expect. Every file is written atomically.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import OpenImageIO as oiio
+
+from usdhand.usd.stage import write_atomically
+
+FORMATS = ("png", "exr")
+IMAGE_EXTENSIONS = (".png", ".exr", ".tif", ".tiff", ".jpg", ".jpeg", ".hdr", ".tga", ".bmp")
+SHEET_CELL = 256
+"""Largest cell width of a contact sheet (bigger frames are downsized)."""
+LABEL_BAND = 22
+"""Pixels under each cell for its label."""
+PNG_COMPRESSION = 1
+"""zlib level for PNG: level 1 writes about twice as fast as the default 6, files ~15% larger."""
+
+
+def _buffer(rgb: np.ndarray, fmt: str) -> oiio.ImageBuf:
+    buf = oiio.ImageBuf(np.ascontiguousarray(rgb))
+    if fmt == "exr":
+        buf = oiio.ImageBufAlgo.colorconvert(buf, "sRGB", "linear")
+        if buf.has_error:
+            raise OSError(f"OpenImageIO: sRGB -> linear failed: {buf.geterror()}")
+    return buf
+
+
+def write_image(path: str | Path, rgb: np.ndarray, fmt: str | None = None) -> Path:
+    """Write an (H, W, 3) uint8 image as PNG or EXR (by ``fmt`` or the path's extension)."""
+    path = Path(path)
+    fmt = (fmt or path.suffix.lstrip(".")).lower()
+    if fmt not in FORMATS:
+        raise ValueError(f"{path}: image format {fmt!r} not supported; use one of {FORMATS}")
+    buf = _buffer(rgb, fmt)
+    if fmt == "png":
+        buf.specmod().attribute("png:compressionLevel", PNG_COMPRESSION)
+
+    def write(tmp: str) -> None:
+        if not buf.write(tmp, oiio.HALF if fmt == "exr" else oiio.UINT8):
+            raise OSError(f"{path}: could not write the image ({buf.geterror()})")
+
+    write_atomically(path, write)
+    return path
+
+
+def read_image(path: str | Path) -> oiio.ImageBuf:
+    """Open an image for reading; errors name the file."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file")
+    buf = oiio.ImageBuf(str(path))
+    if buf.has_error or not buf.read():
+        msg = " ".join(buf.geterror().split()) or "unreadable"
+        raise ValueError(f"{path}: cannot read as an image ({msg})")
+    return buf
+
+
+def contact_sheet(images: list[np.ndarray], labels: list[str], columns: int | None = None,
+                  cell_width: int = SHEET_CELL) -> np.ndarray:
+    """A grid of (H, W, 3) uint8 images, each downsized to at most ``cell_width`` and labelled
+    underneath (OpenImageIO's text rendering): (rows x (h + band), columns x w, 3) uint8."""
+    if not images:
+        raise ValueError("contact sheet: no images")
+    h0, w0 = images[0].shape[:2]
+    scale = min(1.0, cell_width / w0)
+    w, h = max(1, round(w0 * scale)), max(1, round(h0 * scale))
+    cols = columns or math.ceil(math.sqrt(len(images)))
+    rows = math.ceil(len(images) / cols)
+    sheet = oiio.ImageBuf(oiio.ImageSpec(cols * w, rows * (h + LABEL_BAND), 3, oiio.FLOAT))
+    oiio.ImageBufAlgo.fill(sheet, [0.08, 0.08, 0.09])
+    for i, (img, label) in enumerate(zip(images, labels)):
+        x, y = (i % cols) * w, (i // cols) * (h + LABEL_BAND)
+        cell = oiio.ImageBuf(np.ascontiguousarray(img))
+        if scale < 1.0:
+            cell = oiio.ImageBufAlgo.resize(cell, roi=oiio.ROI(0, w, 0, h, 0, 1, 0, 3))
+        oiio.ImageBufAlgo.paste(sheet, x, y, 0, 0, cell)
+        oiio.ImageBufAlgo.render_text(sheet, x + 6, y + h + LABEL_BAND - 6, label, 14, "",
+                                      [0.92, 0.92, 0.92])
+    out = sheet.get_pixels(oiio.UINT8)
+    return np.asarray(out).reshape(rows * (h + LABEL_BAND), cols * w, 3)

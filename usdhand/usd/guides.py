@@ -1,0 +1,201 @@
+"""Rig guides for usdview: the rig's own geometry as ``purpose = guide`` prims beside the mesh.
+
+Layout (DESIGN.md, "The USD data model")::
+
+    <mesh parent>/<mesh name>Guides     Xform, purpose guide, the mesh's local transform
+        sweepCurves                     BasisCurves (linear): each sweep's position curve T(t)
+        sweepKeys                       Points: the sweeps' key positions (paper section 2.2)
+
+``rig_file`` writes them at rest (:func:`write_guides`); ``bake`` gives them one time sample
+per frame (:func:`animate_guides`), so a baked layer opened with guides shown moves the rig
+with the skin. Each prim is one :class:`GuideKind` in :data:`GUIDE_KINDS`; more kinds (the palm
+surface Mesh, its interpolation points, crease curves) are appended there and need nothing
+else: authoring, baking and ``usdhand render --guides`` iterate over the list.
+
+The mesh also gets ``primvars:hand:weightColor`` (color3f per vertex): the sweep weights
+blended over one colour per sweep (paper Fig. 7), the colour ``render --color weights`` uses.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+
+from usdhand.deformers.base import FrameBatch
+from usdhand.geometry.bspline import interpolation_operator
+from usdhand.geometry.mesh import extent
+from usdhand.rig.model import HandRig
+from usdhand.rig.pose import pose_keys, pose_skeleton
+
+CURVE_SAMPLES = 48
+"""Points per sweep on the ``sweepCurves`` guide (T(t) at evenly spaced t)."""
+
+SWEEP_COLORS = np.array([
+    [0.90, 0.16, 0.14],   # thumb: red
+    [0.98, 0.62, 0.05],   # index: orange
+    [0.20, 0.72, 0.25],   # middle: green
+    [0.12, 0.45, 0.92],   # ring: blue
+    [0.62, 0.24, 0.85],   # little: purple
+])
+"""One colour per sweep, in sweep order (thumb first), for weights and guides alike."""
+
+WEIGHT_COLOR_PRIMVAR = "hand:weightColor"
+
+
+def sweep_colors(n: int) -> np.ndarray:
+    """(n, 3) colours for n sweeps (the palette repeats past five)."""
+    return SWEEP_COLORS[np.arange(n) % len(SWEEP_COLORS)]
+
+
+def weight_colors(weights: np.ndarray) -> np.ndarray:
+    """Per-vertex colours (N, 3): sweep colours blended by the sweep weights (paper Fig. 7)."""
+    w = np.asarray(weights, dtype=np.float64)
+    total = w.sum(axis=1, keepdims=True)
+    return (w / np.where(total > 0, total, 1.0)) @ sweep_colors(w.shape[1])
+
+
+@dataclass(frozen=True)
+class GuideKind:
+    """One guide prim: its name, USD type, and how to build its geometry.
+
+    ``positions(rig, batch)`` -> (F, n, 3) points per frame from a :class:`FrameBatch` (its
+    ``points`` are the rest mesh); ``topology(rig)`` -> attributes authored once (e.g.
+    ``curveVertexCounts``, ``faceVertexCounts``/``faceVertexIndices``); ``colors(rig)`` ->
+    (n, 3) per-point colours; ``width`` is a fraction of the hand length (curves, points).
+    """
+
+    name: str
+    prim_type: str
+    positions: Callable[[HandRig, FrameBatch], np.ndarray]
+    topology: Callable[[HandRig], dict[str, np.ndarray]]
+    colors: Callable[[HandRig], np.ndarray]
+    width: float = 0.0
+    available: Callable[[HandRig], bool] = field(default=lambda rig: True)
+
+
+def _curve_params(rig: HandRig) -> list[np.ndarray]:
+    return [np.linspace(k.params[0], k.params[-1], CURVE_SAMPLES) for k in rig.sweeps]
+
+
+def _sweep_curve_positions(rig: HandRig, batch: FrameBatch) -> np.ndarray:
+    """T(t) of every sweep (the position curves of eq. (1)), posed: (F, 5 x samples, 3)."""
+    out = []
+    for keys, t in zip(rig.sweeps, _curve_params(rig)):
+        pos, _ = pose_keys(keys, rig.parents, batch.rotations, batch.translations)
+        out.append(np.einsum("nk,fkc->fnc", interpolation_operator(keys.params, t), pos))
+    return np.concatenate(out, axis=1)
+
+
+def _sweep_key_positions(rig: HandRig, batch: FrameBatch) -> np.ndarray:
+    """The posed key positions of every sweep: (F, total keys, 3)."""
+    return np.concatenate([pose_keys(k, rig.parents, batch.rotations, batch.translations)[0]
+                           for k in rig.sweeps], axis=1)
+
+
+GUIDE_KINDS: list[GuideKind] = [
+    GuideKind(
+        "sweepCurves", "BasisCurves", _sweep_curve_positions,
+        topology=lambda rig: {"curveVertexCounts": np.full(len(rig.sweeps), CURVE_SAMPLES)},
+        colors=lambda rig: np.repeat(sweep_colors(len(rig.sweeps)), CURVE_SAMPLES, axis=0),
+        width=0.012),
+    GuideKind(
+        "sweepKeys", "Points", _sweep_key_positions,
+        topology=lambda rig: {},
+        colors=lambda rig: np.repeat(sweep_colors(len(rig.sweeps)),
+                                     [len(k.positions) for k in rig.sweeps], axis=0),
+        width=0.03),
+]
+"""Every guide the rig writes, in order (the lead appends palm and crease kinds)."""
+
+
+def guide_kinds(rig: HandRig) -> list[GuideKind]:
+    """The kinds this rig has data for."""
+    return [k for k in GUIDE_KINDS if k.available(rig)]
+
+
+def guide_points(rig: HandRig, angles: np.ndarray) -> dict[str, np.ndarray]:
+    """Every guide's points for a batch of poses: angles (F, 24) degrees -> {name: (F, n, 3)}.
+
+    Angles are clamped to the rig's limits silently (the deformer already warned about them).
+    """
+    a = np.clip(np.atleast_2d(np.asarray(angles, dtype=np.float64)), rig.dofs.lower,
+                rig.dofs.upper)
+    rot, trans = pose_skeleton(rig, a)
+    rest = np.broadcast_to(rig.rest_points, (len(a),) + rig.rest_points.shape)
+    batch = FrameBatch(a, rot, trans, rest)
+    return {k.name: k.positions(rig, batch) for k in guide_kinds(rig)}
+
+
+def guides_path(mesh_path: Sdf.Path) -> Sdf.Path:
+    """Where the guides of the mesh at ``mesh_path`` live: a sibling ``<name>Guides``."""
+    mesh_path = Sdf.Path(mesh_path)
+    return mesh_path.GetParentPath().AppendChild(f"{mesh_path.name}Guides")
+
+
+def _extent(points: np.ndarray, width: float) -> Vt.Vec3fArray:
+    ext = extent(points)
+    ext[0] -= width / 2
+    ext[1] += width / 2
+    return Vt.Vec3fArray.FromNumpy(ext.astype(np.float32))
+
+
+def write_guides(stage: Usd.Stage, mesh_prim: Usd.Prim, rig: HandRig) -> list[Sdf.Path]:
+    """Define the guide prims of the rig on ``mesh_prim`` at rest and the mesh's
+    ``primvars:hand:weightColor``; returns the guide prim paths."""
+    root_path = guides_path(mesh_prim.GetPath())
+    root = UsdGeom.Xform.Define(stage, root_path)
+    root.CreatePurposeAttr(UsdGeom.Tokens.guide)
+    local = UsdGeom.Xformable(mesh_prim).GetLocalTransformation(Usd.TimeCode.Default())
+    if local != Gf.Matrix4d(1.0):
+        root.MakeMatrixXform().Set(local)
+    rest = guide_points(rig, np.zeros((1, len(rig.dofs.names))))
+    paths = []
+    for kind in guide_kinds(rig):
+        prim = stage.DefinePrim(root_path.AppendChild(kind.name), kind.prim_type)
+        geom = UsdGeom.PointBased(prim)
+        geom.CreatePurposeAttr(UsdGeom.Tokens.guide)
+        width = kind.width * rig.frame.length
+        pts = rest[kind.name][0]
+        geom.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts.astype(np.float32)))
+        geom.CreateExtentAttr(_extent(pts, width))
+        for name, value in kind.topology(rig).items():
+            prim.CreateAttribute(name, Sdf.ValueTypeNames.IntArray).Set(
+                Vt.IntArray.FromNumpy(np.asarray(value, dtype=np.int32)))
+        if kind.prim_type == "BasisCurves":
+            curves = UsdGeom.BasisCurves(prim)
+            curves.CreateTypeAttr(UsdGeom.Tokens.linear)
+            curves.CreateWrapAttr(UsdGeom.Tokens.nonperiodic)
+        if width > 0:
+            widths = UsdGeom.Points(prim) if kind.prim_type == "Points" else UsdGeom.Curves(prim)
+            widths.CreateWidthsAttr(Vt.FloatArray([width]))
+            widths.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+        color = geom.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
+        color.Set(Vt.Vec3fArray.FromNumpy(kind.colors(rig).astype(np.float32)))
+        paths.append(prim.GetPath())
+    pv = UsdGeom.PrimvarsAPI(mesh_prim).CreatePrimvar(
+        WEIGHT_COLOR_PRIMVAR, Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex)
+    pv.Set(Vt.Vec3fArray.FromNumpy(weight_colors(rig.weights).astype(np.float32)))
+    return paths
+
+
+def animate_guides(stage: Usd.Stage, mesh_path: Sdf.Path, rig: HandRig, angles: np.ndarray,
+                   times: list[float]) -> int:
+    """Author one points and extent time sample per frame on each guide prim the stage has
+    (over the composed definitions); returns how many guide prims were animated."""
+    root = guides_path(mesh_path)
+    kinds = [k for k in guide_kinds(rig) if stage.GetPrimAtPath(root.AppendChild(k.name))]
+    if not kinds:
+        return 0
+    points = guide_points(rig, angles)
+    with Sdf.ChangeBlock():
+        for kind in kinds:
+            geom = UsdGeom.PointBased(stage.OverridePrim(root.AppendChild(kind.name)))
+            width = kind.width * rig.frame.length
+            pts_attr, ext_attr = geom.CreatePointsAttr(), geom.CreateExtentAttr()
+            for f, t in enumerate(times):
+                pts = points[kind.name][f]
+                pts_attr.Set(Vt.Vec3fArray.FromNumpy(pts.astype(np.float32)), Usd.TimeCode(t))
+                ext_attr.Set(_extent(pts, width), Usd.TimeCode(t))
+    return len(kinds)
