@@ -26,6 +26,16 @@ def assert_valid_usd(stage) -> None:
 
 
 @pytest.fixture(scope="session")
+def demo_dir(tmp_path_factory) -> Path:
+    """One ``usdhand demo`` run shared by the tests that read its files."""
+    from usdhand.cli import main
+
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "-o", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="session")
 def glb_path() -> Path:
     if not SHARED_GLB.exists():
         pytest.skip("../shared/data/webxr-generic-hand-right.glb is absent")

@@ -4,7 +4,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,13 +12,6 @@ from pxr import Usd, UsdGeom
 
 import usdhand
 from usdhand.cli import main
-
-
-@pytest.fixture(scope="module")
-def demo_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("demo")
-    assert main(["demo", "-o", str(out)]) == 0
-    return out
 
 
 def test_demo_bakes_one_sample_per_frame(demo_dir):
@@ -80,7 +72,7 @@ def test_bake_refuses_to_overwrite_its_input(demo_dir, capsys):
     assert len(err) == 1 and "hand_fist.usda" in err[0]
 
 
-VERBS = ["demo", "sample", "rig", "animate", "bake"]
+VERBS = ["demo", "sample", "rig", "animate", "bake", "render", "compare"]
 
 
 @pytest.mark.parametrize("verb", VERBS)
@@ -90,7 +82,7 @@ def test_every_verb_has_help(verb):
     assert r.returncode == 0 and "usage:" in r.stdout
 
 
-@pytest.mark.parametrize("verb", ["rig", "animate", "bake"])
+@pytest.mark.parametrize("verb", ["rig", "animate", "bake", "render"])
 def test_missing_input_is_one_line_and_exit_2(verb, tmp_path):
     args = [verb, str(tmp_path / "nope.usda"), "-o", str(tmp_path / "out.usda")]
     if verb == "animate":

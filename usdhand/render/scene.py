@@ -9,6 +9,7 @@ composited over the skin: opaque where they are in front of it, see-through wher
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Self
 
 import numpy as np
 
@@ -65,7 +66,7 @@ class Framing:
     up_axis: str = "Y"
 
     @classmethod
-    def of(cls, points: np.ndarray, up_axis: str = "Y") -> "Framing":
+    def of(cls, points: np.ndarray, up_axis: str = "Y") -> Framing:
         """Bounding sphere (about the box centre) of points shaped (N, 3) or (F, N, 3)."""
         flat = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         center = (flat.min(axis=0) + flat.max(axis=0)) / 2
@@ -105,7 +106,7 @@ class GuideGeometry:
     colors: np.ndarray
 
     @staticmethod
-    def concatenate(parts: list["GuideGeometry"]) -> "GuideGeometry":
+    def concatenate(parts: list[GuideGeometry]) -> GuideGeometry:
         offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
         return GuideGeometry(np.concatenate([p.vertices for p in parts]),
                              np.concatenate([p.faces + o for p, o in zip(parts, offsets)]),
@@ -177,7 +178,7 @@ class HandRenderer:
         self._guide_node = None
         self.renderer = pr.OffscreenRenderer(self.width, self.height)
 
-    def __enter__(self) -> "HandRenderer":
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:

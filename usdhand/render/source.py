@@ -38,7 +38,7 @@ class RenderSource:
         self.seam, _ = weld(self._local_points(REST))
 
     @classmethod
-    def open(cls, path: str, prim_path: str | None = None) -> "RenderSource":
+    def open(cls, path: str, prim_path: str | None = None) -> RenderSource:
         stage = open_stage(path)
         return cls(stage, find_rigged_mesh(stage, prim_path))
 
@@ -97,18 +97,24 @@ class RenderSource:
 
     def guides(self, times: list[float | None]) -> list[GuideGeometry]:
         """Per frame, every guide kind of the rig as triangles (world space)."""
-        rig = self.rig
-        per_kind = guide_points(rig, self.angles(times))
-        out = []
-        for f, t in enumerate(times):
-            world = self._world(t)
-            scale = abs(np.linalg.det(world[:3, :3])) ** (1 / 3)
-            parts = [_guide_triangles(kind.prim_type, _apply(world, per_kind[kind.name][f]),
-                                      kind.topology(rig), kind.colors(rig),
-                                      0.5 * kind.width * rig.frame.length * scale)
-                     for kind in guide_kinds(rig)]
-            out.append(GuideGeometry.concatenate(parts))
-        return out
+        return rig_guides(self.rig, self.angles(times), [self._world(t) for t in times])
+
+
+def rig_guides(rig: HandRig, angles: np.ndarray,
+               worlds: list[np.ndarray] | None = None) -> list[GuideGeometry]:
+    """Every guide kind of the rig posed by ``angles`` (F, 24), as triangles per frame, mapped
+    by the row-vector 4x4 ``worlds`` (default: the mesh's own space)."""
+    per_kind = guide_points(rig, angles)
+    out = []
+    for f in range(len(angles)):
+        world = np.eye(4) if worlds is None else worlds[f]
+        scale = abs(np.linalg.det(world[:3, :3])) ** (1 / 3)
+        parts = [_guide_triangles(kind.prim_type, _apply(world, per_kind[kind.name][f]),
+                                  kind.topology(rig), kind.colors(rig),
+                                  0.5 * kind.width * rig.frame.length * scale)
+                 for kind in guide_kinds(rig)]
+        out.append(GuideGeometry.concatenate(parts))
+    return out
 
 
 def _apply(world: np.ndarray, points: np.ndarray) -> np.ndarray:
