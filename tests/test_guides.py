@@ -9,8 +9,7 @@ from pxr import Usd, UsdGeom
 import usdhand
 from usdhand.geometry.mesh import triangulate
 from usdhand.io.asset import FINGERS
-from usdhand.usd.guides import (CURVE_SAMPLES, GUIDE_KINDS, guide_points, guides_path,
-                                weight_colors)
+from usdhand.usd.guides import CURVE_SAMPLES, GUIDE_KINDS, guide_points, guides_path, weight_colors
 
 
 def winding_numbers(points: np.ndarray, vertices: np.ndarray, tris: np.ndarray) -> np.ndarray:
@@ -79,9 +78,14 @@ def test_rigged_layer_has_guides_beside_the_mesh(demo_dir):
     rest_keys = np.concatenate([s.positions for s in rig.sweeps])
     np.testing.assert_allclose(np.array(keys.GetPointsAttr().Get()), rest_keys, atol=1e-4)
     assert len(keys.GetDisplayColorPrimvar().Get()) == len(rest_keys)
-    # weights a usdview user can display: color3f per vertex, the sweep colours blended
-    pv = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("hand:weightColor")
-    assert pv.GetTypeName().role == "Color" and pv.GetInterpolation() == UsdGeom.Tokens.vertex
+    # weights a usdview user can display: the handDisplay variant "weights"
+    vset = mesh.GetPrim().GetVariantSets().GetVariantSet("handDisplay")
+    assert vset.GetVariantNames() == ["skin", "weights"]
+    assert vset.GetVariantSelection() == "skin"
+    assert not UsdGeom.PrimvarsAPI(mesh).GetPrimvar("displayColor").HasAuthoredValue()
+    vset.SetVariantSelection("weights")
+    pv = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("displayColor")
+    assert pv.GetInterpolation() == UsdGeom.Tokens.vertex
     np.testing.assert_allclose(np.array(pv.Get()), weight_colors(rig.weights), atol=1e-6)
 
 

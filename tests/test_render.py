@@ -28,6 +28,11 @@ def pixels(path: Path) -> np.ndarray:
     return np.asarray(buf.get_pixels(oiio.UINT8)).reshape(s.height, s.width, s.nchannels)
 
 
+def saturation(img: np.ndarray) -> float:
+    """Mean max - min channel: 0 for greys, large for the sweep colours."""
+    return float((img.max(axis=-1) - img.min(axis=-1)).mean())
+
+
 @pytest.fixture(scope="module")
 def rendered(sample_asset, sample_rig) -> dict[str, np.ndarray]:
     return regen_goldens.render_cases(sample_asset, sample_rig)
@@ -171,8 +176,7 @@ def test_turntable_exr_and_color_views(demo_dir, tmp_path):
     assert not compare_images(skin, tmp_path / "color" / "frame.0048.png").passed
     assert not compare_images(skin, tmp_path / "guides" / "frame.0048.png").passed
     # sweep colours: a weights view is far more saturated than skin
-    sat = lambda im: (im.max(axis=-1) - im.min(axis=-1)).mean()  # noqa: E731
-    assert sat(weights) > 1.5 * sat(pixels(skin).astype(float))
+    assert saturation(weights) > 1.5 * saturation(pixels(skin).astype(float))
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -12,8 +12,10 @@ with the skin. Each prim is one :class:`GuideKind` in :data:`GUIDE_KINDS`; more 
 surface Mesh, its interpolation points, crease curves) are appended there and need nothing
 else: authoring, baking and ``usdhand render --guides`` iterate over the list.
 
-The mesh also gets ``primvars:hand:weightColor`` (color3f per vertex): the sweep weights
-blended over one colour per sweep (paper Fig. 7), the colour ``render --color weights`` uses.
+The mesh also gets a variant set ``handDisplay`` for viewers: ``skin`` (the default, nothing
+authored) and ``weights``, whose ``primvars:displayColor`` shows the sweep weights blended
+over one colour per sweep (paper Fig. 7), the colours ``render --color weights`` uses. (A
+displayColor the input authors on the mesh itself is stronger than any variant and wins.)
 """
 from __future__ import annotations
 
@@ -41,7 +43,7 @@ SWEEP_COLORS = np.array([
 ])
 """One colour per sweep, in sweep order (thumb first), for weights and guides alike."""
 
-WEIGHT_COLOR_PRIMVAR = "hand:weightColor"
+DISPLAY_VARIANT_SET = "handDisplay"
 
 
 def sweep_colors(n: int) -> np.ndarray:
@@ -143,7 +145,7 @@ def _extent(points: np.ndarray, width: float) -> Vt.Vec3fArray:
 
 def write_guides(stage: Usd.Stage, mesh_prim: Usd.Prim, rig: HandRig) -> list[Sdf.Path]:
     """Define the guide prims of the rig on ``mesh_prim`` at rest and the mesh's
-    ``primvars:hand:weightColor``; returns the guide prim paths."""
+    ``handDisplay`` variants; returns the guide prim paths."""
     root_path = guides_path(mesh_prim.GetPath())
     root = UsdGeom.Xform.Define(stage, root_path)
     root.CreatePurposeAttr(UsdGeom.Tokens.guide)
@@ -174,10 +176,21 @@ def write_guides(stage: Usd.Stage, mesh_prim: Usd.Prim, rig: HandRig) -> list[Sd
         color = geom.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
         color.Set(Vt.Vec3fArray.FromNumpy(kind.colors(rig).astype(np.float32)))
         paths.append(prim.GetPath())
-    pv = UsdGeom.PrimvarsAPI(mesh_prim).CreatePrimvar(
-        WEIGHT_COLOR_PRIMVAR, Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex)
-    pv.Set(Vt.Vec3fArray.FromNumpy(weight_colors(rig.weights).astype(np.float32)))
+    _display_variants(mesh_prim, weight_colors(rig.weights))
     return paths
+
+
+def _display_variants(mesh_prim: Usd.Prim, colors: np.ndarray) -> None:
+    """``handDisplay`` = skin (selected) | weights (displayColor = the weight colours)."""
+    vset = mesh_prim.GetVariantSets().AddVariantSet(DISPLAY_VARIANT_SET)
+    vset.AddVariant("skin")
+    vset.AddVariant("weights")
+    vset.SetVariantSelection("weights")
+    with vset.GetVariantEditContext():
+        pv = UsdGeom.PrimvarsAPI(mesh_prim).CreatePrimvar(
+            "displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex)
+        pv.Set(Vt.Vec3fArray.FromNumpy(colors.astype(np.float32)))
+    vset.SetVariantSelection("skin")
 
 
 def animate_guides(stage: Usd.Stage, mesh_path: Sdf.Path, rig: HandRig, angles: np.ndarray,
