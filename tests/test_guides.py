@@ -43,7 +43,7 @@ def _finger_part(rig, points: np.ndarray, finger: str) -> tuple[np.ndarray, np.n
 def assert_inside_finger(rig, skin: np.ndarray, curve: np.ndarray, finger: str) -> None:
     """Each curve point from PIP to tip lies inside its own finger: inside the convex hull of
     that finger's skin vertices bound near its t (a short slab of the finger)."""
-    from scipy.spatial import Delaunay
+    from scipy.spatial import ConvexHull
 
     k = FINGERS.index(finger)
     part, t = _finger_part(rig, curve, finger)
@@ -54,7 +54,8 @@ def assert_inside_finger(rig, skin: np.ndarray, curve: np.ndarray, finger: str) 
         gap = np.abs(mine_t - ti)
         # one curve sample either side, widened to 30 vertices on a coarse mesh
         half = max(1.0 / (CURVE_SAMPLES - 1), np.sort(gap)[29])
-        assert Delaunay(mine[gap <= half]).find_simplex(p) >= 0, (finger, ti)
+        planes = ConvexHull(mine[gap <= half]).equations  # outward normals n, offsets c
+        assert np.all(planes[:, :3] @ p + planes[:, 3] < 0), (finger, ti)
 
 
 def test_rigged_layer_has_guides_beside_the_mesh(demo_dir):

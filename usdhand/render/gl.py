@@ -13,14 +13,36 @@ from types import ModuleType
 import numpy as np
 
 
+class RenderUnavailable(OSError):
+    """No headless OpenGL context could be made (missing EGL/Mesa libraries)."""
+
+
+def _unavailable(exc: BaseException) -> RenderUnavailable:
+    platform = os.environ.get("PYOPENGL_PLATFORM")
+    return RenderUnavailable(
+        f"cannot create a headless OpenGL context (PYOPENGL_PLATFORM={platform}: {exc}); "
+        "on Debian/Ubuntu install libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgbm1")
+
+
 def pyrender() -> ModuleType:
     """Import pyrender for headless rendering (EGL by default)."""
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     if not hasattr(np, "infty"):
         np.infty = np.inf
-    import pyrender as module
-
+    try:
+        import pyrender as module
+    except (ImportError, OSError) as exc:  # PyOpenGL cannot load the platform's library
+        raise _unavailable(exc) from exc
     return module
+
+
+def offscreen_renderer(width: int, height: int):
+    """A pyrender OffscreenRenderer, or :class:`RenderUnavailable` naming what to install."""
+    pr = pyrender()
+    try:
+        return pr.OffscreenRenderer(width, height)
+    except Exception as exc:  # pyrender raises ValueError, RuntimeError or GL errors here
+        raise _unavailable(exc) from exc
 
 
 def renderer_info() -> dict[str, str]:
@@ -28,8 +50,7 @@ def renderer_info() -> dict[str, str]:
     packages that shape the pixels (recorded beside the golden images)."""
     from importlib.metadata import version
 
-    pr = pyrender()
-    r = pr.OffscreenRenderer(8, 8)
+    r = offscreen_renderer(8, 8)
     try:
         from OpenGL import GL
 

@@ -81,12 +81,12 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
     else:
         views = [(f, AZIMUTH) for f in range(len(times))]
         names = [_frame_name(t) for t in times]
-    out.mkdir(parents=True, exist_ok=True)
     report = RenderReport()
     kept, pending = [], []
     # files are written on a second thread while the next view renders
     with HandRenderer(src.triangles, size, src.seam) as renderer, \
             ThreadPoolExecutor(max_workers=1) as writer:
+        out.mkdir(parents=True, exist_ok=True)
         shown = None
         for i, ((f, azimuth), (stem, label)) in enumerate(zip(views, names)):
             if f != shown:

@@ -14,7 +14,7 @@ from typing import Self
 import numpy as np
 
 from usdhand.geometry.mesh import vertex_face_matrix, vertex_normals
-from usdhand.render.gl import pyrender
+from usdhand.render.gl import offscreen_renderer, pyrender
 
 BACKGROUND = np.array([0.20, 0.21, 0.24])
 """Clear colour (linear 0..1): dark blue-grey, far from any skin or weight colour."""
@@ -176,7 +176,7 @@ class HandRenderer:
                                                     metallicFactor=0.0, roughnessFactor=0.6)
         self._hand_node = None
         self._guide_node = None
-        self.renderer = pr.OffscreenRenderer(self.width, self.height)
+        self.renderer = offscreen_renderer(self.width, self.height)
 
     def __enter__(self) -> Self:
         return self
