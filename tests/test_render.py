@@ -280,16 +280,27 @@ def test_compare_size_mismatch_fails(tmp_path):
     assert main(["compare", str(GOLDEN / "fist.png"), str(small)]) == 1
 
 
-@pytest.mark.parametrize("make", ["missing", "not_an_image", "file_and_folder"])
+@pytest.mark.parametrize("make", ["missing", "not_an_image", "file_and_folder", "bad_threshold",
+                                  "diff_over_input"])
 def test_compare_bad_input_exits_2_with_one_line(tmp_path, capsys, make):
     a = GOLDEN / "fist.png"
-    if make == "missing":
+    extra = []
+    if make == "bad_threshold":
+        b, extra = a, ["--fail", "nan"]
+    elif make == "diff_over_input":
+        b = tmp_path / "b.png"
+        b.write_bytes(a.read_bytes())
+        extra = ["--diff", str(b)]
+    elif make == "missing":
         b = tmp_path / "nope.png"
     elif make == "not_an_image":
         b = tmp_path / "junk.png"
         b.write_text("not a png")
     else:
         b = tmp_path
-    assert main(["compare", str(a), str(b)]) == 2
+    before = b.read_bytes() if b.is_file() else None
+    assert main(["compare", str(a), str(b), *extra]) == 2
+    if before is not None:
+        assert b.read_bytes() == before
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("usdhand compare: error:")

@@ -9,6 +9,7 @@ These are idiff's rules; the defaults are OpenImageIO's own test-suite threshold
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,6 +28,12 @@ class Thresholds:
     failpercent: float = 0.02
     hardfail: float = math.inf
     warn: float = 1e-6
+
+    def __post_init__(self) -> None:
+        for name in ("fail", "failpercent", "hardfail", "warn"):
+            v = getattr(self, name)
+            if not v >= 0:  # also rejects NaN
+                raise ValueError(f"--{name} {v}: must be a number >= 0")
 
 
 @dataclass
@@ -141,6 +148,8 @@ def compare_paths(a: str | Path, b: str | Path, thresholds: Thresholds = Thresho
             raise FileNotFoundError(f"{p}: no such file or folder")
     if a.is_dir() != b.is_dir():
         raise ValueError(f"{a} and {b}: compare two files or two folders, not one of each")
+    if diff is not None and os.path.realpath(diff) in (os.path.realpath(a), os.path.realpath(b)):
+        raise ValueError(f"--diff {diff}: is an input; refusing to overwrite it")
     if not a.is_dir():
         return [compare_images(a, b, thresholds, diff, scale)]
     left, right = _images(a), _images(b)
