@@ -63,25 +63,33 @@ def read_image(path: str | Path) -> oiio.ImageBuf:
     return buf
 
 
+def sheet_cell(rgb: np.ndarray, cell_width: int = SHEET_CELL) -> np.ndarray:
+    """An (H, W, 3) uint8 image downsized (OpenImageIO's filtered resize) to at most
+    ``cell_width`` wide, as a contact-sheet cell; smaller images come back as they are."""
+    h0, w0 = rgb.shape[:2]
+    if w0 <= cell_width:
+        return rgb
+    w, h = cell_width, max(1, round(h0 * cell_width / w0))
+    cell = oiio.ImageBufAlgo.resize(oiio.ImageBuf(np.ascontiguousarray(rgb)),
+                                    roi=oiio.ROI(0, w, 0, h, 0, 1, 0, 3))
+    return np.asarray(cell.get_pixels(oiio.UINT8)).reshape(h, w, 3)
+
+
 def contact_sheet(images: list[np.ndarray], labels: list[str], columns: int | None = None,
                   cell_width: int = SHEET_CELL) -> np.ndarray:
     """A grid of (H, W, 3) uint8 images, each downsized to at most ``cell_width`` and labelled
     underneath (OpenImageIO's text rendering): (rows x (h + band), columns x w, 3) uint8."""
     if not images:
         raise ValueError("contact sheet: no images")
-    h0, w0 = images[0].shape[:2]
-    scale = min(1.0, cell_width / w0)
-    w, h = max(1, round(w0 * scale)), max(1, round(h0 * scale))
-    cols = columns or math.ceil(math.sqrt(len(images)))
-    rows = math.ceil(len(images) / cols)
+    cells = [sheet_cell(img, cell_width) for img in images]
+    h, w = cells[0].shape[:2]
+    cols = columns or math.ceil(math.sqrt(len(cells)))
+    rows = math.ceil(len(cells) / cols)
     sheet = oiio.ImageBuf(oiio.ImageSpec(cols * w, rows * (h + LABEL_BAND), 3, oiio.FLOAT))
     oiio.ImageBufAlgo.fill(sheet, [0.08, 0.08, 0.09])
-    for i, (img, label) in enumerate(zip(images, labels)):
+    for i, (cell, label) in enumerate(zip(cells, labels)):
         x, y = (i % cols) * w, (i // cols) * (h + LABEL_BAND)
-        cell = oiio.ImageBuf(np.ascontiguousarray(img))
-        if scale < 1.0:
-            cell = oiio.ImageBufAlgo.resize(cell, roi=oiio.ROI(0, w, 0, h, 0, 1, 0, 3))
-        oiio.ImageBufAlgo.paste(sheet, x, y, 0, 0, cell)
+        oiio.ImageBufAlgo.paste(sheet, x, y, 0, 0, oiio.ImageBuf(np.ascontiguousarray(cell)))
         oiio.ImageBufAlgo.render_text(sheet, x + 6, y + h + LABEL_BAND - 6, label, 14, "",
                                       [0.92, 0.92, 0.92])
     out = sheet.get_pixels(oiio.UINT8)

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from usdhand.render.colors import vertex_colors
-from usdhand.render.images import FORMATS, contact_sheet, write_image
-from usdhand.render.scene import AZIMUTH, Framing, HandRenderer
+from usdhand.render.images import FORMATS, contact_sheet, sheet_cell, write_image
+from usdhand.render.scene import AZIMUTH, BACKGROUND, Framing, HandRenderer
 from usdhand.render.source import REST, RenderSource
 from usdhand.usd.stage import UsdInputError
 
@@ -98,7 +98,7 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
             report.labels.append(label)
             report.coverage.append(float(mask.mean()))
             if sheet:
-                kept.append(rgb)
+                kept.append(sheet_cell(rgb))
             if progress:
                 progress(i + 1, len(views))
         report.images = [p.result() for p in pending]
@@ -109,7 +109,5 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
 
 def coverage_of(rgb: np.ndarray) -> float:
     """Fraction of an image's pixels that are not the background (the hand and guides)."""
-    from usdhand.render.scene import BACKGROUND
-
     bg = np.round(BACKGROUND * 255)
     return float((np.abs(rgb[..., :3].astype(np.float64) - bg).max(axis=-1) > 3).mean())
