@@ -163,7 +163,7 @@ def write_guides(stage: Usd.Stage, mesh_prim: Usd.Prim, rig: HandRig) -> list[Sd
         geom.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts.astype(np.float32)))
         geom.CreateExtentAttr(_extent(pts, width))
         for name, value in kind.topology(rig).items():
-            prim.CreateAttribute(name, Sdf.ValueTypeNames.IntArray).Set(
+            prim.CreateAttribute(name, Sdf.ValueTypeNames.IntArray, custom=False).Set(
                 Vt.IntArray.FromNumpy(np.asarray(value, dtype=np.int32)))
         if kind.prim_type == "BasisCurves":
             curves = UsdGeom.BasisCurves(prim)
