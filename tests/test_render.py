@@ -304,3 +304,27 @@ def test_compare_bad_input_exits_2_with_one_line(tmp_path, capsys, make):
         assert b.read_bytes() == before
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("usdhand compare: error:")
+
+
+def test_world_transform_is_honoured(demo_dir, tmp_path):
+    """Turn the hand's parent 90 degrees about the up axis (and move and scale it): its
+    turntable is the original one a quarter turn on, mesh and guides alike."""
+    from pxr import Gf, Sdf, Usd, UsdGeom
+
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    layer.subLayerPaths.append(str(demo_dir / "hand_fist_baked.usdc"))
+    stage = Usd.Stage.Open(layer)
+    root = UsdGeom.Xformable(stage.GetPrimAtPath("/Hand"))
+    root.AddTranslateOp().Set(Gf.Vec3d(40.0, -12.0, 7.0))
+    root.AddRotateYOp().Set(90.0)
+    root.AddScaleOp().Set(Gf.Vec3f(2.5, 2.5, 2.5))
+    moved = tmp_path / "moved.usda"
+    layer.Export(str(moved))
+    for name, src in (("a", demo_dir / "hand_fist_baked.usdc"), ("b", moved)):
+        assert main(["render", str(src), "-o", str(tmp_path / name), "--turntable", "4",
+                     "--size", "128x128", "--guides"]) == 0
+    loose = Thresholds(fail=0.02, failpercent=2.0)  # guide facets turn with the world
+    a0, b0, b1 = (tmp_path / d / f"turntable.{i:03d}.png" for d, i in (("a", 0), ("b", 0),
+                                                                        ("b", 1)))
+    assert compare_images(a0, b1, loose).passed
+    assert not compare_images(a0, b0, loose).passed
