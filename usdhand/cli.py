@@ -70,8 +70,8 @@ def _cmd_render(args) -> int:
 def _cmd_compare(args) -> int:
     from usdhand.render.compare import Thresholds, compare_paths
 
-    th = Thresholds(fail=args.fail, failpercent=args.failpercent, hardfail=args.hardfail,
-                    warn=args.warn)
+    given = {k: getattr(args, k) for k in ("fail", "failpercent", "hardfail", "warn")}
+    th = Thresholds(**{k: v for k, v in given.items() if v is not None})
     results = compare_paths(args.a, args.b, th, diff=args.diff, scale=args.scale)
     for r in results:
         print(r.report())
@@ -153,12 +153,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="compare images or folders of images (idiff-like)")
     p.add_argument("a", help="image or folder")
     p.add_argument("b", help="image or folder (same names)")
-    p.add_argument("--fail", type=float, default=0.004, help="per-channel fail threshold")
-    p.add_argument("--failpercent", type=float, default=0.02,
-                   help="percent of pixels allowed over --fail")
-    p.add_argument("--hardfail", type=float, default=float("inf"),
-                   help="fail if any pixel differs by more")
-    p.add_argument("--warn", type=float, default=1e-6, help="warn threshold")
+    p.add_argument("--fail", type=float, help="per-channel fail threshold (default 0.004)")
+    p.add_argument("--failpercent", type=float,
+                   help="percent of pixels allowed over --fail (default 0.02)")
+    p.add_argument("--hardfail", type=float,
+                   help="fail if any pixel differs by more (default: no limit)")
+    p.add_argument("--warn", type=float, help="warn threshold (default 1e-6)")
     p.add_argument("--diff", help="write |A - B| x --scale here (a folder for folders)")
     p.add_argument("--scale", type=float, default=10.0, help="diff image scale (default 10)")
     p.set_defaults(func=_cmd_compare)
