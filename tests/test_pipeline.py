@@ -4,7 +4,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,16 +14,10 @@ import usdhand
 from usdhand.cli import main
 
 
-@pytest.fixture(scope="module")
-def demo_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("demo")
-    assert main(["demo", "-o", str(out)]) == 0
-    return out
-
-
 def test_demo_bakes_one_sample_per_frame(demo_dir):
     stage = Usd.Stage.Open(str(demo_dir / "hand_fist_baked.usdc"))
-    meshes = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+    meshes = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)
+              and UsdGeom.Imageable(p).ComputePurpose() != UsdGeom.Tokens.guide]
     assert len(meshes) == 1
     mesh = UsdGeom.Mesh(meshes[0])
     frames = list(range(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1))
@@ -80,7 +73,7 @@ def test_bake_refuses_to_overwrite_its_input(demo_dir, capsys):
     assert len(err) == 1 and "hand_fist.usda" in err[0]
 
 
-VERBS = ["demo", "sample", "rig", "animate", "bake"]
+VERBS = ["demo", "sample", "rig", "animate", "bake", "render", "compare"]
 
 
 @pytest.mark.parametrize("verb", VERBS)
@@ -90,7 +83,7 @@ def test_every_verb_has_help(verb):
     assert r.returncode == 0 and "usage:" in r.stdout
 
 
-@pytest.mark.parametrize("verb", ["rig", "animate", "bake"])
+@pytest.mark.parametrize("verb", ["rig", "animate", "bake", "render"])
 def test_missing_input_is_one_line_and_exit_2(verb, tmp_path):
     args = [verb, str(tmp_path / "nope.usda"), "-o", str(tmp_path / "out.usda")]
     if verb == "animate":

@@ -2,8 +2,8 @@
 
 Per batch of frames: the interpolation points follow the previous stage's points
 (barycentric on their rest triangles), and the changeable ones move, in addition, along their
-bulge paths in their finger's metacarpal frame; the surface through them is evaluated at every bound (u, v) by
-precomputed operators (a palm vertex is a fixed linear function of the grid points), and
+bulge paths in their finger's metacarpal frame; the surface through them is evaluated at
+every bound (u, v) by precomputed operators (a palm vertex is a fixed linear function of the grid points), and
 each palm vertex is rebuilt as V = S(u, v) + F(u, v) offset (eq. 3, offset = (tangential
 residual, d)), then blended into the previous result by the palm blend.
 """
@@ -37,13 +37,19 @@ class PosedPalmGrid:
 
     def __call__(self, batch: FrameBatch) -> np.ndarray:
         """Grid points (F, R*C, 3) for the batch."""
-        grid = self.palm.grid_on(batch.points)
-        s = np.clip(batch.angles[:, self.dofs] / np.where(self.upper > 0, self.upper, 1.0),
-                    0.0, 1.0)
+        return self.from_corners(batch.points[:, self.palm.host_triangles], batch.angles,
+                                 batch.rotations)
+
+    def from_corners(self, corners: np.ndarray, angles: np.ndarray,
+                     rotations: np.ndarray) -> np.ndarray:
+        """Grid points (F, R*C, 3) from the posed corners (F, R*C, 3, 3) of the host triangles:
+        barycentric, plus each changeable point's bulge at its MP's flex."""
+        grid = self.palm.grid_from_corners(corners)
+        s = np.clip(angles[:, self.dofs] / np.where(self.upper > 0, self.upper, 1.0), 0.0, 1.0)
         m = np.arange(len(self.dofs))
         bulge = self.path(s)[:, m, m]  # each point's own path at its own s -> (F, m, 3)
-        rot = batch.rotations[:, self.ride]
-        grid[:, self.palm.changeable] += np.einsum("fmij,fmj->fmi", rot, bulge)
+        grid[:, self.palm.changeable] += np.einsum("fmij,fmj->fmi", rotations[:, self.ride],
+                                                   bulge)
         return grid
 
 

@@ -144,7 +144,8 @@ def _select(stage, prim_path, path):
             mesh_prim = stage.GetPrimAtPath(next(iter(bound)))
         else:
             meshes = [p for p in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies())
-                      if p.IsA(UsdGeom.Mesh)]
+                      if p.IsA(UsdGeom.Mesh) and UsdGeom.Imageable(p).ComputePurpose()
+                      != UsdGeom.Tokens.guide]  # not a rig guide (usdhand's palm surface)
             if not meshes:
                 raise ValueError(f"{path}: no UsdGeom.Mesh found")
             if len(meshes) > 1:

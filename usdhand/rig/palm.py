@@ -106,7 +106,10 @@ class PalmRig:
 
     def grid_on(self, points: np.ndarray) -> np.ndarray:
         """Grid points (..., P, 3) where the host triangles of ``points`` (..., N, 3) put them."""
-        corners = points[..., self.host_triangles, :]
+        return self.grid_from_corners(points[..., self.host_triangles, :])
+
+    def grid_from_corners(self, corners: np.ndarray) -> np.ndarray:
+        """Grid points (..., P, 3) from their host triangles' corners (..., P, 3, 3)."""
         return np.einsum("...pkc,pk->...pc", corners, self.host_barycentric)
 
     def normal_sign(self, rest_grid: np.ndarray, palm_normal: np.ndarray) -> float:

@@ -17,6 +17,7 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 from usdhand.deformers.stack import DeformerStack
 from usdhand.geometry.mesh import VertexNormals, triangulate, weld
+from usdhand.usd.guides import animate_guides
 from usdhand.usd.pose import pose_times, read_pose
 from usdhand.usd.rigio import has_rig
 from usdhand.usd.stage import (UsdInputError, check_output_path, export_layer, layer_paths,
@@ -112,6 +113,7 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
         src = prim.GetAttribute(normals_attr)
         paths.append(out_mesh.GetPrim().CreateAttribute(
             normals_attr, src.GetTypeName(), custom=src.IsCustom()).GetPath())
+    animate_guides(out_stage, prim.GetPath(), rig, angles, times)  # small: all frames at once
     del out_stage
 
     def computed() -> Iterator[tuple[slice, list[np.ndarray]]]:
