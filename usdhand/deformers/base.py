@@ -27,8 +27,24 @@ class FrameBatch:
     points: np.ndarray
 
 
+def frames_last(points: np.ndarray, reuse: bool = False) -> np.ndarray:
+    """Points (F, N, 3) as a writable C-contiguous (N, 3, F) array: the layout the sweep
+    stage produces (its output is a transposed view of one) and in which per-vertex gathers
+    over a batch of frames are contiguous. With ``reuse``, an input that already is such an
+    array (a previous stage's fresh output) is returned itself, to be updated in place;
+    otherwise a copy. A stage working in this layout returns ``out.transpose(2, 0, 1)``."""
+    view = points.transpose(1, 2, 0)
+    if reuse and view.flags.c_contiguous and view.flags.writeable:
+        return view
+    return np.array(view, order="C")
+
+
 class Deformer(ABC):
-    """One stage of the deformer stack; subclasses set ``name`` and implement ``deform``."""
+    """One stage of the deformer stack; subclasses set ``name`` and implement ``deform``.
+
+    ``batch.points`` belongs to the stack: it is the previous stage's fresh output (or the
+    read-only rest points), so a stage may update it in place when it is writable (see
+    :func:`frames_last`) and must not keep it between calls."""
 
     name: ClassVar[str]
 

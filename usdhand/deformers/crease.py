@@ -1,15 +1,15 @@
 """The ``crease`` stage: palm lines deepening with the MP joints, eq. (4) (paper section 4).
 
 Each crease vertex moves WrkDepth(V_i) into the palm along the posed palm surface's normal
-N(u, v) at its bound (u, v).
+N(u, v) at its bound (u, v). Frames-last arrays, like the palm stage.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from usdhand.deformers.base import Deformer, FrameBatch
-from usdhand.deformers.palm import PosedPalmGrid
-from usdhand.geometry.surface import unit_normals
+from usdhand.deformers.base import Deformer, FrameBatch, frames_last
+from usdhand.deformers.palm import PosedPalmGrid, surface_rows
+from usdhand.geometry.surface import cross_components, unit_components
 from usdhand.rig.creases import MP_DOFS, working_depth
 
 
@@ -26,7 +26,8 @@ class CreaseDeformer(Deformer):
         active = np.nonzero(rig.creases.vertex_depth > 0)[0]
         palm = rig.palm
         u, v = palm.uv[active, 0], palm.uv[active, 1]
-        self.ops = [palm.surface.operator(u, v, 1, 0), palm.surface.operator(u, v, 0, 1)]
+        self.ops = np.concatenate([palm.surface.operator(u, v, 1, 0),
+                                   palm.surface.operator(u, v, 0, 1)]).astype(np.float32)
         self.vertices = palm.vertices[active]
         self.max_depth = rig.creases.vertex_depth[active]
         self.weights = rig.weights[self.vertices]
@@ -38,10 +39,12 @@ class CreaseDeformer(Deformer):
         return working_depth(self.max_depth, self.weights, angles[:, self.dofs], self.mp_max)
 
     def deform(self, batch: FrameBatch) -> np.ndarray:
-        out = np.array(batch.points)
+        out = frames_last(batch.points, reuse=True)
         if len(self.vertices) == 0:
-            return out
-        grid = self.grid(batch)
-        normals = unit_normals(self.ops[0] @ grid, self.ops[1] @ grid, self.grid.sign)
-        out[:, self.vertices] -= self.depths(batch.angles)[..., None] * normals
-        return out
+            return out.transpose(2, 0, 1)
+        n = len(self.vertices)
+        rows = surface_rows(self.ops, self.grid(batch, out))  # (3, 2 n, F)
+        normals = unit_components(cross_components(rows[:, :n], rows[:, n:]), self.grid.sign)
+        push = self.depths(batch.angles).T.astype(out.dtype) * normals  # (3, n, F)
+        out[self.vertices] -= push.transpose(1, 0, 2)
+        return out.transpose(2, 0, 1)

@@ -3,22 +3,28 @@
 Per batch of frames: the interpolation points follow the previous stage's points
 (barycentric on their rest triangles), and the changeable ones move, in addition, along their
 bulge paths in their finger's metacarpal frame; the surface through them is evaluated at
-every bound (u, v) by precomputed operators (a palm vertex is a fixed linear function of the grid points), and
-each palm vertex is rebuilt as V = S(u, v) + F(u, v) offset (eq. 3, offset = (tangential
-residual, d)), then blended into the previous result by the palm blend.
+every bound (u, v) by one precomputed operator (S, S_u and S_v of a palm vertex are fixed
+linear functions of the grid points, the paper's stored basis values), and each palm vertex
+is rebuilt as V = S(u, v) + F(u, v) offset (eq. 3, offset = (tangential residual, d)), then
+blended into the previous result by the palm blend. Arrays are frames-last (N, 3, F), the
+sweep stage's layout, so a batch is a few contiguous gathers and one small matrix product.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from usdhand.deformers.base import Deformer, FrameBatch
+from usdhand.deformers.base import Deformer, FrameBatch, frames_last
 from usdhand.geometry.bspline import interpolating_spline
-from usdhand.geometry.surface import surface_frames
+from usdhand.geometry.surface import offset_from_surface
 from usdhand.io.asset import JOINT_NAMES
+
+TANGENTIAL_TOL = 1e-6
+"""Tangential residuals (palm widths) below this are left out of eq. (3)."""
 
 
 class PosedPalmGrid:
-    """The palm grid of a posed frame batch, shared by the palm and crease stages."""
+    """The palm grid of a posed frame batch, shared by the palm and crease stages (and the
+    palm guides)."""
 
     def __init__(self, rig) -> None:
         palm = rig.palm
@@ -34,23 +40,30 @@ class PosedPalmGrid:
         world = palm.bulge_paths @ rig.frame.matrix.T  # (m, S, 3) in the rest mesh's space
         k = min(3, len(palm.bulge_samples) - 1)
         self.path = interpolating_spline(palm.bulge_samples, np.swapaxes(world, 0, 1), k=k)
+        self.bary = palm.host_barycentric[:, :, None, None]
 
-    def __call__(self, batch: FrameBatch) -> np.ndarray:
-        """Grid points (F, R*C, 3) for the batch."""
-        return self.from_corners(batch.points[:, self.palm.host_triangles], batch.angles,
+    def __call__(self, batch: FrameBatch, points: np.ndarray) -> np.ndarray:
+        """Grid points (P, 3, F) over frames-last ``points`` (N, 3, F) of the batch."""
+        return self.from_corners(points[self.palm.host_triangles], batch.angles,
                                  batch.rotations)
 
     def from_corners(self, corners: np.ndarray, angles: np.ndarray,
                      rotations: np.ndarray) -> np.ndarray:
-        """Grid points (F, R*C, 3) from the posed corners (F, R*C, 3, 3) of the host triangles:
+        """Grid points (P, 3, F) from the posed corners (P, 3, 3, F) of the host triangles:
         barycentric, plus each changeable point's bulge at its MP's flex."""
-        grid = self.palm.grid_from_corners(corners)
+        grid = (corners * self.bary.astype(corners.dtype)).sum(axis=1)
         s = np.clip(angles[:, self.dofs] / np.where(self.upper > 0, self.upper, 1.0), 0.0, 1.0)
         m = np.arange(len(self.dofs))
         bulge = self.path(s)[:, m, m]  # each point's own path at its own s -> (F, m, 3)
-        grid[:, self.palm.changeable] += np.einsum("fmij,fmj->fmi", rotations[:, self.ride],
-                                                   bulge)
+        moved = np.einsum("fmij,fmj->mif", rotations[:, self.ride], bulge)
+        grid[self.palm.changeable] += moved.astype(grid.dtype)
         return grid
+
+
+def surface_rows(ops: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Stacked surface operators (K, P) applied to a grid (P, 3, F): (3, K, F), components
+    first (each component a contiguous (K, F) plane)."""
+    return np.matmul(ops, np.ascontiguousarray(grid.transpose(1, 0, 2)))
 
 
 class PalmDeformer(Deformer):
@@ -63,17 +76,22 @@ class PalmDeformer(Deformer):
         self.grid = PosedPalmGrid(rig)
         palm = rig.palm
         u, v = palm.uv[:, 0], palm.uv[:, 1]
-        self.ops = [palm.surface.operator(u, v, du, dv) for du, dv in ((0, 0), (1, 0), (0, 1))]
+        self.ops = np.concatenate([palm.surface.operator(u, v, du, dv) for du, dv in
+                                   ((0, 0), (1, 0), (0, 1))]).astype(np.float32)
         self.vertices = palm.vertices
         self.offsets = palm.offsets
-        self.blend = palm.blend[None, :, None]
+        # foot points that did not converge keep a tangential residual; the rest have none
+        # (below 1e-6 palm widths: dropping it moves the rest pose by less than that)
+        self.tangential = np.nonzero(np.abs(palm.offsets[:, :2]).max(axis=1)
+                                     > TANGENTIAL_TOL * rig.frame.palm_width)[0]
+        self.blend = palm.blend[:, None, None].astype(np.float32)
 
     def deform(self, batch: FrameBatch) -> np.ndarray:
-        grid = self.grid(batch)
-        s, su, sv = (op @ grid for op in self.ops)
-        rebuilt = s + np.einsum("fnij,nj->fni", surface_frames(su, sv, self.grid.sign),
-                                self.offsets)
-        out = np.array(batch.points)
-        before = out[:, self.vertices]
-        out[:, self.vertices] = before + self.blend * (rebuilt - before)
-        return out
+        out = frames_last(batch.points, reuse=True)
+        n = len(self.vertices)
+        rows = surface_rows(self.ops, self.grid(batch, out))  # (3, 3 n, F): S, S_u, S_v rows
+        s, su, sv = rows[:, :n], rows[:, n:2 * n], rows[:, 2 * n:]
+        rebuilt = offset_from_surface(s, su, sv, self.offsets, self.grid.sign, self.tangential)
+        before = out[self.vertices]
+        out[self.vertices] = before + self.blend * (rebuilt.transpose(1, 0, 2) - before)
+        return out.transpose(2, 0, 1)

@@ -73,18 +73,52 @@ class SplineSurface:
         return self.operator(u, v, du, dv) @ grid.reshape(-1, 3)
 
 
+def _unit(v: np.ndarray, axis: int) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=axis, keepdims=True)
+
+
 def unit_normals(su: np.ndarray, sv: np.ndarray, sign: float) -> np.ndarray:
-    """N = sign * (S_u x S_v) / |S_u x S_v| (eq. 3's unit normal), batched over leading axes."""
-    n = np.cross(su, sv)
-    return sign * n / np.linalg.norm(n, axis=-1, keepdims=True)
+    """N = sign * (S_u x S_v) / |S_u x S_v| (eq. 3's unit normal), vectors (..., 3)."""
+    return sign * _unit(np.cross(su, sv), -1)
 
 
 def surface_frames(su: np.ndarray, sv: np.ndarray, sign: float) -> np.ndarray:
     """Orthonormal frames (..., 3, 3) with columns (S_u direction, N x that, N)."""
     n = unit_normals(su, sv, sign)
-    e1 = su / np.linalg.norm(su, axis=-1, keepdims=True)
-    e2 = np.cross(n, e1)
-    return np.stack([e1, e2, n], axis=-1)
+    e1 = _unit(su, -1)
+    return np.stack([e1, np.cross(n, e1), n], axis=-1)
+
+
+def cross_components(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for vectors stored components-first, (3, ...): each component is a contiguous
+    plane, so this is six plane products (np.cross would move an axis and copy)."""
+    out = np.empty_like(a)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+def unit_components(v: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """scale * v / |v| for vectors stored components-first, (3, ...)."""
+    return v * (scale / np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
+
+
+def offset_from_surface(s: np.ndarray, su: np.ndarray, sv: np.ndarray, offsets: np.ndarray,
+                        sign: float, tangential: np.ndarray | None = None) -> np.ndarray:
+    """Eq. (3) with the tangential residual, S + a e1 + b e2 + d N, for components-first
+    arrays s, su, sv (3, n, F) and per-point offsets (n, 3) = (a, b, d) in the
+    :func:`surface_frames` basis. ``tangential`` (indices) limits the (a, b) terms to the
+    points that have them (a converged foot point has none)."""
+    n = unit_components(cross_components(su, sv), sign)
+    out = s + offsets[None, :, 2, None].astype(s.dtype) * n
+    t = np.arange(s.shape[1]) if tangential is None else tangential
+    if len(t):
+        e1 = unit_components(su[:, t])
+        e2 = cross_components(n[:, t], e1)
+        a, b = (offsets[None, t, i, None].astype(s.dtype) for i in range(2))
+        out[:, t] += a * e1 + b * e2
+    return out
 
 
 @dataclass

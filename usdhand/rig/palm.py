@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from usdhand.geometry.raycast import first_hits
-from usdhand.geometry.surface import SplineSurface, foot_points, surface_frames, unit_normals
+from usdhand.geometry.surface import SplineSurface, foot_points, surface_frames
 from usdhand.io.asset import FINGERS
 from usdhand.rig.skeleton import JOINT_INDEX, HandFrame
 
@@ -235,13 +235,6 @@ def _near_palm(points: np.ndarray, grid: np.ndarray, frame: HandFrame) -> np.nda
     local, g = (points - frame.origin) @ m, (grid - frame.origin) @ m
     inside = np.all((local >= g.min(axis=0) - pad) & (local <= g.max(axis=0) + pad), axis=1)
     return np.nonzero(inside)[0]
-
-
-def palm_normals_at(palm: PalmRig, grid: np.ndarray, uv: np.ndarray, sign: float) -> np.ndarray:
-    """Unit surface normals N(u, v) (n, 3) of the surface through ``grid`` (P, 3)."""
-    u, v = uv[:, 0], uv[:, 1]
-    return unit_normals(palm.surface.evaluate(grid, u, v, 1, 0),
-                        palm.surface.evaluate(grid, u, v, 0, 1), sign)
 
 
 @dataclass

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
-from usdhand.deformers.base import FrameBatch
+from usdhand.deformers.base import FrameBatch, frames_last
 from usdhand.geometry.bspline import interpolation_operator
 from usdhand.geometry.mesh import extent
 from usdhand.rig.model import HandRig
@@ -112,8 +112,10 @@ def _palm_grid(rig: HandRig, batch: FrameBatch) -> np.ndarray:
     ids, where = np.unique(host, return_inverse=True)
     sweep = SweepBlend(rig.sweeps, rig.parents, rig.bind_t[ids], rig.bind_tdh[ids],
                        rig.weights[ids])
-    corners = np.asarray(sweep(batch.rotations, batch.translations))[:, where.reshape(host.shape)]
-    return PosedPalmGrid(rig).from_corners(corners, batch.angles, batch.rotations)
+    posed = frames_last(np.asarray(sweep(batch.rotations, batch.translations)))
+    grid = PosedPalmGrid(rig).from_corners(posed[where.reshape(host.shape)], batch.angles,
+                                           batch.rotations)
+    return grid.transpose(2, 0, 1)
 
 
 def _palm_uv_samples() -> np.ndarray:
