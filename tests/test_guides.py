@@ -131,6 +131,43 @@ def test_baked_guides_follow_the_mesh(demo_dir):
     assert np.linalg.norm(moved, axis=1).max() > 0.2 * rig.frame.length
 
 
+def test_baked_palm_guides_follow_the_palm(demo_dir):
+    """The palm surface, its interpolation points and the creases are guides too: one sample
+    per baked frame; at every frame each interpolation point where the palm surface fully
+    drives the skin is where its rest triangle puts it on the baked skin (within 2% of the
+    palm width; at the palm's border the skin eases back to the sweeps and the control points
+    need not lie on it), and the crease curves run over the palm (within 10% of the palm
+    width of a skin vertex)."""
+    from scipy.spatial import cKDTree
+
+    stage = Usd.Stage.Open(str(demo_dir / "hand_fist_baked.usdc"))
+    mesh = _mesh(stage)
+    rig = usdhand.read_rig(mesh.GetPrim())
+    frames = list(mesh.GetPointsAttr().GetTimeSamples())
+    root = guides_path(mesh.GetPath())
+    prims = {n: stage.GetPrimAtPath(root.AppendChild(n))
+             for n in ("palmSurface", "palmPoints", "creaseCurves")}
+    assert prims["palmSurface"].IsA(UsdGeom.Mesh)
+    assert prims["palmPoints"].IsA(UsdGeom.Points)
+    assert prims["creaseCurves"].IsA(UsdGeom.BasisCurves)
+    for prim in prims.values():
+        geom = UsdGeom.PointBased(prim)
+        assert UsdGeom.Imageable(prim).ComputePurpose() == UsdGeom.Tokens.guide
+        assert list(geom.GetPointsAttr().GetTimeSamples()) == frames
+    w = rig.frame.palm_width
+    blend = np.zeros(rig.n_points)
+    blend[rig.palm.vertices] = rig.palm.blend
+    driven = (blend[rig.palm.host_triangles] >= 0.99).all(axis=1)
+    assert driven.sum() >= 4 and driven[rig.palm.changeable].any()
+    for t in (frames[0], frames[len(frames) // 2], frames[-1]):
+        skin = np.array(mesh.GetPointsAttr().Get(t), dtype=np.float64)
+        grid = np.array(UsdGeom.PointBased(prims["palmPoints"]).GetPointsAttr().Get(t))
+        on_skin = rig.palm.grid_on(skin)
+        assert np.linalg.norm(grid - on_skin, axis=1)[driven].max() < 0.02 * w, t
+        crease = np.array(UsdGeom.PointBased(prims["creaseCurves"]).GetPointsAttr().Get(t))
+        assert cKDTree(skin).query(crease)[0].max() < 0.1 * w, t
+
+
 def test_guides_on_the_real_hand(glb_path, tmp_path):
     rigged, anim, baked = tmp_path / "r.usda", tmp_path / "a.usda", tmp_path / "b.usdc"
     usdhand.rig_file(str(glb_path), str(rigged))

@@ -328,3 +328,24 @@ def test_world_transform_is_honoured(demo_dir, tmp_path):
                                                                         ("b", 1)))
     assert compare_images(a0, b1, loose).passed
     assert not compare_images(a0, b0, loose).passed
+
+
+def test_render_validates_the_rig_before_any_output(demo_dir, tmp_path, capsys):
+    """An invalid rig (NaN sweep weights authored over a baked layer) is refused with one
+    line and exit 2, and no image folder is created."""
+    from pxr import Sdf, Usd, Vt
+
+    broken = tmp_path / "broken.usda"
+    layer = Sdf.Layer.CreateNew(str(broken))
+    layer.subLayerPaths.append(str(demo_dir / "hand_fist_baked.usdc"))
+    stage = Usd.Stage.Open(layer)
+    mesh = next(p for p in stage.Traverse() if p.HasAPI("HandRigAPI"))
+    weights = np.array(mesh.GetAttribute("primvars:hand:sweepWeights").Get())
+    weights[7] = np.nan
+    mesh.GetAttribute("primvars:hand:sweepWeights").Set(Vt.FloatArray.FromNumpy(weights))
+    layer.Save()
+    out = tmp_path / "renders"
+    assert main(["render", str(broken), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "primvars:hand:sweepWeights" in err[0]
+    assert not out.exists()

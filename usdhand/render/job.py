@@ -64,6 +64,7 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
     if out.exists() and not out.is_dir():
         raise UsdInputError(f"{out}: exists and is not a folder")
     src = RenderSource.open(input_path, prim_path)
+    src.rig  # noqa: B018 -- validates the rig (and the poses or baked points) before any output
     colors = vertex_colors(color, lambda: src.rig)
     times = src.times(frames)
     if turntable is not None:

@@ -15,7 +15,7 @@ from usdhand.rig.model import HandRig
 from usdhand.usd.bake import find_rigged_mesh, parse_frames
 from usdhand.usd.guides import guide_kinds, guide_points
 from usdhand.usd.pose import pose_times, read_pose
-from usdhand.usd.rigio import read_rig
+from usdhand.usd.validate import check_rig_prim
 from usdhand.usd.stage import UsdInputError, open_stage
 
 REST = None
@@ -53,7 +53,8 @@ class RenderSource:
 
     @cached_property
     def rig(self) -> HandRig:
-        return read_rig(self.prim)
+        """The rig, validated (every problem raised at once, before anything is drawn)."""
+        return check_rig_prim(self.prim, needs_pose=not self.baked)
 
     def times(self, spec: str | None = None) -> list[float | None]:
         """Time codes to draw: ``A:B`` or ``T``, else every frame; ``[REST]`` for a stage
