@@ -331,3 +331,22 @@ def test_debug_shows_the_traceback(files, tmp_path):
     assert quiet.returncode == loud.returncode == 2
     assert "Traceback" not in quiet.stderr and len(quiet.stderr.strip().splitlines()) == 1
     assert "Traceback" in loud.stderr and "InvalidRigError" in loud.stderr
+
+
+def test_a_crash_of_the_usd_reader_becomes_one_line(tmp_path, monkeypatch, capsys):
+    """usd-core's crate reader can die by SIGSEGV on a damaged .usdc (the fuzz run found
+    one); crate inputs are opened in a child process first, so such a crash is reported as
+    one line and exit 2. The child is made to crash here, as the damaged file would."""
+    from pxr import Usd
+
+    import usdhand.usd.stage as stage_mod
+
+    good = tmp_path / "ok.usdc"
+    Usd.Stage.CreateInMemory().Export(str(good))
+    assert stage_mod.is_crate(good)
+    monkeypatch.setattr(stage_mod, "_PROBE", "import os, signal\nos.kill(os.getpid(), "
+                        "signal.SIGSEGV)\n")
+    assert main(["bake", str(good), "-o", str(tmp_path / "out.usdc")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "usd-core's reader crashed on it (SIGSEGV)" in err[0]
+    assert str(good) in err[0] and not (tmp_path / "out.usdc").exists()

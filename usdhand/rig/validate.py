@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from usdhand.geometry.bspline import interpolation_operator
 from usdhand.io.asset import JOINT_NAMES
 from usdhand.rig.model import SCHEMA_VERSION
 from usdhand.rig.skeleton import DOF_NAMES
@@ -369,6 +370,14 @@ class PalmValid(RigRule):
                     or _bad_count(knots):
                 yield self.error(f"hand:palm:{attr}Knots", f"{len(knots)} knots, expected a "
                                  f"non-decreasing vector of {len(params) + s.degree + 1}")
+                continue
+            try:  # Schoenberg-Whitney, and the domain [0, 1] inside the knots' base interval
+                interpolation_operator(params, np.array([0.0, 1.0]), s.degree, 0, knots)
+                if knots[s.degree] > 0 or knots[-s.degree - 1] < 1:
+                    raise ValueError("the knots do not cover [0, 1]")
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                yield self.error(f"hand:palm:{attr}Knots", "not an interpolating knot vector "
+                                 f"for hand:palm:{attr}Params ({exc})")
         uv = palm.uv
         if _bad_count(uv) or uv.min(initial=0) < 0 or uv.max(initial=0) > 1:
             yield self.error("hand:palm:uv", "palm bindings must be finite and inside the "

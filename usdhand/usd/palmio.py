@@ -79,6 +79,16 @@ def _authored(prim: Usd.Prim, name: str) -> bool:
     return bool(attr) and attr.HasAuthoredValue()
 
 
+def _none_authored(prim: Usd.Prim, prefix: str, key: str) -> None:
+    """Without ``key`` no other ``prefix`` attribute may be authored (a half-written or
+    damaged palm/crease record), else a RigError naming ``key``."""
+    others = [a.GetName() for a in prim.GetAttributes()
+              if a.GetName().startswith(prefix) and a.HasAuthoredValue()]
+    if others:
+        raise RigError(f"{prim.GetPath()}: {key} is missing (or blocked) but {others[0]} "
+                       "and other attributes of that record are authored")
+
+
 def _get(prim: Usd.Prim, name: str, dtype=np.float64) -> np.ndarray:
     attr = prim.GetAttribute(name)
     value = attr.Get() if attr else None
@@ -87,9 +97,13 @@ def _get(prim: Usd.Prim, name: str, dtype=np.float64) -> np.ndarray:
     return np.array(value, dtype=dtype)
 
 
-def _check(prim: Usd.Prim, name: str, a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+def _check(prim: Usd.Prim, name: str, a: np.ndarray, shape: tuple[int, ...],
+           per: str = "") -> np.ndarray:
+    """``a`` has ``shape`` and finite values, else a RigError naming ``name`` and, for a
+    length mismatch, the attribute(s) ``per`` that define the expected length."""
     if a.shape != shape:
-        raise RigError(f"{prim.GetPath()}: {name} has shape {a.shape}, expected {shape}")
+        why = f" (one per {per})" if per else ""
+        raise RigError(f"{prim.GetPath()}: {name} has shape {a.shape}, expected {shape}{why}")
     if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
         raise RigError(f"{prim.GetPath()}: {name} holds NaN or infinite values")
     return a
@@ -98,16 +112,22 @@ def _check(prim: Usd.Prim, name: str, a: np.ndarray, shape: tuple[int, ...]) -> 
 def read_palm(prim: Usd.Prim, n_points: int) -> tuple[PalmRig | None, CreaseRig | None]:
     """The palm and creases stored on a mesh prim, or (None, None) for a rig without one."""
     if not _authored(prim, "hand:palm:gridShape"):
+        _none_authored(prim, "hand:palm:", "hand:palm:gridShape")
         return None, None
-    rows, cols = (int(x) for x in _get(prim, "hand:palm:gridShape", np.int64))
+    shape = _get(prim, "hand:palm:gridShape", np.int64)
+    if shape.shape != (2,) or shape.min() < 1:
+        raise RigError(f"{prim.GetPath()}: hand:palm:gridShape must be [rows, columns], got "
+                       f"{shape.tolist()}")
+    rows, cols = (int(x) for x in shape)
     p = rows * cols
+    grid = "grid point (hand:palm:gridShape rows x columns)"
     host = _get(prim, "hand:palm:hostTriangles", np.int64)
-    _check(prim, "hand:palm:hostTriangles", host, (p * 3,))
+    _check(prim, "hand:palm:hostTriangles", host, (p * 3,), f"3 per {grid}")
     if host.size and (host.min() < 0 or host.max() >= n_points):
         raise RigError(f"{prim.GetPath()}: hand:palm:hostTriangles indexes outside the "
                             f"mesh's {n_points} points")
     bary = _check(prim, "hand:palm:hostBarycentrics",
-                  _get(prim, "hand:palm:hostBarycentrics"), (p, 3))
+                  _get(prim, "hand:palm:hostBarycentrics"), (p, 3), grid)
     changeable = _get(prim, "hand:palm:changeable", np.int64)
     m = len(changeable)
     if m and (changeable.min() < 0 or changeable.max() >= p):
@@ -119,10 +139,13 @@ def read_palm(prim: Usd.Prim, n_points: int) -> tuple[PalmRig | None, CreaseRig 
                             f"joints of hand:joints (unknown: {unknown})")
     samples = _get(prim, "hand:palm:bulgeSamples")
     paths = _check(prim, "hand:palm:bulgePaths", _get(prim, "hand:palm:bulgePaths"),
-                   (m * len(samples), 3)).reshape(m, len(samples), 3)
+                   (m * len(samples), 3), "hand:palm:changeable entry and "
+                   "hand:palm:bulgeSamples value").reshape(m, len(samples), 3)
     surface = SplineSurface(
-        _check(prim, "hand:palm:uParams", _get(prim, "hand:palm:uParams"), (cols,)),
-        _check(prim, "hand:palm:vParams", _get(prim, "hand:palm:vParams"), (rows,)),
+        _check(prim, "hand:palm:uParams", _get(prim, "hand:palm:uParams"), (cols,),
+               "column of hand:palm:gridShape"),
+        _check(prim, "hand:palm:vParams", _get(prim, "hand:palm:vParams"), (rows,),
+               "row of hand:palm:gridShape"),
         _get(prim, "hand:palm:uKnots"), _get(prim, "hand:palm:vKnots"),
         int(_get(prim, "hand:palm:degree", np.int64)))
     vertices = _get(prim, "hand:palm:vertices", np.int64)
@@ -130,28 +153,34 @@ def read_palm(prim: Usd.Prim, n_points: int) -> tuple[PalmRig | None, CreaseRig 
     if n and (vertices.min() < 0 or vertices.max() >= n_points):
         raise RigError(f"{prim.GetPath()}: hand:palm:vertices indexes outside the mesh's "
                             f"{n_points} points")
-    uv = _check(prim, "hand:palm:uv", _get(prim, "hand:palm:uv"), (n, 2))
-    offsets = _check(prim, "hand:palm:offsets", _get(prim, "hand:palm:offsets"), (n, 3))
+    each = "hand:palm:vertices entry"
+    uv = _check(prim, "hand:palm:uv", _get(prim, "hand:palm:uv"), (n, 2), each)
+    offsets = _check(prim, "hand:palm:offsets", _get(prim, "hand:palm:offsets"), (n, 3), each)
     blend = _check(prim, "primvars:hand:palmBlend", _get(prim, "primvars:hand:palmBlend"),
-                   (n_points,))[vertices]
+                   (n_points,), "mesh point")[vertices]
     palm = PalmRig((rows, cols), host.reshape(p, 3), bary, changeable,
                    np.array([JOINT_NAMES.index(j) for j in joint_names], dtype=np.int64),
                    samples, paths, surface, vertices, uv, offsets, blend)
     if not _authored(prim, "hand:crease:names"):
+        _none_authored(prim, "hand:crease:", "hand:crease:names")
         return palm, None
     counts = _get(prim, "hand:crease:pointCounts", np.int64)
     names = [str(x) for x in prim.GetAttribute("hand:crease:names").Get() or ()]
     k = len(names)
-    _check(prim, "hand:crease:pointCounts", counts, (k,))
+    each = "hand:crease:names entry"
+    _check(prim, "hand:crease:pointCounts", counts, (k,), each)
+    if counts.size and counts.min() < 1:
+        raise RigError(f"{prim.GetPath()}: hand:crease:pointCounts must be >= 1 per crease")
     pts = _check(prim, "hand:crease:points", _get(prim, "hand:crease:points"),
-                 (int(counts.sum()), 2))
-    widths = _check(prim, "hand:crease:widths", _get(prim, "hand:crease:widths"), (k,))
-    depths = _check(prim, "hand:crease:maxDepths", _get(prim, "hand:crease:maxDepths"), (k,))
+                 (int(counts.sum()), 2), "point counted by hand:crease:pointCounts")
+    widths = _check(prim, "hand:crease:widths", _get(prim, "hand:crease:widths"), (k,), each)
+    depths = _check(prim, "hand:crease:maxDepths", _get(prim, "hand:crease:maxDepths"), (k,),
+                    each)
     starts = np.concatenate([[0], np.cumsum(counts)])
     curves = [Crease(names[i], pts[starts[i]:starts[i + 1]], float(widths[i]), float(depths[i]))
               for i in range(k)]
     depth = _check(prim, "primvars:hand:creaseDepth", _get(prim, "primvars:hand:creaseDepth"),
-                   (n_points,))[vertices]
+                   (n_points,), "mesh point")[vertices]
     mp_max = _check(prim, "hand:crease:mpMaxAngles", _get(prim, "hand:crease:mpMaxAngles"), (5,))
     source = str(prim.GetAttribute("hand:crease:source").Get() or "")
     return palm, CreaseRig(curves, depth, mp_max, source)

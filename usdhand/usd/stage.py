@@ -27,6 +27,60 @@ def usd_reason(exc: BaseException) -> str:
     return " ".join("; ".join(parts).split())
 
 
+CRATE_MAGIC = b"PXR-USDC"
+PROBE_TIMEOUT = 60.0
+_PROBE = """
+import sys
+from pxr import Sdf
+seen = set()
+def visit(layer):
+    seen.add(layer.identifier)
+    for sub in layer.subLayerPaths:
+        child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
+        if child is not None and child.identifier not in seen:
+            visit(child)
+for path in sys.argv[1:]:
+    layer = Sdf.Layer.FindOrOpen(path)
+    if layer is not None:
+        visit(layer)
+"""
+
+
+def is_crate(path: str | os.PathLike) -> bool:
+    """True for a binary .usdc crate file (by its magic bytes, whatever its extension)."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(CRATE_MAGIC)) == CRATE_MAGIC
+    except OSError:
+        return False
+
+
+def probe_crate_files(shown: Path, paths: list[str]) -> None:
+    """Open the crate files ``paths`` (and their sublayers) in a child process first.
+
+    usd-core's binary reader can crash the process (SIGSEGV) on a damaged .usdc, which no
+    exception handler sees; a child that dies by a signal becomes a one-line error instead.
+    Costs one short-lived process (~0.2 s) per command with crate inputs; text layers are
+    opened in-process directly.
+    """
+    import signal
+    import subprocess
+    import sys
+
+    if not paths:
+        return
+    try:
+        proc = subprocess.run([sys.executable, "-c", _PROBE, *paths], capture_output=True,
+                              timeout=PROBE_TIMEOUT, check=False)
+    except subprocess.TimeoutExpired:
+        raise UsdInputError(f"{shown}: reading it did not finish in {PROBE_TIMEOUT:g} s "
+                            "(a damaged .usdc?)") from None
+    if proc.returncode < 0:
+        name = signal.Signals(-proc.returncode).name
+        raise UsdInputError(f"{shown}: corrupted USD file: usd-core's reader crashed on it "
+                            f"({name})")
+
+
 def open_stage(path: str | os.PathLike) -> Usd.Stage:
     """Open a stage read-only in spirit (never saved); errors name the file, or the sublayer
     that is missing or unreadable (checked first, so USD prints no warnings of its own)."""
@@ -39,6 +93,8 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
         raise UsdInputError(f"{p}: not readable (permission denied)")
     if p.suffix.lower() in (".glb", ".gltf"):
         raise UsdInputError(f"{p}: a glTF file, not USD; run `usdhand rig` on it first")
+    if is_crate(p) and Sdf.Layer.Find(str(p)) is None:
+        probe_crate_files(p, [str(p)])  # it and every layer below it
     try:
         root = Sdf.Layer.FindOrOpen(str(p))
         if root is None:
@@ -56,6 +112,9 @@ def _check_sublayers(path: Path, layer: Sdf.Layer, seen: set[str]) -> None:
     """Every sublayer of ``layer`` (recursively) opens, or a UsdInputError names it."""
     seen.add(layer.identifier)
     for sub in layer.subLayerPaths:
+        resolved = layer.ComputeAbsolutePath(sub)
+        if resolved and is_crate(resolved) and Sdf.Layer.Find(resolved) is None:
+            probe_crate_files(path, [resolved])
         try:
             child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
         except Tf.ErrorException as exc:
