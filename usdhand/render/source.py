@@ -54,7 +54,7 @@ class RenderSource:
     @cached_property
     def rig(self) -> HandRig:
         """The rig, validated (every problem raised at once, before anything is drawn)."""
-        return check_rig_prim(self.prim, needs_pose=not self.baked)
+        return check_rig_prim(self.prim)
 
     def times(self, spec: str | None = None) -> list[float | None]:
         """Time codes to draw: ``A:B`` or ``T``, else every frame; ``[REST]`` for a stage
