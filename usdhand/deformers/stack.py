@@ -26,6 +26,14 @@ class DeformerStack:
     def batches(self, angles: np.ndarray, times=None,
                 batch: int = BATCH) -> Iterator[tuple[slice, np.ndarray]]:
         """Yield (frame slice, points (f, N, 3)) over angles (F, 24), clamping to the limits."""
+        for sl, fb, _ in self.steps(angles, times, batch):
+            yield sl, fb.points
+
+    def steps(self, angles: np.ndarray, times=None, batch: int = BATCH
+              ) -> Iterator[tuple[slice, FrameBatch, dict[str, np.ndarray]]]:
+        """Like :meth:`batches`, yielding the whole posed :class:`FrameBatch` (final points)
+        and every stage's own output by name, for callers that reuse them (the bake's
+        guides)."""
         angles = clamp_angles(self.rig.dofs, np.atleast_2d(angles), times)
         rest = self.rig.rest_points
         for start in range(0, len(angles), batch):
@@ -33,9 +41,10 @@ class DeformerStack:
             a = angles[sl]
             rot, trans = pose_skeleton(self.rig, a)
             fb = FrameBatch(a, rot, trans, np.broadcast_to(rest, (len(a),) + rest.shape))
-            for stage in self.stages:
-                fb.points = stage.deform(fb)
-            yield sl, fb.points
+            outputs = {}
+            for name, stage in zip(self.names, self.stages):
+                fb.points = outputs[name] = stage.deform(fb)
+            yield sl, fb, outputs
 
     def evaluate(self, angles: np.ndarray | Mapping[str, float], times=None) -> np.ndarray:
         """All frames at once: angles (F, 24) or a {dof: degrees} dict -> (F, N, 3)."""

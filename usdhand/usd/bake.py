@@ -17,7 +17,7 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 from usdhand.deformers.stack import DeformerStack
 from usdhand.geometry.mesh import VertexNormals, triangulate, weld
-from usdhand.usd.guides import animate_guides
+from usdhand.usd.guides import guide_points, guide_targets, write_guide_samples
 from usdhand.usd.pose import pose_times, read_pose
 from usdhand.usd.rigio import has_rig
 from usdhand.usd.stage import (UsdInputError, check_output_path, export_layer, layer_paths,
@@ -113,13 +113,14 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
         src = prim.GetAttribute(normals_attr)
         paths.append(out_mesh.GetPrim().CreateAttribute(
             normals_attr, src.GetTypeName(), custom=src.IsCustom()).GetPath())
-    animate_guides(out_stage, prim.GetPath(), rig, angles, times)  # small: all frames at once
+    guides = guide_targets(out_stage, prim.GetPath(), rig)
     del out_stage
 
     def computed() -> Iterator[tuple[slice, list[np.ndarray]]]:
         """Per batch: the arrays to write, each (F, ., 3) float32 and C-contiguous per frame:
-        points, extents and (when the mesh has them) normals."""
-        for sl, pts in stack.batches(angles, times):
+        points, extents and (when the mesh has them) normals; and the guides' points."""
+        for sl, fb, outputs in stack.steps(angles, times):
+            pts = fb.points
             # frames innermost (N, 3, F): free for the sweep stage's output, a copy otherwise
             pts = np.ascontiguousarray(np.asarray(pts).transpose(1, 2, 0), dtype=np.float32)
             if not np.all(np.isfinite(pts)):
@@ -130,14 +131,17 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
             if normals is not None:
                 nrm = normals(pts)
                 values.append((nrm[face_idx] if face_varying else nrm).transpose(2, 0, 1))
-            yield sl, [np.ascontiguousarray(v) for v in values]
+            guide = guide_points(rig, fb.angles, fb, outputs.get("sweep")) if guides else {}
+            yield sl, [np.ascontiguousarray(v) for v in values], guide
 
     def write_frames(target: Sdf.Layer, flush: Callable[[], None]) -> None:
-        for sl, values in computed():
+        for sl, values, guide in computed():
             with Sdf.ChangeBlock():
                 for i, f in enumerate(range(sl.start, sl.stop)):
                     for path, v in zip(paths, values):
                         target.SetTimeSample(path, times[f], Vt.Vec3fArray.FromNumpy(v[i]))
+                if guides:
+                    write_guide_samples(target, guides, rig, guide, times[sl])
             flush()
             if progress:
                 progress(sl.stop, len(times))

@@ -23,13 +23,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
 from usdhand.deformers.base import FrameBatch
 from usdhand.geometry.bspline import interpolation_operator
 from usdhand.geometry.mesh import extent
 from usdhand.rig.model import HandRig
-from usdhand.rig.pose import pose_keys, pose_skeleton
+from usdhand.rig.pose import concatenated_keys, pose_keys, pose_skeleton
 
 CURVE_SAMPLES = 48
 """Points per sweep on the ``sweepCurves`` guide (T(t) at evenly spaced t)."""
@@ -81,19 +82,30 @@ def _curve_params(rig: HandRig) -> list[np.ndarray]:
     return [np.linspace(k.params[0], k.params[-1], CURVE_SAMPLES) for k in rig.sweeps]
 
 
-def _sweep_curve_positions(rig: HandRig, batch: FrameBatch) -> np.ndarray:
-    """T(t) of every sweep (the position curves of eq. (1)), posed: (F, 5 x samples, 3)."""
-    out = []
-    for keys, t in zip(rig.sweeps, _curve_params(rig)):
-        pos, _ = pose_keys(keys, rig.parents, batch.rotations, batch.translations)
-        out.append(np.einsum("nk,fkc->fnc", interpolation_operator(keys.params, t), pos))
-    return np.concatenate(out, axis=1)
+def _once(batch: FrameBatch, name: str, compute: Callable[[], np.ndarray]) -> np.ndarray:
+    """``compute()`` once per batch: several guide kinds share the posed keys and palm grid."""
+    cache = batch.__dict__.setdefault("_guide_cache", {})
+    if name not in cache:
+        cache[name] = compute()
+    return cache[name]
 
 
 def _sweep_key_positions(rig: HandRig, batch: FrameBatch) -> np.ndarray:
     """The posed key positions of every sweep: (F, total keys, 3)."""
-    return np.concatenate([pose_keys(k, rig.parents, batch.rotations, batch.translations)[0]
-                           for k in rig.sweeps], axis=1)
+    keys = _per_rig(rig, "keys", lambda: concatenated_keys(rig.sweeps))
+    return _once(batch, "keys", lambda: pose_keys(keys, rig.parents, batch.rotations,
+                                                  batch.translations)[0])
+
+
+def _sweep_curve_positions(rig: HandRig, batch: FrameBatch) -> np.ndarray:
+    """T(t) of every sweep (the position curves of eq. (1)), posed: (F, 5 x samples, 3)."""
+    op = _per_rig(rig, "curve operator", lambda: sp.block_diag(
+        [interpolation_operator(k.params, t) for k, t in zip(rig.sweeps, _curve_params(rig))],
+        format="csr"))
+    pos = _sweep_key_positions(rig, batch)  # (F, K, 3)
+    frames, keys = pos.shape[:2]
+    out = op @ pos.transpose(1, 0, 2).reshape(keys, -1)
+    return out.reshape(-1, frames, 3).transpose(1, 0, 2)
 
 
 PALM_SAMPLES = 12
@@ -102,18 +114,51 @@ CREASE_SAMPLES = 16
 """Points per crease on the ``creaseCurves`` guide."""
 
 
-def _palm_grid(rig: HandRig, batch: FrameBatch) -> np.ndarray:
-    """The posed palm grid (F, R*C, 3) as the palm stage sees it after the sweep stage: the
-    host triangles' corners by the sweeps, plus the bulge."""
-    from usdhand.deformers.palm import PosedPalmGrid
+_RIG_CACHE: dict = {"rig": None}
+"""What guides precompute for the last rig (operators, the host-vertex sweep): a bake asks
+for the guides of one rig batch after batch."""
+
+
+def _per_rig(rig: HandRig, name: str, compute: Callable[[], object]):
+    """``compute()`` once per rig (the last rig seen, with the same palm, creases, sweeps)."""
+    owner = (rig, rig.palm, rig.creases, rig.sweeps)
+    if _RIG_CACHE["rig"] is None or any(a is not b for a, b in zip(_RIG_CACHE["rig"], owner)):
+        _RIG_CACHE.clear()
+        _RIG_CACHE["rig"] = owner
+    if name not in _RIG_CACHE:
+        _RIG_CACHE[name] = compute()
+    return _RIG_CACHE[name]
+
+
+def _host_sweep(rig: HandRig):
+    """The sweeps evaluated at the palm's host-triangle vertices, and the corner index."""
     from usdhand.deformers.sweep import SweepBlend
 
     host = rig.palm.host_triangles
     ids, where = np.unique(host, return_inverse=True)
-    sweep = SweepBlend(rig.sweeps, rig.parents, rig.bind_t[ids], rig.bind_tdh[ids],
-                       rig.weights[ids])
-    corners = np.asarray(sweep(batch.rotations, batch.translations))[:, where.reshape(host.shape)]
-    return PosedPalmGrid(rig).from_corners(corners, batch.angles, batch.rotations)
+    return (SweepBlend(rig.sweeps, rig.parents, rig.bind_t[ids], rig.bind_tdh[ids],
+                       rig.weights[ids]), where.reshape(host.shape))
+
+
+def _posed_palm_grid(rig: HandRig):
+    from usdhand.deformers.palm import PosedPalmGrid
+
+    return PosedPalmGrid(rig)
+
+
+def _palm_grid(rig: HandRig, batch: FrameBatch) -> np.ndarray:
+    """The posed palm grid (F, R*C, 3) as the palm stage sees it after the sweep stage: the
+    host triangles' corners by the sweeps, plus the bulge."""
+    def corners() -> np.ndarray:
+        sweep, where = _per_rig(rig, "host sweep", lambda: _host_sweep(rig))
+        return np.asarray(sweep(batch.rotations, batch.translations))[:, where]
+
+    def compute() -> np.ndarray:
+        grid = _per_rig(rig, "palm grid", lambda: _posed_palm_grid(rig))
+        return grid.from_corners(_once(batch, "corners", corners), batch.angles,
+                                 batch.rotations)
+
+    return _once(batch, "palm grid", compute)
 
 
 def _palm_uv_samples() -> np.ndarray:
@@ -132,7 +177,8 @@ def _palm_quads() -> dict[str, np.ndarray]:
 
 def _on_palm(rig: HandRig, batch: FrameBatch, uv: np.ndarray) -> np.ndarray:
     """S(u, v) of the posed palm surface at the given (u, v) (n, 2): (F, n, 3)."""
-    op = rig.palm.surface.operator(uv[:, 0], uv[:, 1])
+    op = _per_rig(rig, ("on palm", uv.tobytes()),
+                  lambda: rig.palm.surface.operator(uv[:, 0], uv[:, 1]))
     return op @ _palm_grid(rig, batch)
 
 
@@ -189,16 +235,23 @@ def guide_kinds(rig: HandRig) -> list[GuideKind]:
     return [k for k in GUIDE_KINDS if k.available(rig)]
 
 
-def guide_points(rig: HandRig, angles: np.ndarray) -> dict[str, np.ndarray]:
+def guide_points(rig: HandRig, angles: np.ndarray, posed: FrameBatch | None = None,
+                 swept: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Every guide's points for a batch of poses: angles (F, 24) degrees -> {name: (F, n, 3)}.
 
     Angles are clamped to the rig's limits silently (the deformer already warned about them).
+    A caller that has already posed the batch (the bake) passes its ``posed`` FrameBatch and
+    ``swept``, the sweep stage's points (F, N, 3), so that nothing is evaluated twice.
     """
-    a = np.clip(np.atleast_2d(np.asarray(angles, dtype=np.float64)), rig.dofs.lower,
-                rig.dofs.upper)
-    rot, trans = pose_skeleton(rig, a)
-    rest = np.broadcast_to(rig.rest_points, (len(a),) + rig.rest_points.shape)
-    batch = FrameBatch(a, rot, trans, rest)
+    if posed is None:
+        a = np.clip(np.atleast_2d(np.asarray(angles, dtype=np.float64)), rig.dofs.lower,
+                    rig.dofs.upper)
+        rot, trans = pose_skeleton(rig, a)
+        rest = np.broadcast_to(rig.rest_points, (len(a),) + rig.rest_points.shape)
+        posed = FrameBatch(a, rot, trans, rest)
+    batch = FrameBatch(posed.angles, posed.rotations, posed.translations, posed.points)
+    if swept is not None and rig.palm is not None:
+        _once(batch, "corners", lambda: np.asarray(swept)[:, rig.palm.host_triangles])
     return {k.name: k.positions(rig, batch) for k in guide_kinds(rig)}
 
 
@@ -265,22 +318,51 @@ def _display_variants(mesh_prim: Usd.Prim, colors: np.ndarray) -> None:
     vset.SetVariantSelection("skin")
 
 
+@dataclass(frozen=True)
+class GuideTarget:
+    """Where one guide prim's animation goes: its kind and its points/extent attribute paths."""
+
+    kind: GuideKind
+    points: Sdf.Path
+    extent: Sdf.Path
+
+
+def guide_targets(stage: Usd.Stage, mesh_path: Sdf.Path, rig: HandRig) -> list[GuideTarget]:
+    """Over the guide prims the stage has, create points and extent attribute specs in its
+    edit target, for :func:`write_guide_samples`."""
+    root = guides_path(mesh_path)
+    out = []
+    for kind in guide_kinds(rig):
+        if not stage.GetPrimAtPath(root.AppendChild(kind.name)):
+            continue
+        geom = UsdGeom.PointBased(stage.OverridePrim(root.AppendChild(kind.name)))
+        out.append(GuideTarget(kind, geom.CreatePointsAttr().GetPath(),
+                               geom.CreateExtentAttr().GetPath()))
+    return out
+
+
+def write_guide_samples(layer: Sdf.Layer, targets: list[GuideTarget], rig: HandRig,
+                        points: dict[str, np.ndarray], times: list[float]) -> None:
+    """One points and extent time sample per frame on each target, straight into the layer
+    (``points`` from :func:`guide_points` for these ``times``)."""
+    with Sdf.ChangeBlock():
+        for target in targets:
+            width = target.kind.width * rig.frame.length
+            pts = np.ascontiguousarray(points[target.kind.name], dtype=np.float32)  # (F, n, 3)
+            ext = extent(pts)
+            ext[:, 0] -= width / 2
+            ext[:, 1] += width / 2
+            for f, t in enumerate(times):
+                layer.SetTimeSample(target.points, t, Vt.Vec3fArray.FromNumpy(pts[f]))
+                layer.SetTimeSample(target.extent, t, Vt.Vec3fArray.FromNumpy(ext[f]))
+
+
 def animate_guides(stage: Usd.Stage, mesh_path: Sdf.Path, rig: HandRig, angles: np.ndarray,
                    times: list[float]) -> int:
     """Author one points and extent time sample per frame on each guide prim the stage has
     (over the composed definitions); returns how many guide prims were animated."""
-    root = guides_path(mesh_path)
-    kinds = [k for k in guide_kinds(rig) if stage.GetPrimAtPath(root.AppendChild(k.name))]
-    if not kinds:
-        return 0
-    points = guide_points(rig, angles)
-    with Sdf.ChangeBlock():
-        for kind in kinds:
-            geom = UsdGeom.PointBased(stage.OverridePrim(root.AppendChild(kind.name)))
-            width = kind.width * rig.frame.length
-            pts_attr, ext_attr = geom.CreatePointsAttr(), geom.CreateExtentAttr()
-            for f, t in enumerate(times):
-                pts = points[kind.name][f]
-                pts_attr.Set(Vt.Vec3fArray.FromNumpy(pts.astype(np.float32)), Usd.TimeCode(t))
-                ext_attr.Set(_extent(pts, width), Usd.TimeCode(t))
-    return len(kinds)
+    targets = guide_targets(stage, mesh_path, rig)
+    if targets:
+        write_guide_samples(stage.GetEditTarget().GetLayer(), targets, rig,
+                            guide_points(rig, angles), times)
+    return len(targets)
