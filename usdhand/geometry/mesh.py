@@ -80,6 +80,7 @@ class VertexNormals:
         self.group = np.arange(n_vertices) if seam is None else np.asarray(seam, np.int64)
         self.dtype = dtype
         self._incidence: sp.csr_matrix | None = None
+        self._edges: sp.csr_matrix | None = None
 
     @property
     def incidence(self) -> sp.csr_matrix:
@@ -100,19 +101,37 @@ class VertexNormals:
                                                    self.group, int(self.group.max()) + 1)
         return self.numpy(points)
 
+    @property
+    def edges(self) -> sp.csr_matrix:
+        """(2T, N) edge vectors of every face from its corners: rows [b - a; c - a] (built on
+        use). A sparse product gathers and subtracts in one pass over whole rows of frames."""
+        if self._edges is None:
+            a, b, c = self.triangles
+            t = len(a)
+            rows = np.concatenate([np.arange(2 * t), np.arange(2 * t)])
+            cols = np.concatenate([b, c, a, a])
+            vals = np.concatenate([np.ones(2 * t), -np.ones(2 * t)])
+            self._edges = sp.csr_matrix((vals.astype(self.dtype), (rows, cols)),
+                                        shape=(2 * t, self.n_vertices))
+        return self._edges
+
     def numpy(self, points: np.ndarray) -> np.ndarray:
         """The numpy path of :meth:`__call__`."""
-        coords = np.ascontiguousarray(points.transpose(1, 0, 2))  # (3, N, F): whole rows
-        a, b, c = (np.take(coords, i, axis=1) for i in self.triangles)  # (3, T, F) each
-        b -= a
-        c -= a
+        coords = np.ascontiguousarray(points.transpose(1, 0, 2), dtype=self.dtype)  # (3, N, F)
+        t = self.triangles.shape[1]
+        e = [self.edges @ coords[k] for k in range(3)]  # (2T, F): b - a over c - a
+        b, c = [x[:t] for x in e], [x[t:] for x in e]
         vn = np.empty_like(coords)
-        for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
-            fn = b[i] * c[j]
-            fn -= b[j] * c[i]
+        fn = np.empty_like(b[0])
+        tmp = np.empty_like(fn)
+        for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):  # face normals, one axis each
+            np.multiply(b[i], c[j], out=fn)
+            np.multiply(b[j], c[i], out=tmp)
+            fn -= tmp
             vn[k] = self.incidence @ fn
         norm = np.sqrt(np.einsum("knf,knf->nf", vn, vn))
-        vn /= np.where(norm > 0, norm, 1.0)
+        norm[norm == 0] = 1.0
+        vn /= norm
         return vn.transpose(1, 0, 2)
 
 
