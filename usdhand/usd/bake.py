@@ -26,6 +26,12 @@ from usdhand.usd.stage import (UsdInputError, check_output_path, export_layer, l
 from usdhand.usd.validate import check_rig_prim
 
 
+SAVE_BYTES = 32 * 2**20
+"""A streamed .usdc bake saves once this many bytes of samples are unsaved (and at the end):
+each save of a crate file costs a few ms whatever it appends, so small meshes save a few
+times per bake, large ones after every batch; memory stays bounded either way."""
+
+
 def find_rigged_mesh(stage: Usd.Stage, prim_path: str | None = None) -> Usd.Prim:
     """The rigged mesh prim: ``prim_path`` or the only mesh carrying HandRigAPI."""
     src = stage.GetRootLayer().identifier
@@ -117,8 +123,9 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
     del out_stage
 
     def computed() -> Iterator[tuple[slice, list[np.ndarray]]]:
-        """Per batch: the arrays to write, each (F, ., 3) float32 and C-contiguous per frame:
-        points, extents and (when the mesh has them) normals; and the guides' points."""
+        """Per batch: the arrays to write, each (F, ., 3) float32 (views of frames-innermost
+        arrays: ``FromNumpy`` copies a strided frame as fast as a contiguous one): points,
+        extents and (when the mesh has them) normals; and the guides' points."""
         for sl, fb, outputs in stack.steps(angles, times):
             pts = fb.points
             # frames innermost (N, 3, F): free for the sweep stage's output, a copy otherwise
@@ -132,9 +139,10 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
                 nrm = normals(pts)
                 values.append((nrm[face_idx] if face_varying else nrm).transpose(2, 0, 1))
             guide = guide_points(rig, fb.angles, fb, outputs.get("sweep")) if guides else {}
-            yield sl, [np.ascontiguousarray(v) for v in values], guide
+            yield sl, values, guide
 
     def write_frames(target: Sdf.Layer, flush: Callable[[], None]) -> None:
+        unsaved = 0
         for sl, values, guide in computed():
             with Sdf.ChangeBlock():
                 for i, f in enumerate(range(sl.start, sl.stop)):
@@ -142,7 +150,10 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
                         target.SetTimeSample(path, times[f], Vt.Vec3fArray.FromNumpy(v[i]))
                 if guides:
                     write_guide_samples(target, guides, rig, guide, times[sl])
-            flush()
+            unsaved += sum(v.nbytes for v in values)
+            if unsaved >= SAVE_BYTES:
+                flush()
+                unsaved = 0
             if progress:
                 progress(sl.stop, len(times))
 
