@@ -116,10 +116,19 @@ class BoundSweep:
 
 def reconstruct_rest(params: np.ndarray, key_positions: np.ndarray, key_frames: np.ndarray,
                      t: np.ndarray, tdh: np.ndarray) -> np.ndarray:
-    """Eq. (1) on the rest keys: the rest point each (t, theta, d, h) binding stands for."""
-    rot = orientation_at(key_frames, params, t)
+    """Eq. (1) on the rest keys: the rest point each (t, theta, d, h) binding stands for.
+
+    R(t) l = R_a exp(phi [n]x) l, with the axis-angle rotation applied to the offset vector
+    (Rodrigues' formula on vectors, cheaper than forming R(t) per point)."""
+    seg, s = orientation_segments(params, t)
+    left = key_frames[:-1]
+    axis, angle = _axis_angle(np.swapaxes(left, -1, -2) @ key_frames[1:])
+    phi = (angle[seg] * s)[:, None]
+    n, offsets = axis[seg], local_offsets(tdh)
+    rotated = (offsets * np.cos(phi) + np.cross(n, offsets) * np.sin(phi)
+               + n * (np.einsum("ni,ni->n", n, offsets)[:, None] * (1.0 - np.cos(phi))))
     curve = interpolating_spline(params, key_positions)(np.asarray(t, dtype=np.float64))
-    return np.einsum("nij,nj->ni", rot, local_offsets(tdh)) + curve
+    return np.einsum("nij,nj->ni", left[seg], rotated) + curve
 
 
 def sample_params(params: np.ndarray, per_segment: int) -> np.ndarray:

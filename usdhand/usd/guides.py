@@ -30,7 +30,7 @@ from usdhand.deformers.base import FrameBatch
 from usdhand.geometry.bspline import interpolation_operator
 from usdhand.geometry.mesh import extent
 from usdhand.rig.model import HandRig
-from usdhand.rig.pose import concatenated_keys, pose_keys, pose_skeleton
+from usdhand.rig.pose import concatenated_keys, pose_skeleton
 
 CURVE_SAMPLES = 48
 """Points per sweep on the ``sweepCurves`` guide (T(t) at evenly spaced t)."""
@@ -91,10 +91,20 @@ def _once(batch: FrameBatch, name: str, compute: Callable[[], np.ndarray]) -> np
 
 
 def _sweep_key_positions(rig: HandRig, batch: FrameBatch) -> np.ndarray:
-    """The posed key positions of every sweep: (F, total keys, 3)."""
+    """The posed key positions of every sweep: (F, total keys, 3). Each key moves rigidly
+    with its bone (the positions of :func:`~usdhand.rig.pose.pose_keys`, without the key
+    frames' slerp, which no guide needs)."""
     keys = _per_rig(rig, "keys", lambda: concatenated_keys(rig.sweeps))
-    return _once(batch, "keys", lambda: pose_keys(keys, rig.parents, batch.rotations,
-                                                  batch.translations)[0])
+
+    def compute() -> np.ndarray:
+        r = keys.joints
+        frames = len(batch.rotations)
+        rot = np.concatenate([batch.rotations, np.broadcast_to(np.eye(3), (frames, 1, 3, 3))],
+                             axis=1)[:, r]  # index -1 -> identity (forearm)
+        trans = np.concatenate([batch.translations, np.zeros((frames, 1, 3))], axis=1)[:, r]
+        return np.einsum("fkij,kj->fki", rot, keys.positions) + trans
+
+    return _once(batch, "keys", compute)
 
 
 def _sweep_curve_positions(rig: HandRig, batch: FrameBatch) -> np.ndarray:
