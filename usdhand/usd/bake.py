@@ -26,12 +26,6 @@ from usdhand.usd.stage import (UsdInputError, check_output_path, export_layer, l
 from usdhand.usd.validate import check_rig_prim
 
 
-SAVE_BYTES = 32 * 2**20
-"""A streamed .usdc bake saves once this many bytes of samples are unsaved (and at the end):
-each save of a crate file costs a few ms whatever it appends, so small meshes save a few
-times per bake, large ones after every batch; memory stays bounded either way."""
-
-
 def find_rigged_mesh(stage: Usd.Stage, prim_path: str | None = None) -> Usd.Prim:
     """The rigged mesh prim: ``prim_path`` or the only mesh carrying HandRigAPI."""
     src = stage.GetRootLayer().identifier
@@ -130,10 +124,10 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
             pts = fb.points
             # frames innermost (N, 3, F): free for the sweep stage's output, a copy otherwise
             pts = np.ascontiguousarray(np.asarray(pts).transpose(1, 2, 0), dtype=np.float32)
-            if not np.all(np.isfinite(pts)):
+            ext = np.stack([pts.min(axis=0), pts.max(axis=0)])  # (2, 3, F)
+            if not np.all(np.isfinite(ext)):  # min and max propagate NaN and keep +-inf
                 raise ValueError(f"{prim.GetPath()}: the deformer produced non-finite points "
                                  f"at time {times[sl.start]:g}; nothing written")
-            ext = np.stack([pts.min(axis=0), pts.max(axis=0)])  # (2, 3, F)
             values = [pts.transpose(2, 0, 1), ext.transpose(2, 0, 1)]
             if normals is not None:
                 nrm = normals(pts)
@@ -142,7 +136,6 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
             yield sl, values, guide
 
     def write_frames(target: Sdf.Layer, flush: Callable[[], None]) -> None:
-        unsaved = 0
         for sl, values, guide in computed():
             with Sdf.ChangeBlock():
                 for i, f in enumerate(range(sl.start, sl.stop)):
@@ -150,10 +143,7 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
                         target.SetTimeSample(path, times[f], Vt.Vec3fArray.FromNumpy(v[i]))
                 if guides:
                     write_guide_samples(target, guides, rig, guide, times[sl])
-            unsaved += sum(v.nbytes for v in values)
-            if unsaved >= SAVE_BYTES:
-                flush()
-                unsaved = 0
+            flush()
             if progress:
                 progress(sl.stop, len(times))
 
