@@ -15,14 +15,23 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
-from usdhand.deformers.stack import DeformerStack
+from usdhand.deformers.stack import BATCH, DeformerStack
 from usdhand.geometry.mesh import VertexNormals, triangulate, weld
+from usdhand.rig.pose import clamp_angles
+from usdhand.usd.ahead import ahead
 from usdhand.usd.guides import guide_points, guide_targets, write_guide_samples
 from usdhand.usd.pose import pose_times, read_pose
 from usdhand.usd.rigio import has_rig
-from usdhand.usd.stage import (UsdInputError, check_output_path, export_layer, layer_paths,
-                               new_layer_over, open_stage, relative_sublayers,
-                               write_atomically)
+from usdhand.usd.stage import (
+    UsdInputError,
+    check_output_path,
+    export_layer,
+    layer_paths,
+    new_layer_over,
+    open_stage,
+    relative_sublayers,
+    write_atomically,
+)
 from usdhand.usd.validate import check_rig_prim
 
 
@@ -93,7 +102,7 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
     prim = find_rigged_mesh(stage, prim_path)
     rig = check_rig_prim(prim, needs_pose=True)  # every problem found before any output
     times = parse_frames(frames, stage, prim)
-    angles = read_pose(prim, times, rig)
+    angles = clamp_angles(rig.dofs, read_pose(prim, times, rig), times)  # warns here
     stack = DeformerStack(rig, deformers)
     mesh = UsdGeom.Mesh(prim)
     tris = triangulate(np.array(mesh.GetFaceVertexCountsAttr().Get()),
@@ -115,28 +124,31 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
             normals_attr, src.GetTypeName(), custom=src.IsCustom()).GetPath())
     guides = guide_targets(out_stage, prim.GetPath(), rig)
     del out_stage
+    where = str(prim.GetPath())
 
-    def computed() -> Iterator[tuple[slice, list[np.ndarray]]]:
-        """Per batch: the arrays to write, each (F, ., 3) float32 (views of frames-innermost
-        arrays: ``FromNumpy`` copies a strided frame as fast as a contiguous one): points,
-        extents and (when the mesh has them) normals; and the guides' points."""
+    def computed() -> Iterator[tuple[slice, np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
+        """Per batch: the points (N, 3, F) float32, frames innermost; the extents (F, 2, 3);
+        the guides' points. Pure numpy: with 2+ CPUs it runs in a forked process
+        (:mod:`usdhand.usd.ahead`) while this one computes normals and writes."""
         for sl, fb, outputs in stack.steps(angles, times):
-            pts = fb.points
             # frames innermost (N, 3, F): free for the sweep stage's output, a copy otherwise
-            pts = np.ascontiguousarray(np.asarray(pts).transpose(1, 2, 0), dtype=np.float32)
+            pts = np.ascontiguousarray(np.asarray(fb.points).transpose(1, 2, 0),
+                                       dtype=np.float32)
             ext = np.stack([pts.min(axis=0), pts.max(axis=0)])  # (2, 3, F)
             if not np.all(np.isfinite(ext)):  # min and max propagate NaN and keep +-inf
-                raise ValueError(f"{prim.GetPath()}: the deformer produced non-finite points "
+                raise ValueError(f"{where}: the deformer produced non-finite points "
                                  f"at time {times[sl.start]:g}; nothing written")
-            values = [pts.transpose(2, 0, 1), ext.transpose(2, 0, 1)]
+            guide = guide_points(rig, fb.angles, fb, outputs.get("sweep")) if guides else {}
+            yield sl, pts, ext.transpose(2, 0, 1), guide
+
+    def write_frames(target: Sdf.Layer, flush: Callable[[], None]) -> None:
+        batch_bytes = BATCH * 12 * (rig.n_points + 2) + 2**21  # + the guides
+        for sl, pts, ext, guide in ahead(computed, batch_bytes):
+            # each (F, ., 3) float32; FromNumpy copies a strided frame as fast as a contiguous one
+            values = [pts.transpose(2, 0, 1), ext]
             if normals is not None:
                 nrm = normals(pts)
                 values.append((nrm[face_idx] if face_varying else nrm).transpose(2, 0, 1))
-            guide = guide_points(rig, fb.angles, fb, outputs.get("sweep")) if guides else {}
-            yield sl, values, guide
-
-    def write_frames(target: Sdf.Layer, flush: Callable[[], None]) -> None:
-        for sl, values, guide in computed():
             with Sdf.ChangeBlock():
                 for i, f in enumerate(range(sl.start, sl.stop)):
                     for path, v in zip(paths, values):

@@ -1,0 +1,137 @@
+"""Compute a bake's batches in a second process while this one writes them to USD.
+
+The pxr bindings hold Python's GIL while they convert arrays and save a layer, so a thread
+cannot overlap deformation with writing (measured: no gain); a forked child can. The child
+inherits everything already built (rig, deformer stack, normal operators), runs the batch
+generator and puts each batch's arrays into one of two shared-memory slots, sending only
+their layout through a pipe; the parent writes from the slot and hands it back. So the child
+is at most two batches ahead and memory stays proportional to a batch. The child never
+touches pxr and ends with ``os._exit``. Without ``fork``, with one CPU, or with
+``USDHAND_BAKE_PROCESSES=1``, the batches are computed here, in order, with the same results.
+"""
+from __future__ import annotations
+
+import contextlib
+import mmap
+import os
+import signal
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+
+SLOTS = 2
+
+
+def parallel() -> bool:
+    """Whether :func:`ahead` forks: ``fork`` exists, there are 2+ CPUs, and
+    ``USDHAND_BAKE_PROCESSES`` is not ``1``."""
+    return (hasattr(os, "fork") and (os.cpu_count() or 1) > 1
+            and os.environ.get("USDHAND_BAKE_PROCESSES", "") != "1")
+
+
+class _Slot:
+    """Arrays of one item laid out in a shared buffer; the rest of the item is pickled."""
+
+    def __init__(self, buffer: memoryview) -> None:
+        self.buffer = buffer
+
+    def pack(self, item: Any) -> Any:
+        """The item with every array copied into the buffer and replaced by its layout
+        (arrays that no longer fit stay in the item and travel pickled)."""
+        offset = 0
+
+        def walk(x: Any) -> Any:
+            nonlocal offset
+            if isinstance(x, np.ndarray):
+                start = -(-offset // 64) * 64
+                if start + x.nbytes > len(self.buffer):
+                    return x
+                view = np.ndarray(x.shape, x.dtype, self.buffer, start)
+                view[...] = x
+                offset = start + x.nbytes
+                return ("__slot__", x.dtype.str, x.shape, start)
+            if isinstance(x, (list, tuple)):
+                return type(x)(walk(v) for v in x)
+            if isinstance(x, dict):
+                return {k: walk(v) for k, v in x.items()}
+            return x
+
+        return walk(item)
+
+    def unpack(self, item: Any) -> Any:
+        """The packed item with its arrays as views of the buffer (valid until reused)."""
+        if isinstance(item, tuple) and len(item) == 4 and item[0] == "__slot__":
+            return np.ndarray(item[2], np.dtype(item[1]), self.buffer, item[3])
+        if isinstance(item, (list, tuple)):
+            return type(item)(self.unpack(v) for v in item)
+        if isinstance(item, dict):
+            return {k: self.unpack(v) for k, v in item.items()}
+        return item
+
+
+def ahead(produce: Callable[[], Iterator[Any]], slot_bytes: int) -> Iterator[Any]:
+    """Yield the items of ``produce()``, computed in a forked child when :func:`parallel`.
+
+    Items are lists, tuples and dicts of numpy arrays and small picklable values; an item's
+    arrays are views of shared memory, valid until the next item is asked for.
+    ``slot_bytes`` should hold one item's arrays. An exception in the child is raised here
+    (it must pickle); if the child dies, a RuntimeError. When the consumer stops early (an
+    error, Ctrl-C) the child is killed.
+    """
+    if not parallel():
+        yield from produce()
+        return
+    from multiprocessing.connection import Pipe
+
+    size = max(int(slot_bytes), 1)
+    shared = mmap.mmap(-1, SLOTS * size)
+    slots = [_Slot(memoryview(shared)[i * size:(i + 1) * size]) for i in range(SLOTS)]
+    items_in, items_out = Pipe(duplex=False)
+    free_in, free_out = Pipe(duplex=False)
+    pid = os.fork()
+    if pid == 0:  # the child: compute and hand over, nothing else
+        try:
+            items_in.close()
+            free_out.close()
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            for n, item in enumerate(produce()):
+                if n >= SLOTS:
+                    free_in.recv()  # the parent is done with slot n % SLOTS
+                items_out.send((True, slots[n % SLOTS].pack(item)))
+            items_out.send((False, None))
+        except BaseException as exc:  # noqa: BLE001 - handed to the parent
+            with contextlib.suppress(BaseException):  # unless the parent is gone
+                items_out.send((False, exc))
+        finally:
+            os._exit(0)
+    items_out.close()
+    free_in.close()
+    finished = False
+    try:
+        n = 0
+        while True:
+            try:
+                more, item = items_in.recv()
+            except EOFError:
+                raise RuntimeError("the bake's deforming process ended unexpectedly") from None
+            if not more:
+                finished = True
+                if item is not None:
+                    raise item
+                return
+            yield slots[n % SLOTS].unpack(item)
+            with contextlib.suppress(BrokenPipeError):  # the child may have sent its last
+                free_out.send(n)
+            n += 1
+    finally:
+        items_in.close()
+        free_out.close()
+        if not finished:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        del slots
+        with contextlib.suppress(BufferError):
+            shared.close()
