@@ -3,9 +3,12 @@
 - the sweep stage's sparse sampled operator vs eq. (1) evaluated exactly in float64;
 - the batched normals (numpy and, when installed, numba) vs per-frame float64 normals;
 - the streamed (chunked, incremental-save) .usdc bake vs the in-memory layer path, and vs
-  the deformer and normals evaluated directly.
+  the deformer and normals evaluated directly;
+- the bake deforming in a forked child (usdhand.usd.ahead) vs in-process: the same bytes.
 """
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import pytest
@@ -19,6 +22,7 @@ from usdhand.geometry.mesh import VertexNormals, face_normals, vertex_face_matri
 from usdhand.geometry.sweep import orientation_at, reconstruct_rest
 from usdhand.rig.pose import clamp_angles, pose_skeleton
 from usdhand.rig.presets import preset_angles
+from usdhand.usd import ahead
 
 POSED_TOLERANCE = 1e-3
 """Max deviation of the sampled sweep from exact eq. (1), in hand lengths, over the presets
@@ -176,3 +180,48 @@ def test_streamed_bake_equals_in_memory_bake(tmp_path, sample_asset, sample_rig)
         np.testing.assert_allclose(streamed["normals"][t], nrm[i], atol=1e-5)
         np.testing.assert_allclose(streamed["extent"][t],
                                    [pts[f].min(0), pts[f].max(0)], atol=1e-4)
+
+
+def test_forked_bake_is_byte_identical_to_in_process(tmp_path, sample_asset, monkeypatch):
+    """The bake's deforming child process (usdhand.usd.ahead) changes nothing in the file."""
+    src = tmp_path / "hand.usdc"
+    usdhand.write_sample(sample_asset, str(src))
+    usdhand.rig_file(str(src), str(tmp_path / "rig.usdc"))
+    usdhand.animate_file(str(tmp_path / "rig.usdc"), "fist", str(tmp_path / "fist.usdc"),
+                         frames="1:40")
+    monkeypatch.setenv("USDHAND_BAKE_PROCESSES", "2")
+    forked = ahead.parallel()
+    usdhand.bake(str(tmp_path / "fist.usdc"), str(tmp_path / "forked.usdc"))
+    monkeypatch.setenv("USDHAND_BAKE_PROCESSES", "1")
+    assert not ahead.parallel()
+    usdhand.bake(str(tmp_path / "fist.usdc"), str(tmp_path / "serial.usdc"))
+    assert forked == (hasattr(os, "fork") and (os.cpu_count() or 1) > 1)
+    assert (tmp_path / "forked.usdc").read_bytes() == (tmp_path / "serial.usdc").read_bytes()
+
+
+@pytest.mark.parametrize("processes", ["1", "2"])
+def test_ahead_items_and_errors(monkeypatch, processes):
+    """Items come back equal (arrays through the shared slots, or pickled when too big for
+    them), in order; a producer's exception is raised in the consumer."""
+    monkeypatch.setenv("USDHAND_BAKE_PROCESSES", processes)
+    rng = np.random.default_rng(0)
+    items = [(i, {"a": rng.normal(size=(5, 3)).astype(np.float32), "b": [rng.normal(size=7)]},
+              rng.normal(size=(300, 3)) if i == 2 else None) for i in range(5)]
+
+    def produce():
+        yield from items
+
+    got = [(i, {"a": d["a"].copy(), "b": [d["b"][0].copy()]}, None if big is None else big.copy())
+           for i, d, big in ahead.ahead(produce, slot_bytes=1024)]
+    assert [g[0] for g in got] == list(range(5))
+    for (_, d, big), (_, e, big2) in zip(items, got):
+        np.testing.assert_array_equal(d["a"], e["a"])
+        np.testing.assert_array_equal(d["b"][0], e["b"][0])
+        assert (big is None) == (big2 is None) and (big is None or np.array_equal(big, big2))
+
+    def failing():
+        yield np.zeros(3)
+        raise ValueError("/Hand/Mesh: the deformer produced non-finite points")
+
+    with pytest.raises(ValueError, match="non-finite points"):
+        list(ahead.ahead(failing, slot_bytes=1024))

@@ -21,7 +21,15 @@ class DeformerStack:
         self.names = list(deformers if deformers is not None else rig.deformers)
         if not self.names:
             raise ValueError("empty deformer stack")
-        self.stages = [registry.get(n)(rig) for n in self.names]
+        self._classes = [registry.get(n) for n in self.names]  # unknown names fail here
+        self._stages: list | None = None
+
+    @property
+    def stages(self) -> list:
+        """The stages, built on first use (a bake builds them in its deforming process)."""
+        if self._stages is None:
+            self._stages = [cls(self.rig) for cls in self._classes]
+        return self._stages
 
     def batches(self, angles: np.ndarray, times=None,
                 batch: int = BATCH) -> Iterator[tuple[slice, np.ndarray]]:

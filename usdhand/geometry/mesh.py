@@ -101,6 +101,11 @@ class VertexNormals:
                                                    self.group, int(self.group.max()) + 1)
         return self.numpy(points)
 
+    def prepared(self) -> VertexNormals:
+        """Build the sparse matrices now rather than on first use; returns self."""
+        _ = self.incidence, self.edges
+        return self
+
     @property
     def edges(self) -> sp.csr_matrix:
         """(2T, N) edge vectors of every face from its corners: rows [b - a; c - a] (built on

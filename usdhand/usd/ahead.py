@@ -70,16 +70,20 @@ class _Slot:
         return item
 
 
-def ahead(produce: Callable[[], Iterator[Any]], slot_bytes: int) -> Iterator[Any]:
+def ahead(produce: Callable[[], Iterator[Any]], slot_bytes: int,
+          meanwhile: Callable[[], None] | None = None) -> Iterator[Any]:
     """Yield the items of ``produce()``, computed in a forked child when :func:`parallel`.
 
     Items are lists, tuples and dicts of numpy arrays and small picklable values; an item's
     arrays are views of shared memory, valid until the next item is asked for.
-    ``slot_bytes`` should hold one item's arrays. An exception in the child is raised here
+    ``slot_bytes`` should hold one item's arrays. ``meanwhile()`` runs here while the child
+    starts (set-up the consumer needs, overlapped with the child's own). An exception in the child is raised here
     (it must pickle); if the child dies, a RuntimeError. When the consumer stops early (an
     error, Ctrl-C) the child is killed.
     """
     if not parallel():
+        if meanwhile is not None:
+            meanwhile()
         yield from produce()
         return
     from multiprocessing.connection import Pipe
@@ -110,6 +114,8 @@ def ahead(produce: Callable[[], Iterator[Any]], slot_bytes: int) -> Iterator[Any
     free_in.close()
     finished = False
     try:
+        if meanwhile is not None:
+            meanwhile()
         n = 0
         while True:
             try:

@@ -109,8 +109,6 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
                        np.array(mesh.GetFaceVertexIndicesAttr().Get()))
     normals_attr, face_varying = _normals_target(mesh)
     face_idx = np.array(mesh.GetFaceVertexIndicesAttr().Get()) if face_varying else None
-    normals = VertexNormals(tris, rig.n_points, weld(rig.rest_points)[0], np.float32) \
-        if normals_attr else None
 
     layer = new_layer_over(stage, input_path)
     layer.startTimeCode, layer.endTimeCode = times[0], times[-1]
@@ -143,11 +141,18 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
 
     def write_frames(target: Sdf.Layer, flush: Callable[[], None]) -> None:
         batch_bytes = BATCH * 12 * (rig.n_points + 2) + 2**21  # + the guides
-        for sl, pts, ext, guide in ahead(computed, batch_bytes):
+        normals: list[VertexNormals] = []
+
+        def prepare_normals() -> None:  # while the child builds the stack
+            if normals_attr:
+                normals.append(VertexNormals(tris, rig.n_points, weld(rig.rest_points)[0],
+                                             np.float32).prepared())
+
+        for sl, pts, ext, guide in ahead(computed, batch_bytes, prepare_normals):
             # each (F, ., 3) float32; FromNumpy copies a strided frame as fast as a contiguous one
             values = [pts.transpose(2, 0, 1), ext]
-            if normals is not None:
-                nrm = normals(pts)
+            if normals:
+                nrm = normals[0](pts)
                 values.append((nrm[face_idx] if face_varying else nrm).transpose(2, 0, 1))
             with Sdf.ChangeBlock():
                 for i, f in enumerate(range(sl.start, sl.stop)):
