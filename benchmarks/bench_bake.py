@@ -6,7 +6,9 @@
 For the sample hand at each size and the fist animation it times, in ONE process and
 interleaved round by round: (a) the deformer alone, per stage (every stage of the default
 stack, plus the posing of the skeleton) and for the whole stack; (b) ``usdhand.bake`` to a
-.usdc layer (points + normals + extent, written); (c) ``UsdSkel.BakeSkinning`` of the same
+.usdc layer (points + normals + extent, written), as it runs by default (deforming in a forked
+child process while the main one computes normals and writes, usdhand.usd.ahead) and with
+``USDHAND_BAKE_PROCESSES=1`` (everything in one process, one thread); (c) ``UsdSkel.BakeSkinning`` of the same
 mesh, skeleton and animation (a SkelAnimation of the rig's posed joints, LBS weights = the
 rig's sweep weights given to the joint of the key nearest each bound t) into a .usdc layer,
 saved. Both read .usdc inputs, and both bakes include opening the input and writing a new
@@ -45,6 +47,7 @@ from usdhand.deformers.stack import BATCH, DeformerStack  # noqa: E402
 from usdhand.geometry import kernels  # noqa: E402
 from usdhand.rig.pose import clamp_angles, pose_skeleton  # noqa: E402
 from usdhand.rig.presets import preset_angles  # noqa: E402
+from usdhand.usd import ahead  # noqa: E402
 from usdhand.usd.assetio import bone_frames, joint_paths, new_stage_for  # noqa: E402
 
 
@@ -129,10 +132,12 @@ def prepare(n: int, frames: int, tmp: Path) -> dict:
     write_usdskel_input(asset, rig, angles, times, Path(f"{base}_skel.usdc"))
     # warm-up (numba's cache), and the numpy memory of a bake (tracemalloc slows the code it
     # traces, so this run is not timed)
+    os.environ["USDHAND_BAKE_PROCESSES"] = "1"  # all of the bake's numpy in this process
     tracemalloc.start()
     usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc")
     peak = tracemalloc.get_traced_memory()[1] / 2**20
     tracemalloc.stop()
+    os.environ.pop("USDHAND_BAKE_PROCESSES")
     return {"rig": rig, "angles": angles, "times": times, "base": base,
             "stack": DeformerStack(rig), "bake_peak_mib": peak}
 
@@ -148,9 +153,13 @@ def measure_round(case: dict) -> dict:
     out.update({f"stage:{k}": v for k, v in stage_times(stack, angles).items()})
     for old in (Path(f"{base}_baked.usdc"), Path(f"{base}_skelbaked.usdc")):
         old.unlink(missing_ok=True)  # both bakes write a new file
-    t0 = time.perf_counter()
-    usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc")
-    out["bake"] = time.perf_counter() - t0
+    for key, procs in (("bake", "2"), ("bake1", "1")):  # deforming in a child / in-process
+        Path(f"{base}_baked.usdc").unlink(missing_ok=True)
+        os.environ["USDHAND_BAKE_PROCESSES"] = procs
+        t0 = time.perf_counter()
+        usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc")
+        out[key] = time.perf_counter() - t0
+    os.environ.pop("USDHAND_BAKE_PROCESSES")
 
     t0 = time.perf_counter()
     usdskel_bake(Path(f"{base}_skel.usdc"), Path(f"{base}_skelbaked.usdc"), case["times"])
@@ -170,6 +179,9 @@ def summarize(n_vertices: int, rounds: list[dict], peak_mib: float) -> dict:
            "usdskel_bake_ms_per_frame": ms("usdskel"),
            "ratio_bake_vs_usdskel": float(np.median([r["bake"] / r["usdskel"]
                                                      for r in rounds])),
+           "bake_one_process_ms_per_frame": ms("bake1"),
+           "ratio_bake_one_process_vs_usdskel": float(np.median([r["bake1"] / r["usdskel"]
+                                                                 for r in rounds])),
 
            "bake_peak_numpy_mib": peak_mib,
            "stages_ms_per_frame": {k[6:]: ms(k) for k in rounds[0] if k.startswith("stage:")},
@@ -185,10 +197,12 @@ def summarize(n_vertices: int, rounds: list[dict], peak_mib: float) -> dict:
 def print_table(rows: list[dict]) -> None:
     stages = list(rows[0]["stages_ms_per_frame"])
     head = (f"{'vertices':>8} {'deform':>8} {'fps':>7} " + " ".join(f"{s:>8}" for s in stages)
-            + f" {'bake':>8} {'usdskel':>8} {'ratio':>6} {'sweep/sk':>8}"
+            + f" {'bake':>8} {'usdskel':>8} {'ratio':>6} {'bake 1p':>8} {'ratio 1p':>8}"
+            f" {'sweep/sk':>8}"
             f" {'ns/v/f':>7} {'sk ns/v':>7} {'np MiB':>7}")
     print(head)
     print("  (ms per frame, median of rounds; ratio = usdhand bake / UsdSkel bake and "
+          "1p = usdhand bake deforming in-process (USDHAND_BAKE_PROCESSES=1); "
           "sweep/sk = sweep stage / UsdSkel bake, medians of per-round ratios; "
           "ns/v/f = usdhand bake per vertex per frame; np MiB = numpy peak in the bake)")
     for r in rows:
@@ -196,7 +210,8 @@ def print_table(rows: list[dict]) -> None:
         sweep = r["ratio_stage_vs_usdskel"].get("sweep", float("nan"))
         print(f"{r['vertices']:>8,} {r['deform_ms_per_frame']:>8.3f} {r['deform_fps']:>7.0f} "
               f"{st} {r['bake_ms_per_frame']:>8.3f} {r['usdskel_bake_ms_per_frame']:>8.3f} "
-              f"{r['ratio_bake_vs_usdskel']:>6.2f} {sweep:>8.2f} "
+              f"{r['ratio_bake_vs_usdskel']:>6.2f} {r['bake_one_process_ms_per_frame']:>8.3f} "
+              f"{r['ratio_bake_one_process_vs_usdskel']:>8.2f} {sweep:>8.2f} "
               f"{r['ns_per_vertex_frame']['bake']:>7.1f} "
               f"{r['ns_per_vertex_frame']['usdskel_bake']:>7.1f} "
               f"{r['bake_peak_numpy_mib']:>7.1f}")
@@ -219,10 +234,12 @@ def memory_child(spec: str) -> None:
     rep = usdhand.bake(f"{base}_fist.usdc", f"{base}_baked.usdc")
     spent = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     size = Path(f"{base}_baked.usdc").stat().st_size / 2**20
     print(f"bake {rep.vertices:,} vertices x {rep.frames} frames: {spent:.1f} s "
           f"({1e3 * spent / rep.frames:.2f} ms/frame), output {size:,.0f} MiB, peak RSS of "
-          f"the baking process {peak:,.0f} MiB")
+          f"the baking process {peak:,.0f} MiB, of its deforming child {child:,.0f} MiB "
+          "(shared pages counted in both)")
 
 
 def main() -> None:
@@ -239,7 +256,8 @@ def main() -> None:
         memory_child(args.memory_child)
         return
     print("threads: " + ", ".join(f"{v}={os.environ[v]}" for v in THREAD_VARS)
-          + f"; kernels: {kernels.backend()}; numpy {np.__version__}, usd-core {'.'.join(map(str, Usd.GetVersion()))}; "
+          + f"; kernels: {kernels.backend()}; usdhand bake deforms in a forked child: "
+          f"{ahead.parallel()}; numpy {np.__version__}, usd-core {'.'.join(map(str, Usd.GetVersion()))}; "
           f"{os.cpu_count()} CPUs")
     if args.memory:
         with tempfile.TemporaryDirectory() as d:

@@ -15,6 +15,7 @@ import contextlib
 import mmap
 import os
 import signal
+import warnings
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -93,7 +94,12 @@ def ahead(produce: Callable[[], Iterator[Any]], slot_bytes: int,
     slots = [_Slot(memoryview(shared)[i * size:(i + 1) * size]) for i in range(SLOTS)]
     items_in, items_out = Pipe(duplex=False)
     free_in, free_out = Pipe(duplex=False)
-    pid = os.fork()
+    with warnings.catch_warnings():
+        # Python 3.12+ warns when forking with threads running (USD's worker pool): the
+        # child runs only this module's numpy/scipy producer and never touches pxr
+        warnings.filterwarnings("ignore", message=".*multi-threaded.*fork",
+                                category=DeprecationWarning)
+        pid = os.fork()
     if pid == 0:  # the child: compute and hand over, nothing else
         try:
             items_in.close()
