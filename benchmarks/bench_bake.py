@@ -138,8 +138,10 @@ def prepare(n: int, frames: int, tmp: Path) -> dict:
     peak = tracemalloc.get_traced_memory()[1] / 2**20
     tracemalloc.stop()
     os.environ.pop("USDHAND_BAKE_PROCESSES")
+    stack = DeformerStack(rig)
+    _ = stack.stages  # built now, not in the first timed round
     return {"rig": rig, "angles": angles, "times": times, "base": base,
-            "stack": DeformerStack(rig), "bake_peak_mib": peak}
+            "stack": stack, "bake_peak_mib": peak}
 
 
 def measure_round(case: dict) -> dict:

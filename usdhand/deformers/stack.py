@@ -14,7 +14,8 @@ BATCH = 16
 
 
 class DeformerStack:
-    """The stages named by ``deformers`` (default: the rig's ``hand:deformers``), built once."""
+    """The stages named by ``deformers`` (default: the rig's ``hand:deformers``), each built
+    once, on first use."""
 
     def __init__(self, rig, deformers: list[str] | None = None) -> None:
         self.rig = rig
