@@ -166,6 +166,14 @@ def test_baked_palm_guides_follow_the_palm(demo_dir):
         assert np.linalg.norm(grid - on_skin, axis=1)[driven].max() < 0.02 * w, t
         crease = np.array(UsdGeom.PointBased(prims["creaseCurves"]).GetPointsAttr().Get(t))
         assert cKDTree(skin).query(crease)[0].max() < 0.1 * w, t
+    # the bake's guides (from the stack's own sweep output) equal a fresh evaluation
+    from usdhand.usd.pose import read_pose
+
+    last = frames[-1]
+    fresh = guide_points(rig, read_pose(mesh.GetPrim(), [last], rig))
+    for name in prims:
+        baked = np.array(UsdGeom.PointBased(prims[name]).GetPointsAttr().Get(last))
+        np.testing.assert_allclose(baked, fresh[name][0], atol=1e-5 * rig.frame.length)
 
 
 def test_guides_on_the_real_hand(glb_path, tmp_path):

@@ -6,7 +6,7 @@ from collections.abc import Iterator, Mapping
 import numpy as np
 
 from usdhand.deformers import registry
-from usdhand.deformers.base import FrameBatch
+from usdhand.deformers.base import FrameBatch, frames_last
 from usdhand.rig.pose import angles_from_mapping, clamp_angles, pose_skeleton
 
 BATCH = 16
@@ -14,18 +14,35 @@ BATCH = 16
 
 
 class DeformerStack:
-    """The stages named by ``deformers`` (default: the rig's ``hand:deformers``), built once."""
+    """The stages named by ``deformers`` (default: the rig's ``hand:deformers``), each built
+    once, on first use."""
 
     def __init__(self, rig, deformers: list[str] | None = None) -> None:
         self.rig = rig
         self.names = list(deformers if deformers is not None else rig.deformers)
         if not self.names:
             raise ValueError("empty deformer stack")
-        self.stages = [registry.get(n)(rig) for n in self.names]
+        self._classes = [registry.get(n) for n in self.names]  # unknown names fail here
+        self._stages: list | None = None
+
+    @property
+    def stages(self) -> list:
+        """The stages, built on first use (a bake builds them in its deforming process)."""
+        if self._stages is None:
+            self._stages = [cls(self.rig) for cls in self._classes]
+        return self._stages
 
     def batches(self, angles: np.ndarray, times=None,
                 batch: int = BATCH) -> Iterator[tuple[slice, np.ndarray]]:
         """Yield (frame slice, points (f, N, 3)) over angles (F, 24), clamping to the limits."""
+        for sl, fb, _ in self.steps(angles, times, batch):
+            yield sl, fb.points
+
+    def steps(self, angles: np.ndarray, times=None, batch: int = BATCH
+              ) -> Iterator[tuple[slice, FrameBatch, dict[str, np.ndarray]]]:
+        """Like :meth:`batches`, yielding the whole posed :class:`FrameBatch` (final points)
+        and every stage's own output by name, for callers that reuse them (the bake's
+        guides)."""
         angles = clamp_angles(self.rig.dofs, np.atleast_2d(angles), times)
         rest = self.rig.rest_points
         for start in range(0, len(angles), batch):
@@ -33,9 +50,14 @@ class DeformerStack:
             a = angles[sl]
             rot, trans = pose_skeleton(self.rig, a)
             fb = FrameBatch(a, rot, trans, np.broadcast_to(rest, (len(a),) + rest.shape))
-            for stage in self.stages:
+            outputs = {}
+            for i, (name, stage) in enumerate(zip(self.names, self.stages)):
                 fb.points = stage.deform(fb)
-            yield sl, fb.points
+                # later stages may update their input in place: keep a copy of this one
+                last = i == len(self.stages) - 1
+                outputs[name] = fb.points if last else \
+                    frames_last(fb.points).transpose(2, 0, 1)
+            yield sl, fb, outputs
 
     def evaluate(self, angles: np.ndarray | Mapping[str, float], times=None) -> np.ndarray:
         """All frames at once: angles (F, 24) or a {dof: degrees} dict -> (F, N, 3)."""
