@@ -31,18 +31,14 @@ CRATE_MAGIC = b"PXR-USDC"
 PROBE_TIMEOUT = 60.0
 _PROBE = """
 import sys
-from pxr import Sdf
-seen = set()
-def visit(layer):
-    seen.add(layer.identifier)
-    for sub in layer.subLayerPaths:
-        child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
-        if child is not None and child.identifier not in seen:
-            visit(child)
+from pxr import Usd
 for path in sys.argv[1:]:
-    layer = Sdf.Layer.FindOrOpen(path)
-    if layer is not None:
-        visit(layer)
+    stage = Usd.Stage.Open(path)
+    if stage is not None:
+        for prim in stage.Traverse():
+            for attr in prim.GetAttributes():
+                attr.Get()
+                attr.GetTimeSamples()
 """
 
 
@@ -59,9 +55,11 @@ def probe_crate_files(shown: Path, paths: list[str]) -> None:
     """Open the crate files ``paths`` (and their sublayers) in a child process first.
 
     usd-core's binary reader can crash the process (SIGSEGV) on a damaged .usdc, which no
-    exception handler sees; a child that dies by a signal becomes a one-line error instead.
-    Costs one short-lived process (~0.2 s) per command with crate inputs; text layers are
-    opened in-process directly.
+    exception handler sees (the fuzz run found such files: the crash came while composing
+    the stage). The child opens the stage, with its sublayers, and reads every attribute's
+    default value and time-sample times; if it dies by a signal, that becomes a one-line
+    error. Costs one short-lived process (~0.2-0.5 s) per command with crate inputs; text
+    layers are opened in-process directly.
     """
     import signal
     import subprocess
