@@ -171,8 +171,8 @@ def test_baked_palm_guides_follow_the_palm(demo_dir):
 
     last = frames[-1]
     fresh = guide_points(rig, read_pose(mesh.GetPrim(), [last], rig))
-    for name in prims:
-        baked = np.array(UsdGeom.PointBased(prims[name]).GetPointsAttr().Get(last))
+    for name, prim in prims.items():
+        baked = np.array(UsdGeom.PointBased(prim).GetPointsAttr().Get(last))
         np.testing.assert_allclose(baked, fresh[name][0], atol=1e-5 * rig.frame.length)
 
 

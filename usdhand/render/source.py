@@ -15,8 +15,8 @@ from usdhand.rig.model import HandRig
 from usdhand.usd.bake import find_rigged_mesh, parse_frames
 from usdhand.usd.guides import guide_kinds, guide_points
 from usdhand.usd.pose import pose_times, read_pose
-from usdhand.usd.validate import check_rig_prim
 from usdhand.usd.stage import UsdInputError, open_stage
+from usdhand.usd.validate import check_rig_prim
 
 REST = None
 """The time of an unanimated stage: its default (rest) values."""
