@@ -28,8 +28,9 @@ def hand(request):
 
 
 def _edges(triangles: np.ndarray) -> np.ndarray:
-    e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-    return np.unique(np.sort(e, axis=1), axis=0)
+    from usdhand.geometry.mesh import edges
+
+    return edges(triangles)[0]
 
 
 def test_default_stack_has_palm_and_crease(hand):

@@ -149,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("creases", help="write the palm (u, v) template to paint creases on")
     p.add_argument("input", help="rigged USD layer")
     p.add_argument("--template", required=True, metavar="OUT.png",
-                   help="image to write (PNG, TIFF or EXR)")
+                   help="image to write (PNG or EXR)")
     p.add_argument("--size", type=int, default=1024, help="template size in pixels")
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_creases)

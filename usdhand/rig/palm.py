@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from usdhand.geometry.mesh import edges, face_normals
 from usdhand.geometry.raycast import first_hits
 from usdhand.geometry.surface import SplineSurface, foot_points, surface_frames
 from usdhand.io.asset import FINGERS
@@ -215,7 +216,7 @@ def _typical_edges(points: np.ndarray, triangles: np.ndarray, candidates: np.nda
     whose foot points lie inside the domain."""
     where = np.full(len(points), -1)
     where[candidates] = np.arange(len(candidates))
-    e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    e, _ = edges(triangles)
     a, b = where[e[:, 0]], where[e[:, 1]]
     inside = (fp.u > 0) & (fp.u < 1) & (fp.v > 0) & (fp.v < 1)
     ok = (a >= 0) & (b >= 0)
@@ -259,13 +260,12 @@ def palm_collapse(rig, triangles: np.ndarray, points: np.ndarray) -> PalmCollaps
     full = np.zeros(rig.n_points)
     full[palm.vertices] = palm.blend
     tris = triangles[(full[triangles] > 0).all(axis=1)]
-    e = np.unique(np.sort(np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]]),
-                          axis=1), axis=0)
+    e, _ = edges(tris)
     ratio = (np.linalg.norm(points[e[:, 0]] - points[e[:, 1]], axis=1)
              / np.linalg.norm(rest[e[:, 0]] - rest[e[:, 1]], axis=1))
 
     def normals(p):
-        n = np.cross(p[tris[:, 1]] - p[tris[:, 0]], p[tris[:, 2]] - p[tris[:, 0]])
+        n = face_normals(p, tris)
         return n / np.linalg.norm(n, axis=1, keepdims=True)
 
     flipped = int((np.einsum("ij,ij->i", normals(points), normals(rest)) < 0).sum())

@@ -28,7 +28,6 @@ from usdhand.usd.stage import (
     layer_paths,
     new_layer_over,
     open_stage,
-    write_atomically,
 )
 
 FPS = 24.0
@@ -172,27 +171,15 @@ def _frame_range(spec: str | None) -> tuple[int, int]:
 
 def write_crease_template(input_path: str, output: str, size: int = 1024,
                           prim_path: str | None = None) -> Path:
-    """Write the palm's (u, v) square of a rigged mesh as an image to paint creases on."""
-    import OpenImageIO as oiio
-
+    """Write the palm's (u, v) square of a rigged mesh as an image (PNG or EXR) to paint
+    creases on."""
     from usdhand.io.crease_files import template_image
+    from usdhand.render.images import write_image
 
     stage = open_stage(input_path)
     check_output_path(output, [input_path, *layer_paths(stage)])
     if not 64 <= size <= 8192:
         raise UsdInputError(f"--size {size}: must be between 64 and 8192 pixels")
     rig = read_rig(find_rigged_mesh(stage, prim_path))
-    pixels = template_image(rig, size)
-
-    def write(tmp: str) -> None:
-        out = oiio.ImageOutput.create(output)
-        if out is None:
-            raise UsdInputError(f"{output}: OpenImageIO cannot write this image format")
-        spec = oiio.ImageSpec(size, size, 3, oiio.UINT8 if Path(output).suffix.lower()
-                              in (".png", ".jpg", ".jpeg", ".tif", ".tiff") else oiio.FLOAT)
-        if not out.open(tmp, spec) or not out.write_image(pixels.astype(np.float32)):
-            raise OSError(f"{output}: cannot write ({out.geterror()})")
-        out.close()
-
-    write_atomically(output, write)
-    return Path(output)
+    rgb = np.round(255 * np.clip(template_image(rig, size), 0, 1)).astype(np.uint8)
+    return write_image(output, rgb)
