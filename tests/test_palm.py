@@ -15,6 +15,7 @@ from usdhand.rig.creases import (
     mask_profile,
     working_depth,
 )
+from usdhand.rig.model import DEFAULT_STACK
 from usdhand.rig.palm import palm_collapse
 from usdhand.rig.presets import FIST
 
@@ -35,7 +36,7 @@ def _edges(triangles: np.ndarray) -> np.ndarray:
 
 def test_default_stack_has_palm_and_crease(hand):
     rig, _ = hand
-    assert rig.deformers == ["sweep", "palm", "crease"]
+    assert rig.deformers == list(DEFAULT_STACK)
     assert rig.palm.grid_shape == (5, 6)
     assert len(rig.palm.changeable) == 10
     names = [n.split("_")[0] for n in

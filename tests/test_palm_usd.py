@@ -11,6 +11,7 @@ from pxr import Usd, UsdGeom
 
 from usdhand.cli import main
 from usdhand.rig.creases import crease_profile, polyline_distance
+from usdhand.rig.model import DEFAULT_STACK
 from usdhand.usd.bake import find_rigged_mesh
 from usdhand.usd.rigio import read_rig
 
@@ -34,7 +35,7 @@ def test_palm_and_creases_round_trip_through_usd(rigged, sample_rig):
     stage = Usd.Stage.Open(str(rigged))
     assert_valid_usd(stage)
     rig = read_rig(find_rigged_mesh(stage))
-    assert rig.deformers == ["sweep", "palm", "crease"]
+    assert rig.deformers == list(DEFAULT_STACK)
     assert rig.schema_version == 2
     palm, creases = rig.palm, rig.creases
     assert palm.grid_shape == (5, 6) and len(palm.changeable) == 10

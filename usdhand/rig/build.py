@@ -81,4 +81,4 @@ def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = K
         joint_positions=joints, axes=axes, frame=frame, dofs=dofs, sweeps=sweeps,
         bind_t=bind_t, bind_tdh=bind_tdh, weights=w, weight_method=weights,
         deformers=stack, meters_per_unit=asset.meters_per_unit, palm=palm,
-        creases=crease_rig)
+        creases=crease_rig, triangles=triangles)

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from usdhand.geometry.falloff import smoothstep
 from usdhand.io.asset import FINGERS
 
 MP_DOFS: tuple[str, ...] = tuple(f"{f}_mp_flex" for f in FINGERS)
@@ -60,11 +61,6 @@ class CreaseRig:
     vertex_depth: np.ndarray
     mp_max: np.ndarray
     source: str = ""
-
-
-def smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
 
 
 def polyline_distance(uv: np.ndarray, points: np.ndarray) -> np.ndarray:

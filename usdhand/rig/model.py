@@ -19,7 +19,7 @@ SCHEMA_VERSION = 2
 """Version of the ``hand:`` attribute layout this code writes (and the newest it reads);
 2 added the palm surface and the creases."""
 
-DEFAULT_STACK: tuple[str, ...] = ("sweep", "palm", "crease")
+DEFAULT_STACK: tuple[str, ...] = ("sweep", "palm", "crease", "selfIntersection", "volume")
 """Deformer stages a new rig runs, in order (`hand:deformers`)."""
 
 
@@ -31,7 +31,9 @@ class HandRig:
     (theta, d, h) bind vertex i to sweep k (eq. 1); ``weights[i, k]`` (rows sum to 1) say how
     much sweep k moves it (section 2.4). Only pairs with a non-zero weight are evaluated.
     ``palm`` is the palm surface and its bound vertices (section 3), ``creases`` the palm
-    creases bound to them (section 4); rigs of schema version 1 have neither.
+    creases bound to them (section 4); rigs of schema version 1 have neither. ``triangles``
+    (T, 3) is the mesh's own triangulated topology (not a ``hand:`` attribute: read with the
+    rest points), for stages that need the surface (``volume``).
     """
 
     rest_points: np.ndarray
@@ -52,6 +54,7 @@ class HandRig:
     schema_version: int = SCHEMA_VERSION
     palm: PalmRig | None = None
     creases: CreaseRig | None = None
+    triangles: np.ndarray | None = None
 
     @property
     def n_points(self) -> int:

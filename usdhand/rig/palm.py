@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from usdhand.geometry.falloff import smoothstep
 from usdhand.geometry.mesh import edges, face_normals
 from usdhand.geometry.raycast import first_hits
 from usdhand.geometry.surface import SplineSurface, foot_points, surface_frames
@@ -121,11 +122,6 @@ class PalmRig:
         return 1.0 if np.cross(su, sv)[0].dot(palm_normal) > 0 else -1.0
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
 def grid_targets(joints: np.ndarray, frame: HandFrame) -> np.ndarray:
     """(R, C, 2) in-plane positions (radial, finger) of the grid in the hand frame."""
     m = frame.matrix
@@ -155,7 +151,7 @@ def bulge_paths(frame: HandFrame, columns: int) -> tuple[np.ndarray, np.ndarray,
     """Changeable grid indices, their MP joints, the path samples s, and the paths (m, S, 3)
     in the hand frame (radial, finger, normal), in scene units."""
     s = np.linspace(0.0, 1.0, PATH_SAMPLES)
-    ease = _smoothstep(s)
+    ease = smoothstep(s)
     ids, mps, paths = [], [], []
     for (r, c), finger in CHANGEABLE.items():
         rise, back = BULGE[r]
@@ -178,8 +174,8 @@ def palm_blend(u: np.ndarray, v: np.ndarray, d: np.ndarray, palm_width: float,
     edge = np.minimum.reduce([u / side, (1.0 - u) / side, v / side, (1.0 - v) / top])
     lo = SHELL[0] * palm_width
     hi = max(SHELL[1] * palm_width, lo + BAND_EDGES * edge_len)
-    shell = 1.0 - _smoothstep((np.abs(d) - lo) / (hi - lo))
-    return _smoothstep(edge) * shell
+    shell = 1.0 - smoothstep((np.abs(d) - lo) / (hi - lo))
+    return smoothstep(edge) * shell
 
 
 def build_palm(points: np.ndarray, triangles: np.ndarray, joints: np.ndarray,

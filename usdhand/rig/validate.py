@@ -422,7 +422,7 @@ class CreasesValid(RigRule):
 
 class StagesHaveData(RigRule):
     name = "stagesHaveData"
-    description = "the palm and crease stages of the stack have their rig data"
+    description = "the palm, crease and volume stages of the stack have their data"
 
     def check(self, rig):
         if "palm" in rig.deformers and getattr(rig, "palm", None) is None:
@@ -431,6 +431,9 @@ class StagesHaveData(RigRule):
         if "crease" in rig.deformers and getattr(rig, "creases", None) is None:
             yield self.error("hand:deformers", "the crease stage needs hand:crease:* data "
                              "(re-run `usdhand rig`)")
+        if "volume" in rig.deformers and getattr(rig, "triangles", None) is None:
+            yield self.error("hand:deformers", "the volume stage needs the mesh's faces "
+                             "(faceVertexCounts/faceVertexIndices)")
 
 
 RIG_RULES: list[RigRule] = [

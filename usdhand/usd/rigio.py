@@ -99,6 +99,18 @@ def has_rig(prim: Usd.Prim) -> bool:
     return prim.HasAPI(SCHEMA_NAME) or prim.HasAttribute("hand:sweep:keyCounts")
 
 
+def _triangles(prim: Usd.Prim) -> np.ndarray | None:
+    """The mesh's faces, fan-triangulated (None when it has none authored)."""
+    from usdhand.geometry.mesh import triangulate
+
+    mesh = UsdGeom.Mesh(prim)
+    counts = mesh.GetFaceVertexCountsAttr().Get()
+    indices = mesh.GetFaceVertexIndicesAttr().Get()
+    if not counts or not indices:
+        return None
+    return triangulate(np.asarray(counts), np.asarray(indices))
+
+
 def read_rig(prim: Usd.Prim, validate: bool = True) -> HandRig:
     """Rebuild the :class:`HandRig` stored on a mesh prim (its rest points: the default).
 
@@ -171,4 +183,4 @@ def read_rig(prim: Usd.Prim, validate: bool = True) -> HandRig:
                    str(_get(prim, "hand:weights:method")),
                    [str(x) for x in _get(prim, "hand:deformers")], mpu,
                    tuple(str(x) for x in (prim.GetAttribute("hand:sourceJoints").Get() or ())),
-                   version, palm, creases)
+                   version, palm, creases, _triangles(prim))

@@ -1,0 +1,82 @@
+"""The finger joints a hand folds at, shared by the ``selfIntersection`` and ``volume`` stages.
+
+Every joint a sweep bends through gets one: MP, PIP and DIP of the fingers, MP and IP of the
+thumb; not the CMC (sweep-lessons 3) and not the tip. Each is the sweep's joint key (at rest
+on the joint, posed with half the joint's rotation), so its posed frame's z axis is the
+normal of the joint's bisector plane, x its palmar and y its lateral direction in that plane.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from usdhand.deformers.base import FrameBatch
+from usdhand.geometry.joint_planes import joint_gate
+from usdhand.rig.keys import SweepKeys
+from usdhand.rig.pose import pose_keys
+
+RADIUS_SPAN = 0.25
+"""A joint's radius is the median rest distance from the joint of the vertices bound mostly
+to its sweep within this fraction of the way to the neighbouring joints (in t)."""
+
+
+@dataclass
+class FoldJoint:
+    """One joint of one sweep: its curve parameters and rest geometry."""
+
+    sweep: int
+    t_joint: float
+    t_prev: float
+    t_next: float
+    center: np.ndarray
+    normal: np.ndarray
+    radius: float
+
+    def gate(self, rig) -> np.ndarray:
+        """Each vertex's membership (N,) of this joint's fold region (see
+        :func:`~usdhand.geometry.joint_planes.joint_gate`)."""
+        return joint_gate(rig.rest_points, rig.bind_t[:, self.sweep],
+                          rig.weights[:, self.sweep], self.t_joint, self.t_prev, self.t_next,
+                          self.center, self.radius)
+
+
+def joint_radius(rest: np.ndarray, t: np.ndarray, weight: np.ndarray, t_joint: float,
+                 t_prev: float, t_next: float, center: np.ndarray) -> float:
+    """The cross-section radius of the skin around one joint, from the rest mesh."""
+    reach = RADIUS_SPAN * min(t_joint - t_prev, t_next - t_joint)
+    ring = (weight >= 0.5) & (np.abs(t - t_joint) < reach)
+    if not np.any(ring):
+        raise ValueError("no vertex is bound near a finger joint; the rig has no skin there")
+    return float(np.median(np.linalg.norm(rest[ring] - center, axis=1)))
+
+
+class FoldJoints:
+    """The fold joints of a rig, and their posed frames per batch."""
+
+    def __init__(self, rig) -> None:
+        self.rig = rig
+        self.joints: list[FoldJoint] = []
+        picked = []
+        for s, keys in enumerate(rig.sweeps):
+            for i in range(2, len(keys.joint_params) - 1):
+                k = int(np.argmin(np.abs(keys.params - keys.joint_params[i])))
+                tp, tj, tn = keys.joint_params[i - 1:i + 2]
+                center = keys.positions[k]
+                radius = joint_radius(rig.rest_points, rig.bind_t[:, s], rig.weights[:, s],
+                                      tj, tp, tn, center)
+                self.joints.append(FoldJoint(s, float(tj), float(tp), float(tn), center,
+                                             keys.frames[k][:, 2], radius))
+                picked.append((s, k))
+        fields = ("positions", "frames", "joints", "blend", "params")
+        cat = [np.stack([getattr(rig.sweeps[s], f)[k] for s, k in picked]) for f in fields]
+        self.keys = SweepKeys("foldJoints", *cat, cat[-1])
+
+    def __len__(self) -> int:
+        return len(self.joints)
+
+    def posed(self, batch: FrameBatch) -> tuple[np.ndarray, np.ndarray]:
+        """Origins (J, 3, F) and frames (J, 3, 3, F) of the joints in the batch."""
+        pos, frames = pose_keys(self.keys, self.rig.parents, batch.rotations,
+                                batch.translations)
+        return pos.transpose(1, 2, 0), frames.transpose(1, 2, 3, 0)
