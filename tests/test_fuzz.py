@@ -108,14 +108,21 @@ def pose_strategy(rig):
         lambda um: np.where(um[1], lo + np.array(um[0]) * (hi - lo), 0.0))
 
 
+BOUNDED = ["sweep", "palm", "crease"]
+"""The stages :func:`displacement_bound` is derived for (the palm's grid rides the sweeps)."""
+FOLD_LIPSCHITZ = 3.0
+"""The default stack's moves for a 0.1 deg change stay within this multiple of the bound."""
+
+
 @given(data=st.data())
 def test_random_poses_give_finite_bounded_points(rig, bound_terms, data):
     """Every pose inside the limits deforms to finite points, no vertex moves farther than
     :func:`displacement_bound` of the pose (relative to rest), and vertices driven only by
     joints at rest stay exactly where they are."""
     angles = data.draw(pose_strategy(rig))
-    pts = rig.deform(angles[None])[0]
+    pts = rig.deform(angles[None], deformers=BOUNDED)[0]
     assert np.all(np.isfinite(pts))
+    assert np.all(np.isfinite(rig.deform(angles[None])[0]))  # the default stack too
     moved = np.linalg.norm(pts - rig.rest_points, axis=1)
     bound = displacement_bound(rig, bound_terms, angles)
     tol = 1e-6 * rig.frame.length
@@ -131,12 +138,17 @@ def test_deformation_is_continuous_in_the_angles(rig, bound_terms, data):
     angles = data.draw(pose_strategy(rig))
     step = np.array(data.draw(st.lists(st.floats(-0.1, 0.1), min_size=len(DOF_NAMES),
                                        max_size=len(DOF_NAMES))))
-    a, b = rig.deform(np.stack([angles, np.clip(angles + step, rig.dofs.lower,
-                                                rig.dofs.upper)]))
+    poses = np.stack([angles, np.clip(angles + step, rig.dofs.lower, rig.dofs.upper)])
+    a, b = rig.deform(poses, deformers=BOUNDED)
     moved = np.linalg.norm(b - a, axis=1)
     bound = displacement_bound(rig, bound_terms, np.full(len(DOF_NAMES), 0.1))
     assert np.all(moved <= bound + 1e-6 * rig.frame.length)
     assert bound.max() <= 0.1 * rig.frame.length  # 0.1 deg never moves a vertex 10% of L
+    # the fold stages add moves that are continuous too (no jump where a rule switches on)
+    fa, fb = rig.deform(poses)
+    assert np.all(np.isfinite(fb))
+    assert np.linalg.norm(fb - fa, axis=1).max() <= FOLD_LIPSCHITZ * bound.max() + \
+        1e-6 * rig.frame.length
 
 
 # --- corruption of the stored rig arrays ----------------------------------------------------

@@ -19,6 +19,9 @@ from usdhand.rig.model import DEFAULT_STACK
 from usdhand.rig.palm import palm_collapse
 from usdhand.rig.presets import FIST
 
+PALM_STACK = ["sweep", "palm", "crease"]
+"""The stages these tests measure (the fold stages after them are tested in test_folds)."""
+
 
 @pytest.fixture(params=["sample", "glb"])
 def hand(request):
@@ -101,7 +104,7 @@ def test_no_seam_at_the_palm_border(hand):
     result itself already has such a ratio (its own MP fold, against rest)."""
     rig, tris = hand
     sweep = rig.deform(FIST, ["sweep"])[0]
-    full = rig.deform(FIST)[0]
+    full = rig.deform(FIST, PALM_STACK)[0]
     blend = np.zeros(rig.n_points)
     blend[rig.palm.vertices] = rig.palm.blend
     e = _edges(tris)
@@ -148,7 +151,7 @@ def test_crease_depth_is_equation_4(hand):
     np.testing.assert_allclose(got[sample], expected[sample], rtol=1e-6)
     assert np.all(got[expected == 0] == 0)
     before = rig.deform(pose, ["sweep", "palm"])[0]
-    after = rig.deform(pose)[0]
+    after = rig.deform(pose, PALM_STACK)[0]
     moved = np.linalg.norm(after - before, axis=1)[palm.vertices]
     np.testing.assert_allclose(moved, expected, rtol=0, atol=2e-6 * rig.frame.length)
 
@@ -160,7 +163,7 @@ def test_creases_are_flat_at_rest_and_follow_their_joints(hand):
                                 np.zeros((1, 5)), creases.mp_max) == 0)
     by_name = {c.name: c for c in creases.curves}
     thumb = {"thumb_mp_flex": rig.dofs.upper[rig.dofs.index("thumb_mp_flex")]}
-    depth = np.linalg.norm(rig.deform(thumb)[0] - rig.deform(thumb, ["sweep", "palm"])[0],
+    depth = np.linalg.norm(rig.deform(thumb, PALM_STACK)[0] - rig.deform(thumb, ["sweep", "palm"])[0],
                            axis=1)[palm.vertices]
 
     def crease_depth(name):

@@ -66,7 +66,7 @@ def test_rig_reads_a_crease_file(tmp_path, rigged):
     on = np.abs(rig.palm.uv[:, 1] - 0.5) < 0.01
     assert rig.creases.vertex_depth[on & (rig.palm.blend == 1)].max() > 0.25
     assert main(["rig", str(src), "-o", str(tmp_path / "n.usda"), "--no-creases"]) == 0
-    assert _rig(tmp_path / "n.usda").deformers == ["sweep", "palm"]
+    assert _rig(tmp_path / "n.usda").deformers == [s for s in DEFAULT_STACK if s != "crease"]
 
 
 @pytest.mark.parametrize("content, message", [
@@ -135,7 +135,7 @@ def test_bake_runs_the_palm_and_crease_stages(tmp_path, rigged):
     anim, baked = tmp_path / "fist.usda", tmp_path / "fist.usdc"
     assert main(["animate", str(rigged), "--preset", "fist", "-o", str(anim),
                  "--frames", "1:4"]) == 0
-    assert main(["bake", str(anim), "-o", str(baked)]) == 0
+    assert main(["bake", str(anim), "-o", str(baked), "--deformers", "sweep,palm,crease"]) == 0
     assert main(["bake", str(anim), "-o", str(tmp_path / "sweep.usdc"),
                  "--deformers", "sweep"]) == 0
     stage = Usd.Stage.Open(str(baked))

@@ -148,7 +148,8 @@ def test_fist_keeps_finger_vertices_on_their_finger(rig):
 
     R, t = pose_skeleton(rig, _fist_angles())
     posed_joints = np.einsum("jab,jb->ja", R[0], rig.joint_positions) + t[0]
-    points = rig.deform(_fist_angles())[0]
+    # the volume stage widens the fold regions on purpose (tested in test_folds)
+    points = rig.deform(_fist_angles(), ["sweep", "palm", "crease", "selfIntersection"])[0]
     for k, f in enumerate(FINGERS):
         mask = finger_vertex_mask(rig, f)
         assert np.all(np.argmax(rig.weights[mask], axis=1) == k)
