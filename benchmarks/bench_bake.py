@@ -47,27 +47,14 @@ from usdhand.deformers.stack import BATCH, DeformerStack  # noqa: E402
 from usdhand.geometry import kernels  # noqa: E402
 from usdhand.rig.pose import clamp_angles, pose_skeleton  # noqa: E402
 from usdhand.rig.presets import preset_angles  # noqa: E402
+from usdhand.rig.weights import joint_skin_weights  # noqa: E402
 from usdhand.usd import ahead  # noqa: E402
 from usdhand.usd.assetio import bone_frames, joint_paths, new_stage_for  # noqa: E402
 
 
-def lbs_weights(rig, influences: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """Skin weights (N, K) for UsdSkel from the rig: each sweep's weight goes to the joint
-    that moves the key nearest the vertex's t on that sweep (the forearm key: the wrist)."""
-    joints = np.zeros((rig.n_points, len(rig.sweeps)), dtype=np.int32)
-    for k, keys in enumerate(rig.sweeps):
-        nearest = np.abs(rig.bind_t[:, k, None] - keys.params[None]).argmin(axis=1)
-        joints[:, k] = np.maximum(keys.joints[nearest], 0)
-    dense = np.zeros((rig.n_points, len(rig.joint_names)))
-    np.add.at(dense, (np.arange(rig.n_points)[:, None], joints), rig.weights)
-    order = np.argsort(-dense, axis=1)[:, :influences]
-    w = np.take_along_axis(dense, order, axis=1)
-    return order.astype(np.int32), (w / w.sum(axis=1, keepdims=True)).astype(np.float32)
-
-
 def write_usdskel_input(asset, rig, angles: np.ndarray, times: np.ndarray, path: Path) -> None:
     """The asset as a UsdSkel-bound mesh with a SkelAnimation of the rig's pose."""
-    asset.skin_indices, asset.skin_weights = lbs_weights(rig)
+    asset.skin_indices, asset.skin_weights = joint_skin_weights(rig)
     stage = new_stage_for(asset, path)
     stage.SetStartTimeCode(float(times[0]))
     stage.SetEndTimeCode(float(times[-1]))

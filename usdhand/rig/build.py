@@ -81,4 +81,6 @@ def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = K
         joint_positions=joints, axes=axes, frame=frame, dofs=dofs, sweeps=sweeps,
         bind_t=bind_t, bind_tdh=bind_tdh, weights=w, weight_method=weights,
         deformers=stack, meters_per_unit=asset.meters_per_unit, palm=palm,
-        creases=crease_rig)
+        creases=crease_rig,
+        skin_indices=np.asarray(asset.skin_indices, dtype=np.int32) if has_skin else None,
+        skin_weights=np.asarray(asset.skin_weights, dtype=np.float32) if has_skin else None)

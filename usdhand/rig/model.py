@@ -32,6 +32,9 @@ class HandRig:
     much sweep k moves it (section 2.4). Only pairs with a non-zero weight are evaluated.
     ``palm`` is the palm surface and its bound vertices (section 3), ``creases`` the palm
     creases bound to them (section 4); rigs of schema version 1 have neither.
+    ``skin_indices``/``skin_weights`` (N, K) are the input's own joint skin weights (indices
+    into ``joint_names``), kept for the ``lbs``/``dqs`` baselines; None when the input had
+    none (those stages then derive weights from the sweeps).
     """
 
     rest_points: np.ndarray
@@ -52,6 +55,8 @@ class HandRig:
     schema_version: int = SCHEMA_VERSION
     palm: PalmRig | None = None
     creases: CreaseRig | None = None
+    skin_indices: np.ndarray | None = None
+    skin_weights: np.ndarray | None = None
 
     @property
     def n_points(self) -> int:

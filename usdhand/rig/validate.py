@@ -433,10 +433,44 @@ class StagesHaveData(RigRule):
                              "(re-run `usdhand rig`)")
 
 
+class SkinWeightsValid(RigRule):
+    name = "skinWeightsValid"
+    description = ("the input's joint skin weights (when stored) are (vertices, K) indices of "
+                   "rig joints with finite, non-negative weights summing to 1 per vertex")
+
+    def check(self, rig):
+        idx, w = getattr(rig, "skin_indices", None), getattr(rig, "skin_weights", None)
+        if idx is None and w is None:
+            return
+        if idx is None or w is None:
+            yield self.error("hand:skin:jointWeights", "jointIndices and jointWeights must "
+                             "both be stored, or neither")
+            return
+        n = rig.n_points
+        if len(_shape(idx)) != 2 or _shape(idx) != _shape(w) or _shape(idx)[0] != n:
+            yield self.error("hand:skin:jointIndices", f"shapes {_shape(idx)} and {_shape(w)}, "
+                             f"expected the same ({n}, K)")
+            return
+        bad = (idx < 0) | (idx >= len(rig.joint_names))
+        if np.any(bad):
+            yield self.error("hand:skin:jointIndices", f"{int(bad.sum())} indices outside "
+                             f"[0, {len(rig.joint_names)}) (one per hand:joints entry)")
+        if nonfinite := _bad_count(w):
+            yield self.error("hand:skin:jointWeights", f"{nonfinite} values are NaN or infinite")
+            return
+        if np.any(w < 0):
+            yield self.error("hand:skin:jointWeights", f"{int(np.sum(w < 0))} negative weights")
+        off = np.abs(np.sum(w, axis=1, dtype=np.float64) - 1.0) > WEIGHT_SUM_TOL
+        if np.any(off):
+            i = int(np.nonzero(off)[0][0])
+            yield self.error("hand:skin:jointWeights", f"{int(off.sum())} vertices' weights "
+                             f"do not sum to 1 (vertex {i}: {w[i].sum():.6g})")
+
+
 RIG_RULES: list[RigRule] = [
     SchemaVersionSupported(), RestPointsFinite(), SkeletonValid(), FrameValid(), DofsKnown(),
     LimitsSane(), SweepKeysValid(), BindingsValid(), WeightsNormalized(), DeformersKnown(),
-    PalmValid(), CreasesValid(), StagesHaveData(),
+    PalmValid(), CreasesValid(), StagesHaveData(), SkinWeightsValid(),
 ]
 """The rules :func:`validate_rig` runs by default, in order; append to add one."""
 

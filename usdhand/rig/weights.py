@@ -10,6 +10,9 @@ neighbours (sweep-lessons 6). Weights are normalized per vertex and tiny ones sn
 
 Skin weights (``--weights skin``): the input's per-joint skin weights summed per digit, the
 wrist joint's share spread by the funnel weights.
+
+Joint skin weights from sweep weights (:func:`joint_skin_weights`): for skinning a mesh that
+came without any with the ``lbs``/``dqs`` baselines.
 """
 from __future__ import annotations
 
@@ -116,3 +119,20 @@ def snap(w: np.ndarray) -> np.ndarray:
     w = w / w.sum(axis=1, keepdims=True)
     w = np.where(w < SNAP, 0.0, w)
     return w / w.sum(axis=1, keepdims=True)
+
+
+def joint_skin_weights(rig, influences: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Joint skin weights (N, K) derived from a rig's sweep weights, for skinning a mesh that
+    came without any (the ``lbs``/``dqs`` baselines, UsdSkel's own bake in the benchmarks):
+    each sweep's weight goes to the joint that moves the key nearest the vertex's t on that
+    sweep (the forearm key: the wrist); the ``influences`` largest are kept and normalized.
+    -> indices (N, K) int32 into ``rig.joint_names``, weights (N, K) float32."""
+    joints = np.zeros((rig.n_points, len(rig.sweeps)), dtype=np.int32)
+    for k, keys in enumerate(rig.sweeps):
+        nearest = np.abs(rig.bind_t[:, k, None] - keys.params[None]).argmin(axis=1)
+        joints[:, k] = np.maximum(keys.joints[nearest], 0)
+    dense = np.zeros((rig.n_points, len(rig.joint_names)))
+    np.add.at(dense, (np.arange(rig.n_points)[:, None], joints), rig.weights)
+    order = np.argsort(-dense, axis=1, kind="stable")[:, :influences]
+    w = np.take_along_axis(dense, order, axis=1)
+    return order.astype(np.int32), (w / w.sum(axis=1, keepdims=True)).astype(np.float32)

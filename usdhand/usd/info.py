@@ -112,6 +112,19 @@ def creases_section(prim, rig) -> list[str]:
     return lines
 
 
+def skin_section(prim, rig) -> list[str]:
+    """The input's joint skin weights the lbs/dqs stages use (hand:skin:*), if stored."""
+    if rig is None:
+        return ["(rig not readable)"]
+    if rig.skin_indices is None:
+        return ["(none stored: the lbs and dqs stages derive joint weights from the sweep "
+                "weights)"]
+    used = np.unique(rig.skin_indices[rig.skin_weights > 0])
+    return [f"hand:skin:jointIndices/jointWeights: {rig.skin_indices.shape[1]} influences "
+            f"per vertex, {len(used)} joints used (the input's weights; lbs and dqs use "
+            "them)"]
+
+
 def deformers_section(prim, rig) -> list[str]:
     from usdhand.deformers.registry import available
 
@@ -161,7 +174,7 @@ def other_attributes_section(prim, rig) -> list[str]:
 SECTIONS: list[tuple[str, Section]] = [
     ("mesh", mesh_section), ("joints", joints_section), ("DOFs", dofs_section),
     ("sweeps", sweeps_section), ("palm", palm_section), ("creases", creases_section),
-    ("deformers", deformers_section), ("frames", frames_section),
+    ("skin weights", skin_section), ("deformers", deformers_section), ("frames", frames_section),
     ("other hand: data", other_attributes_section),
 ]
 """The summary, in order; append (title, function) to add a section."""

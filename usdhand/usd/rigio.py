@@ -78,6 +78,11 @@ def write_rig(prim: Usd.Prim, rig: HandRig) -> None:
     pv.Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(rig.weights, np.float32).reshape(-1)))
     if rig.palm is not None:
         write_palm(prim, rig.palm, rig.creases, rig.n_points)
+    if rig.skin_indices is not None and rig.skin_weights is not None:
+        _set(prim, "hand:skin:jointIndices", T.IntArray, Vt.IntArray.FromNumpy(
+            np.ascontiguousarray(rig.skin_indices, dtype=np.int32).reshape(-1)))
+        _set(prim, "hand:skin:jointWeights", T.FloatArray, Vt.FloatArray.FromNumpy(
+            np.ascontiguousarray(rig.skin_weights, dtype=np.float32).reshape(-1)))
     if not prim.GetAttribute("hand:pose:dofs").HasAuthoredValue():
         _set(prim, "hand:pose:dofs", T.TokenArray, list(rig.dofs.names))
 
@@ -165,10 +170,25 @@ def read_rig(prim: Usd.Prim, validate: bool = True) -> HandRig:
     weights = per_vertex("primvars:hand:sweepWeights")
     mpu = UsdGeom.GetStageMetersPerUnit(prim.GetStage())
     palm, creases = read_palm(prim, n)
+    skin_idx, skin_w = read_skin(prim, n)
     return HandRig(points, joint_names, _array(prim, "hand:jointParents", np.int64),
                    _array(prim, "hand:jointRestPositions"), axes, frame, dofs, sweeps,
                    per_vertex("hand:binding:t"), tdh, weights,
                    str(_get(prim, "hand:weights:method")),
                    [str(x) for x in _get(prim, "hand:deformers")], mpu,
                    tuple(str(x) for x in (prim.GetAttribute("hand:sourceJoints").Get() or ())),
-                   version, palm, creases)
+                   version, palm, creases, skin_idx, skin_w)
+
+
+def read_skin(prim: Usd.Prim, n: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The input's joint skin weights stored by ``usdhand rig`` (``hand:skin:jointIndices``
+    and ``hand:skin:jointWeights``, K per vertex) as (N, K) arrays; (None, None) when the rig
+    has none (a mesh without skin weights, or a rig written before they were stored)."""
+    idx, w = (prim.GetAttribute(f"hand:skin:{x}") for x in ("jointIndices", "jointWeights"))
+    if not (idx and w and idx.HasAuthoredValue() and w.HasAuthoredValue()):
+        return None, None
+    idx, w = np.array(idx.Get(), dtype=np.int32), np.array(w.Get(), dtype=np.float32)
+    if len(idx) != len(w) or n == 0 or len(idx) % n:
+        raise RigError(f"{prim.GetPath()}: hand:skin:jointIndices/jointWeights hold "
+                       f"{len(idx)}/{len(w)} values, expected the same multiple of {n} points")
+    return idx.reshape(n, -1), w.reshape(n, -1)

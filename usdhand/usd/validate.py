@@ -104,6 +104,9 @@ ATTRIBUTES: list[AttributeSpec] = [
     AttributeSpec("hand:crease:widths", T.FloatArray, required=False),
     AttributeSpec("hand:crease:maxDepths", T.FloatArray, required=False),
     AttributeSpec("hand:crease:mpMaxAngles", T.FloatArray, required=False),
+    # the input's own joint skin weights, K per vertex (for the lbs/dqs stages; optional)
+    AttributeSpec("hand:skin:jointIndices", T.IntArray, "any", required=False),
+    AttributeSpec("hand:skin:jointWeights", T.FloatArray, "any", required=False),
 ]
 """The stored rig (DESIGN.md, "The USD data model"). Palm/crease attributes join this list."""
 
@@ -306,9 +309,32 @@ class BakedPointsValid(PrimRule):
                 return
 
 
+class SkinInfluencesShaped(PrimRule):
+    name = "skinInfluencesShaped"
+    description = ("hand:skin:jointIndices and hand:skin:jointWeights are stored together, "
+                   "with the same number of values, K per point")
+
+    def check(self, prim, context):
+        idx, w = _get(prim, "hand:skin:jointIndices"), _get(prim, "hand:skin:jointWeights")
+        if idx is None and w is None:
+            return
+        if idx is None or w is None:
+            missing = "jointIndices" if idx is None else "jointWeights"
+            yield self.error(f"hand:skin:{missing}", "missing (the other hand:skin: array is "
+                             "authored)")
+            return
+        n = _len(_get(prim, "points"))
+        if len(idx) != len(w):
+            yield self.error("hand:skin:jointWeights", f"{len(w)} values, expected {len(idx)} "
+                             "(one per hand:skin:jointIndices entry)")
+        elif n > 0 and len(idx) % n:
+            yield self.error("hand:skin:jointIndices", f"{len(idx)} values, not a multiple "
+                             f"of the {n} points")
+
+
 PRIM_RULES: list[PrimRule] = [
     SchemaVersionReadable(), PointsValid(), AttributesPresent(), PoseValid(),
-    PoseSamplesPresent(), BakedPointsValid(),
+    PoseSamplesPresent(), BakedPointsValid(), SkinInfluencesShaped(),
 ]
 """Attribute-level rules, run before the rig is read; append to add one."""
 
