@@ -50,6 +50,7 @@ from usdhand.rig.presets import preset_angles  # noqa: E402
 from usdhand.rig.weights import joint_skin_weights  # noqa: E402
 from usdhand.usd import ahead  # noqa: E402
 from usdhand.usd.assetio import bone_frames, joint_paths, new_stage_for  # noqa: E402
+from usdhand.usd.skinning import row_matrices  # noqa: E402
 
 
 def write_usdskel_input(asset, rig, angles: np.ndarray, times: np.ndarray, path: Path) -> None:
@@ -67,11 +68,7 @@ def write_usdskel_input(asset, rig, angles: np.ndarray, times: np.ndarray, path:
             else bone_frames(asset.joint_positions, asset.side))
     rot, trans = pose_skeleton(rig, angles)
     for f, t in enumerate(times):
-        motion = np.zeros((len(bind), 4, 4))
-        motion[:, :3, :3] = np.swapaxes(rot[f], -1, -2)  # row-vector convention
-        motion[:, 3, :3] = trans[f]
-        motion[:, 3, 3] = 1.0
-        world = bind @ motion
+        world = bind @ row_matrices(rot[f], trans[f])
         local = np.array([world[j] if p < 0 else world[j] @ np.linalg.inv(world[p])
                           for j, p in enumerate(rig.parents)])
         anim.SetTransforms(Vt.Matrix4dArray.FromNumpy(local), Usd.TimeCode(float(t)))

@@ -256,6 +256,7 @@ def test_corrupted_rig_arrays_are_rejected_with_a_clear_error(anim_files, data):
     stage = Usd.Stage.Open(layer)
     prim = stage.GetPrimAtPath(MESH)
     attr = prim.GetAttribute(name)
+    assume(attr.HasAuthoredValue())  # optional data this rig lacks (hand:skin:*, no input weights)
     times = [Usd.TimeCode(t) for t in attr.GetTimeSamples()] or [Usd.TimeCode.Default()]
     tc = data.draw(st.sampled_from(times))
     if kind == "block":

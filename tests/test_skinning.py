@@ -10,7 +10,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 from scipy.spatial.transform import Rotation
 
 from usdhand.cli import main
@@ -22,28 +22,9 @@ from usdhand.rig.pose import clamp_angles, pose_skeleton
 from usdhand.rig.presets import preset_angles
 from usdhand.rig.weights import joint_skin_weights
 from usdhand.usd.rigio import read_rig
+from usdhand.usd.skinning import usdskel_skin_points
 
-TOKENS = {"lbs": UsdSkel.Tokens.classicLinear, "dqs": UsdSkel.Tokens.dualQuaternion}
 KERNELS = {"lbs": lbs, "dqs": dqs}
-
-
-def usdskel_skin(method: str, points, rotations, translations, indices, weights):
-    """UsdSkel.SkinPoints of ``points`` by (F, J) joint transforms (x' = R x + t) -> (F, N, 3)."""
-    out = []
-    for rot, trans in zip(rotations, translations):
-        m = np.zeros((len(rot), 4, 4))
-        m[:, :3, :3] = np.swapaxes(rot, -1, -2)  # row-vector convention
-        m[:, 3, :3] = trans
-        m[:, 3, 3] = 1.0
-        pts = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(points, dtype=np.float32))
-        assert UsdSkel.SkinPoints(TOKENS[method], Gf.Matrix4d(1), Vt.Matrix4dArray.FromNumpy(m),
-                                  Vt.IntArray.FromNumpy(np.ascontiguousarray(
-                                      indices, dtype=np.int32).reshape(-1)),
-                                  Vt.FloatArray.FromNumpy(np.ascontiguousarray(
-                                      weights, dtype=np.float32).reshape(-1)),
-                                  indices.shape[1], pts)
-        out.append(np.array(pts, dtype=np.float64))
-    return np.stack(out)
 
 
 def poses(rig) -> np.ndarray:
@@ -60,7 +41,7 @@ def deviation(rig, method: str) -> float:
     ours = DeformerStack(rig, [method]).evaluate(angles)
     rot, trans = pose_skeleton(rig, angles)
     idx, w = rig_skin_weights(rig)
-    theirs = usdskel_skin(method, rig.rest_points, rot, trans, idx, w)
+    theirs = usdskel_skin_points(method, rig.rest_points, rot, trans, idx, w)
     moved = np.abs(theirs - rig.rest_points).max() / rig.frame.length
     assert moved > 0.1  # the poses really bend the hand
     return float(np.abs(ours - theirs).max() / rig.frame.length)
@@ -86,7 +67,7 @@ def test_kernels_match_usdskel_on_random_transforms(method, scaled):
     w[:, 0] += 0.01
     w = (w / w.sum(axis=1, keepdims=True)).astype(np.float32)
     ours = KERNELS[method](pts, rot, trans, idx, w)
-    theirs = usdskel_skin(method, pts, rot, trans, idx, w)
+    theirs = usdskel_skin_points(method, pts, rot, trans, idx, w)
     assert np.abs(ours - theirs).max() < 2e-6 * np.abs(theirs).max()
 
 
@@ -165,6 +146,17 @@ def test_rig_stores_the_input_weights_and_usdskel_binding_agrees(glb_files, glb_
         np.array(binding.GetJointWeightsAttr().Get()).reshape(-1, k), rig.skin_weights)
 
 
+def test_rig_of_a_usdskel_mesh_keeps_its_joint_weights(glb_files, tmp_path):
+    """A USD input bound to a Skeleton (the rigged glb itself): skel:jointIndices/jointWeights
+    become hand:skin:*, unchanged."""
+    out = tmp_path / "again.usda"
+    assert main(["rig", str(glb_files / "rig.usda"), "-o", str(out)]) == 0
+    first, again = Usd.Stage.Open(str(glb_files / "rig.usda")), Usd.Stage.Open(str(out))
+    a, b = read_rig(_mesh(first)), read_rig(_mesh(again))
+    np.testing.assert_array_equal(a.skin_indices, b.skin_indices)
+    np.testing.assert_allclose(a.skin_weights, b.skin_weights, atol=1e-7)
+
+
 @pytest.mark.parametrize("method", ["lbs", "dqs"])
 def test_bake_glb_matches_usdskel(glb_files, tmp_path, method):
     """``usdhand bake --deformers lbs|dqs`` on the rigged glb: the baked fist frame is
@@ -182,7 +174,7 @@ def test_bake_glb_matches_usdskel(glb_files, tmp_path, method):
     times = pose_times(prim)
     angles = read_pose(prim, times, rig)
     rot, trans = pose_skeleton(rig, clamp_angles(rig.dofs, angles))
-    theirs = usdskel_skin(method, rig.rest_points, rot, trans, rig.skin_indices,
+    theirs = usdskel_skin_points(method, rig.rest_points, rot, trans, rig.skin_indices,
                           rig.skin_weights)
     baked = np.stack([np.array(UsdGeom.Mesh(prim).GetPointsAttr().Get(t)) for t in times])
     assert np.abs(baked - theirs).max() < 1e-5 * rig.frame.length
@@ -205,7 +197,7 @@ def test_bake_sample_hand(tmp_path, method):
     baked = np.array(mesh.GetPointsAttr().Get(3))
     rot, trans = pose_skeleton(rig, clamp_angles(rig.dofs, preset_angles("fist", 3)[-1:]))
     idx, w = joint_skin_weights(rig)
-    theirs = usdskel_skin(method, rig.rest_points, rot, trans, idx, w)[0]
+    theirs = usdskel_skin_points(method, rig.rest_points, rot, trans, idx, w)[0]
     assert np.abs(baked - theirs).max() < 1e-5 * rig.frame.length
 
 
