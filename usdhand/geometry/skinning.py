@@ -11,8 +11,9 @@ does not renormalize them either).
 from __future__ import annotations
 
 import numpy as np
+from scipy import sparse
 
-from usdhand.geometry.rotations import matrices_to_quats, quats_to_matrices
+from usdhand.geometry.rotations import matrices_to_quats
 
 SCALE_TOL = 1e-6
 """A joint's non-rigid part counts as identity within this (UsdSkel: ``GfIsClose(.., 1e-6)``)."""
@@ -20,22 +21,48 @@ MIN_LENGTH = 1e-10
 """A blended rotation quaternion shorter than this gives the identity (GfDualQuat::Normalize)."""
 
 
+def influence_matrix(indices: np.ndarray, weights: np.ndarray, columns: int,
+                     offsets: np.ndarray | None = None) -> sparse.csr_matrix:
+    """The (N, K) influences as a sparse (N, ``columns``) matrix of weights, so blending joint
+    data is one sparse product W @ table; ``offsets`` (N,) shift each row's columns (the DQS
+    pivot block). Repeated joints of a vertex add up, as in a sum over its influences."""
+    n, k = indices.shape
+    cols = indices.astype(np.int64)
+    if offsets is not None:
+        cols = cols + offsets[:, None]
+    return sparse.csr_matrix((weights.astype(np.float64).ravel(),
+                              (np.repeat(np.arange(n), k), cols.ravel())), shape=(n, columns))
+
+
+def _blend(w: sparse.csr_matrix, table: np.ndarray) -> np.ndarray:
+    """W (N, C) @ table (F, C, D) -> (N, D, F): per vertex, each blended component over the
+    frames contiguous (the frames-last layout of :func:`usdhand.deformers.base.frames_last`)."""
+    frames, cols, d = table.shape
+    return (w @ table.transpose(1, 2, 0).reshape(cols, d * frames)).reshape(-1, d, frames)
+
+
+def _apply(m: np.ndarray, points: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """(N, 9+, F) row-major 3x3 matrices (components first) times points (N, 3) -> out
+    (N, 3, F), added to what ``out`` holds."""
+    x, y, z = (points[:, i, None] for i in range(3))
+    for i in range(3):
+        out[:, i] += m[:, 3 * i] * x + m[:, 3 * i + 1] * y + m[:, 3 * i + 2] * z
+    return out
+
+
 def lbs(points: np.ndarray, rotations: np.ndarray, translations: np.ndarray,
         indices: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Linear blend skinning, x' = sum_k w_k (R_jk x + t_jk), UsdSkel's ``classicLinear``.
 
     points (N, 3); rotations (F, J, 3, 3); translations (F, J, 3); indices, weights (N, K)
-    -> (F, N, 3). The blended matrix is accumulated one influence at a time, so memory stays
-    (F, N, 3, 3) whatever K is.
+    -> (F, N, 3), a transposed view of a C-contiguous (N, 3, F) array (the sweep stage's
+    layout). The per-vertex blended matrix [sum w R | sum w t] is one sparse product with
+    the joints' (F, J, 12) table.
     """
-    frames, n = rotations.shape[0], len(points)
-    blend_r = np.zeros((frames, n, 3, 3))
-    blend_t = np.zeros((frames, n, 3))
-    for k in range(indices.shape[1]):
-        w = weights[:, k].astype(np.float64)
-        blend_r += w[None, :, None, None] * rotations[:, indices[:, k]]
-        blend_t += w[None, :, None] * translations[:, indices[:, k]]
-    return np.einsum("fnij,nj->fni", blend_r, points) + blend_t
+    frames, joints = rotations.shape[:2]
+    table = np.concatenate([rotations.reshape(frames, joints, 9), translations], axis=2)
+    m = _blend(influence_matrix(indices, weights, joints), table)
+    return _apply(m, points, np.array(m[:, 9:])).transpose(2, 0, 1)
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -78,40 +105,45 @@ def dqs(points: np.ndarray, rotations: np.ndarray, translations: np.ndarray,
     before the rigid one, in frames where any joint has one.
 
     points (N, 3); rotations (F, J, 3, 3); translations (F, J, 3); indices, weights (N, K)
-    -> (F, N, 3).
+    -> (F, N, 3), a transposed view of an (N, 3, F) array. The hemisphere test depends only
+    on (joint, pivot), so the flipped sum is one sparse product with a (pivot, joint) table
+    of signed dual quaternions.
     """
     real, dual, scale = joint_dual_quaternions(rotations, translations)
-    frames, n = rotations.shape[0], len(points)
-    w = weights.astype(np.float64)
-    pivot = indices[np.arange(n), np.argmax(w, axis=1)]  # (N,)
-    pivot_q = real[:, pivot]  # (F, N, 4)
-    sum_r = np.zeros((frames, n, 4))
-    sum_d = np.zeros((frames, n, 4))
-    for k in range(indices.shape[1]):
-        qr, qd = real[:, indices[:, k]], dual[:, indices[:, k]]
-        sign = np.where(np.sum(qr * pivot_q, axis=-1, keepdims=True) < 0.0, -1.0, 1.0)
-        wk = sign * w[None, :, k, None]
-        sum_r += wk * qr
-        sum_d += wk * qd
-    length = np.linalg.norm(sum_r, axis=-1, keepdims=True)
+    frames, joints = rotations.shape[:2]
+    n = len(points)
+    pivot = indices[np.arange(n), np.argmax(weights, axis=1)].astype(np.int64)
+    sign = np.where(np.einsum("fjc,fpc->fpj", real, real) < 0.0, -1.0, 1.0)  # (F, P, J)
+    dq = np.concatenate([real, dual], axis=2)  # (F, J, 8)
+    table = (sign[..., None] * dq[:, None]).reshape(frames, joints * joints, 8)
+    b = _blend(influence_matrix(indices, weights, joints * joints, pivot * joints), table)
+    rw, rx, ry, rz, dw, dx, dy, dz = b.transpose(1, 0, 2)  # each (N, F)
+    length = np.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
     degenerate = length < MIN_LENGTH
-    safe = np.where(degenerate, 1.0, length)
-    sum_r, sum_d = sum_r / safe, sum_d / safe
-    sum_d -= np.sum(sum_r * sum_d, axis=-1, keepdims=True) * sum_r
-    sum_r = np.where(degenerate, np.array([1.0, 0.0, 0.0, 0.0]), sum_r)
-    sum_d = np.where(degenerate, 0.0, sum_d)
+    inv = 1.0 / np.where(degenerate, 1.0, length)
+    rw, rx, ry, rz = rw * inv, rx * inv, ry * inv, rz * inv
+    dw, dx, dy, dz = dw * inv, dx * inv, dy * inv, dz * inv
+    dot = rw * dw + rx * dx + ry * dy + rz * dz
+    dw, dx, dy, dz = dw - dot * rw, dx - dot * rx, dy - dot * ry, dz - dot * rz
+    if np.any(degenerate):  # GfDualQuat::Normalize: the identity
+        rw = np.where(degenerate, 1.0, rw)
+        rx, ry, rz, dw, dx, dy, dz = (np.where(degenerate, 0.0, c)
+                                      for c in (rx, ry, rz, dw, dx, dy, dz))
 
-    eye = np.eye(3)
-    has_scale = np.any(np.abs(scale - eye) > SCALE_TOL, axis=(1, 2, 3))  # per frame
-    scaled = np.broadcast_to(points, (frames, n, 3)).astype(np.float64)
+    has_scale = np.any(np.abs(scale - np.eye(3)) > SCALE_TOL, axis=(1, 2, 3))  # per frame
+    px, py, pz = (np.broadcast_to(points[:, i, None], (n, frames)) for i in range(3))
     if np.any(has_scale):
-        blend_s = np.zeros((frames, n, 3, 3))
-        for k in range(indices.shape[1]):
-            blend_s += w[None, :, k, None, None] * scale[:, indices[:, k]]
-        scaled = np.where(has_scale[:, None, None],
-                          np.einsum("fnij,nj->fni", blend_s, points), scaled)
-
-    rw, rv = sum_r[..., :1], sum_r[..., 1:]
-    dw, dv = sum_d[..., :1], sum_d[..., 1:]
-    moved = 2.0 * (rw * dv - dw * rv - np.cross(dv, rv))  # 2 (dual * conj(real)).imaginary
-    return np.einsum("fnij,fnj->fni", quats_to_matrices(sum_r), scaled) + moved
+        s = _apply(_blend(influence_matrix(indices, weights, joints),
+                          scale.reshape(frames, joints, 9)), points, np.zeros((n, 3, frames)))
+        px, py, pz = (np.where(has_scale, s[:, i], c) for i, c in enumerate((px, py, pz)))
+    # rotate by the unit quaternion: p + 2 w (u x p) + 2 u x (u x p), u = (rx, ry, rz)
+    cx, cy, cz = ry * pz - rz * py, rz * px - rx * pz, rx * py - ry * px
+    out = np.empty((n, 3, frames))
+    out[:, 0] = px + 2.0 * (rw * cx + ry * cz - rz * cy)
+    out[:, 1] = py + 2.0 * (rw * cy + rz * cx - rx * cz)
+    out[:, 2] = pz + 2.0 * (rw * cz + rx * cy - ry * cx)
+    # plus the translation 2 (dual * conj(real)).imaginary = 2 (w_r d - w_d u - d x u)
+    out[:, 0] += 2.0 * (rw * dx - dw * rx - (dy * rz - dz * ry))
+    out[:, 1] += 2.0 * (rw * dy - dw * ry - (dz * rx - dx * rz))
+    out[:, 2] += 2.0 * (rw * dz - dw * rz - (dx * ry - dy * rx))
+    return out.transpose(2, 0, 1)
