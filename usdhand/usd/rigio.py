@@ -177,7 +177,7 @@ def read_rig(prim: Usd.Prim, validate: bool = True) -> HandRig:
                    str(_get(prim, "hand:weights:method")),
                    [str(x) for x in _get(prim, "hand:deformers")], mpu,
                    tuple(str(x) for x in (prim.GetAttribute("hand:sourceJoints").Get() or ())),
-                   version, palm, creases, skin_idx, skin_w)
+                   version, palm, creases, skin_indices=skin_idx, skin_weights=skin_w)
 
 
 def read_skin(prim: Usd.Prim, n: int) -> tuple[np.ndarray | None, np.ndarray | None]:
