@@ -47,27 +47,15 @@ from usdhand.deformers.stack import BATCH, DeformerStack  # noqa: E402
 from usdhand.geometry import kernels  # noqa: E402
 from usdhand.rig.pose import clamp_angles, pose_skeleton  # noqa: E402
 from usdhand.rig.presets import preset_angles  # noqa: E402
+from usdhand.rig.weights import joint_skin_weights  # noqa: E402
 from usdhand.usd import ahead  # noqa: E402
 from usdhand.usd.assetio import bone_frames, joint_paths, new_stage_for  # noqa: E402
-
-
-def lbs_weights(rig, influences: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """Skin weights (N, K) for UsdSkel from the rig: each sweep's weight goes to the joint
-    that moves the key nearest the vertex's t on that sweep (the forearm key: the wrist)."""
-    joints = np.zeros((rig.n_points, len(rig.sweeps)), dtype=np.int32)
-    for k, keys in enumerate(rig.sweeps):
-        nearest = np.abs(rig.bind_t[:, k, None] - keys.params[None]).argmin(axis=1)
-        joints[:, k] = np.maximum(keys.joints[nearest], 0)
-    dense = np.zeros((rig.n_points, len(rig.joint_names)))
-    np.add.at(dense, (np.arange(rig.n_points)[:, None], joints), rig.weights)
-    order = np.argsort(-dense, axis=1)[:, :influences]
-    w = np.take_along_axis(dense, order, axis=1)
-    return order.astype(np.int32), (w / w.sum(axis=1, keepdims=True)).astype(np.float32)
+from usdhand.usd.skinning import row_matrices  # noqa: E402
 
 
 def write_usdskel_input(asset, rig, angles: np.ndarray, times: np.ndarray, path: Path) -> None:
     """The asset as a UsdSkel-bound mesh with a SkelAnimation of the rig's pose."""
-    asset.skin_indices, asset.skin_weights = lbs_weights(rig)
+    asset.skin_indices, asset.skin_weights = joint_skin_weights(rig)
     stage = new_stage_for(asset, path)
     stage.SetStartTimeCode(float(times[0]))
     stage.SetEndTimeCode(float(times[-1]))
@@ -80,11 +68,7 @@ def write_usdskel_input(asset, rig, angles: np.ndarray, times: np.ndarray, path:
             else bone_frames(asset.joint_positions, asset.side))
     rot, trans = pose_skeleton(rig, angles)
     for f, t in enumerate(times):
-        motion = np.zeros((len(bind), 4, 4))
-        motion[:, :3, :3] = np.swapaxes(rot[f], -1, -2)  # row-vector convention
-        motion[:, 3, :3] = trans[f]
-        motion[:, 3, 3] = 1.0
-        world = bind @ motion
+        world = bind @ row_matrices(rot[f], trans[f])
         local = np.array([world[j] if p < 0 else world[j] @ np.linalg.inv(world[p])
                           for j, p in enumerate(rig.parents)])
         anim.SetTransforms(Vt.Matrix4dArray.FromNumpy(local), Usd.TimeCode(float(t)))

@@ -34,6 +34,9 @@ class HandRig:
     creases bound to them (section 4); rigs of schema version 1 have neither. ``triangles``
     (T, 3) is the mesh's own triangulated topology (not a ``hand:`` attribute: read with the
     rest points), for stages that need the surface (``volume``).
+    ``skin_indices``/``skin_weights`` (N, K) are the input's own joint skin weights (indices
+    into ``joint_names``), kept for the ``lbs``/``dqs`` baselines; None when the input had
+    none (those stages then derive weights from the sweeps).
     """
 
     rest_points: np.ndarray
@@ -55,6 +58,8 @@ class HandRig:
     palm: PalmRig | None = None
     creases: CreaseRig | None = None
     triangles: np.ndarray | None = None
+    skin_indices: np.ndarray | None = None
+    skin_weights: np.ndarray | None = None
 
     @property
     def n_points(self) -> int:
