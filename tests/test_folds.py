@@ -129,7 +129,8 @@ def test_gate_excludes_far_vertices_and_neighbouring_joints():
 def welded_volume(rig, points):
     index, rep = weld(rig.rest_points, 1e-6 * np.ptp(rig.rest_points, axis=0).max())
     tris = index[rig.triangles]
-    tris = tris[(tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 2] != tris[:, 0])]
+    tris = tris[(tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2])
+                & (tris[:, 2] != tris[:, 0])]
     return float(signed_volume(points[rep], tris))
 
 

@@ -163,7 +163,8 @@ def test_creases_are_flat_at_rest_and_follow_their_joints(hand):
                                 np.zeros((1, 5)), creases.mp_max) == 0)
     by_name = {c.name: c for c in creases.curves}
     thumb = {"thumb_mp_flex": rig.dofs.upper[rig.dofs.index("thumb_mp_flex")]}
-    depth = np.linalg.norm(rig.deform(thumb, PALM_STACK)[0] - rig.deform(thumb, ["sweep", "palm"])[0],
+    depth = np.linalg.norm(rig.deform(thumb, PALM_STACK)[0]
+                           - rig.deform(thumb, ["sweep", "palm"])[0],
                            axis=1)[palm.vertices]
 
     def crease_depth(name):

@@ -11,9 +11,9 @@ integral of its sweep). Per frame and per fold joint (:mod:`usdhand.deformers.jo
    flattening, stretch), and it is the figure the rest pose fixes;
 2. the region's cross-sections are widened in the joint plane: each vertex moves by
    beta g (l r_y y + h(r_x) x), r the offset from its sweep axis, x and y the joint frame's
-   palmar and lateral axes (both in the joint plane, l = :data:`LATERAL`, so the self-intersection rule's depths do
-   not change), h keeping only the palmar side so the back of the hand and the knuckles do not
-   swell;
+   palmar and lateral axes (both in the joint plane, so the self-intersection rule's depths
+   do not change), l = :data:`LATERAL`, h keeping only the palmar side so the back of the
+   hand and the knuckles do not swell;
 3. beta is the root of the cubic V(beta) = V_rest (each vertex is affine in beta, so the cone
    volumes are cubic in it), found by a few Newton steps per frame and bounded by
    :data:`SCALE_LIMITS`.
