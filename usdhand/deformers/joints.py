@@ -32,6 +32,8 @@ class FoldJoint:
     center: np.ndarray
     normal: np.ndarray
     radius: float
+    level: int
+    """Where along its digit: 0 at the MP, 1 at the PIP (thumb: IP), 2 at the DIP."""
 
     def gate(self, rig) -> np.ndarray:
         """Each vertex's membership (N,) of this joint's fold region (see
@@ -66,7 +68,7 @@ class FoldJoints:
                 radius = joint_radius(rig.rest_points, rig.bind_t[:, s], rig.weights[:, s],
                                       tj, tp, tn, center)
                 self.joints.append(FoldJoint(s, float(tj), float(tp), float(tn), center,
-                                             keys.frames[k][:, 2], radius))
+                                             keys.frames[k][:, 2], radius, i - 2))
                 picked.append((s, k))
         fields = ("positions", "frames", "joints", "blend", "params")
         cat = [np.stack([getattr(rig.sweeps[s], f)[k] for s, k in picked]) for f in fields]

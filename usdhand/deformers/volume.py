@@ -18,7 +18,9 @@ integral of its sweep). Per frame and per fold joint (:mod:`usdhand.deformers.jo
    volumes are cubic in it), found by a few Newton steps per frame and bounded by
    :data:`SCALE_LIMITS`.
 
-Joints are solved one after another (neighbouring regions overlap along a phalanx).
+The joints at one place along the digits (all MPs; all PIPs and the thumb's IP; all DIPs)
+are solved together in one vectorized pass, the three places one after another (a region
+overlaps its neighbours along the phalanx).
 """
 from __future__ import annotations
 
@@ -40,24 +42,35 @@ PALMAR_RAMP = 0.25
 NEWTON_STEPS = 6
 
 
-def cone_volume_terms(p: np.ndarray, y: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Coefficients (4, F) of 6 V(beta) = sum_t w_t det(p_t + beta y_t) over triangles,
-    for corner offsets ``p`` and moves ``y`` shaped (3 corners, T, 3, F)."""
-    def det(a, b, c):
-        return np.einsum("t,tif,tif->f", weights, a, np.cross(b, c, axis=1))
+def _cross(b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Cross products of components-first vectors (3, ...)."""
+    return np.stack([b[1] * c[2] - b[2] * c[1], b[2] * c[0] - b[0] * c[2],
+                     b[0] * c[1] - b[1] * c[0]])
 
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def cone_volume_terms(p: np.ndarray, y: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Coefficients (4, F) of 6 V(beta) = sum_t w_t det(p_t + beta y_t) over triangles, for
+    components-first corner offsets ``p`` and moves ``y`` shaped (3 corners, 3, T, F).
+    det is trilinear, so its expansion in beta has these four terms."""
     a, b, c = p
     da, db, dc = y
-    return np.stack([det(a, b, c),
-                     det(da, b, c) + det(a, db, c) + det(a, b, dc),
-                     det(da, db, c) + det(da, b, dc) + det(a, db, dc),
-                     det(da, db, dc)])
+    bc, mixed, dbdc = _cross(b, c), _cross(db, c) + _cross(b, dc), _cross(db, dc)
+    return np.stack([weights @ _dot(a, bc),
+                     weights @ (_dot(da, bc) + _dot(a, mixed)),
+                     weights @ (_dot(da, mixed) + _dot(a, dbdc)),
+                     weights @ _dot(da, dbdc)])
 
 
-def solve_cubic(coef: np.ndarray, target: float, bounds: tuple[float, float]) -> np.ndarray:
-    """beta (F,) with coef[0] + coef[1] beta + coef[2] beta^2 + coef[3] beta^3 = target,
-    by Newton steps from 0, kept within ``bounds``."""
-    beta = np.zeros(coef.shape[1])
+def solve_cubic(coef: np.ndarray, target: np.ndarray, bounds: tuple[float, float]
+                ) -> np.ndarray:
+    """beta with coef[0] + coef[1] beta + coef[2] beta^2 + coef[3] beta^3 = target (each
+    coefficient and the target broadcast to beta's shape), by Newton steps from 0, kept
+    within ``bounds``."""
+    beta = np.zeros(coef.shape[1:])
     for _ in range(NEWTON_STEPS):
         f = coef[0] + beta * (coef[1] + beta * (coef[2] + beta * coef[3])) - target
         df = coef[1] + beta * (2 * coef[2] + 3 * beta * coef[3])
@@ -66,20 +79,72 @@ def solve_cubic(coef: np.ndarray, target: float, bounds: tuple[float, float]) ->
     return beta
 
 
-class _Region:
-    """One fold joint's region: its vertices, triangles and rest volume."""
+class _Level:
+    """Fold regions solved together (the joints at one place along the digits: all MPs, all
+    PIPs and the thumb IP, all DIPs); each (joint, vertex) pair and triangle is tagged with
+    its joint, and per-joint sums are sparse products."""
 
-    def __init__(self, gate: np.ndarray, triangles: np.ndarray, rest: np.ndarray,
-                 center: np.ndarray) -> None:
-        touched = np.any(gate[triangles] > 0, axis=1)
-        tris = triangles[touched]
-        self.vertices, local = np.unique(tris, return_inverse=True)
-        self.corners = local.reshape(-1, 3).T  # (3, T) into self.vertices
-        self.gate = gate[self.vertices]
-        self.tri_weight = gate[tris].mean(axis=1)
-        p = (rest[tris] - center).transpose(1, 0, 2)[..., None]  # (3, T, 3, 1)
-        self.rest_volume = float(cone_volume_terms(p, np.zeros_like(p), self.tri_weight)[0, 0]
-                                 / 6.0)
+    def __init__(self, joints: list, gates: list[np.ndarray], triangles: np.ndarray,
+                 rest: np.ndarray, ids: list[int]) -> None:
+        import scipy.sparse as sp
+
+        self.ids = np.array(ids)
+        pv, pj, pg, pr, corners, tj, tw, rest_volume = [], [], [], [], [], [], [], []
+        offset = 0
+        for j, (joint, gate) in enumerate(zip(joints, gates)):
+            tris = triangles[np.any(gate[triangles] > 0, axis=1)]
+            verts, local = np.unique(tris, return_inverse=True)
+            pv.append(verts)
+            pj.append(np.full(len(verts), j))
+            pg.append(gate[verts])
+            pr.append(np.full(len(verts), PALMAR_RAMP * joint.radius))
+            corners.append(local.reshape(-1, 3) + offset)
+            tj.append(np.full(len(tris), j))
+            tw.append(gate[tris].mean(axis=1))
+            p = (rest[tris] - joint.center).transpose(1, 2, 0)[..., None]
+            rest_volume.append(cone_volume_terms(p, np.zeros_like(p), tw[-1])[0, 0])
+            offset += len(verts)
+        self.vertex, self.joint = np.concatenate(pv), np.concatenate(pj)
+        self.gate, self.ramp = np.concatenate(pg), np.concatenate(pr)
+        self.corners = np.concatenate(corners).T  # (3, T) into the pairs
+        tri_joint = np.concatenate(tj)
+        self.sums = sp.csr_matrix((np.concatenate(tw), (tri_joint, np.arange(len(tri_joint)))),
+                                  shape=(len(joints), len(tri_joint)))
+        self.rest_terms = np.array(rest_volume)[:, None]  # 6 V_rest per joint
+        self.moved, row = np.unique(self.vertex, return_inverse=True)
+        self.scatter = sp.csr_matrix((np.ones(len(row)), (row, np.arange(len(row)))),
+                                     shape=(len(self.moved), len(row)))
+        self._typed: dict = {}
+
+    def typed(self, dtype) -> tuple:
+        """The per-frame constants in the batch's dtype (cached)."""
+        if dtype not in self._typed:
+            self._typed[dtype] = (self.sums.astype(dtype), self.scatter.astype(dtype),
+                                  self.gate[:, None].astype(dtype),
+                                  self.ramp[:, None].astype(dtype))
+        return self._typed[dtype]
+
+    def apply(self, out: np.ndarray, axis: np.ndarray, origins: np.ndarray,
+              frames: np.ndarray) -> None:
+        """Widen this level's regions of frames-last ``out`` (N, 3, F) in place, for the
+        posed sweep axis points ``axis`` of the pairs (Q, 3, F) and the joints' posed
+        ``origins`` (J, 3, F) and ``frames`` (J, 3, 3, F)."""
+        sums, scatter, gate, ramp = self.typed(out.dtype)
+        dt = out.dtype
+        here = out[self.vertex].transpose(1, 0, 2)  # (3, Q, F), components first
+        r = here - axis.transpose(1, 0, 2)
+        f = frames[self.ids].astype(dt)[self.joint]  # (Q, 3, 3, F)
+        x, y = f[:, :, 0].transpose(1, 0, 2), f[:, :, 1].transpose(1, 0, 2)
+        rx, ry = _dot(r, x), _dot(r, y)
+        move = gate * (LATERAL * ry * y + rx * smoothstep(rx / ramp) * x)
+        p = here - origins[self.ids].astype(dt)[self.joint].transpose(1, 0, 2)
+        coef = cone_volume_terms(p[:, self.corners].transpose(1, 0, 2, 3),
+                                 move[:, self.corners].transpose(1, 0, 2, 3), sums)
+        beta = solve_cubic(coef.astype(np.float64), self.rest_terms, SCALE_LIMITS)
+        moves = beta.astype(dt)[self.joint] * move  # (3, Q, F)
+        frames_n = out.shape[2]
+        summed = scatter @ moves.transpose(1, 0, 2).reshape(len(self.vertex), 3 * frames_n)
+        out[self.moved] += np.asarray(summed).reshape(len(self.moved), 3, frames_n)
 
 
 class VolumeDeformer(Deformer):
@@ -92,9 +157,14 @@ class VolumeDeformer(Deformer):
         if rig.triangles is None:
             raise ValueError("the volume stage needs the mesh's faces; this rig has none")
         self.joints = FoldJoints(rig)
-        self.regions = [_Region(j.gate(rig), rig.triangles, rig.rest_points, j.center)
-                        for j in self.joints.joints]
-        self.moved = np.unique(np.concatenate([r.vertices for r in self.regions]))
+        gates = [j.gate(rig) for j in self.joints.joints]
+        self.levels = []
+        for level in sorted({j.level for j in self.joints.joints}):
+            ids = [i for i, j in enumerate(self.joints.joints) if j.level == level]
+            self.levels.append(_Level([self.joints.joints[i] for i in ids],
+                                      [gates[i] for i in ids], rig.triangles,
+                                      rig.rest_points, ids))
+        self.moved = np.unique(np.concatenate([lv.vertex for lv in self.levels]))
         self.slot = np.full(rig.n_points, -1)
         self.slot[self.moved] = np.arange(len(self.moved))
         zeros = np.zeros((len(self.moved),) + rig.bind_tdh.shape[1:])
@@ -104,20 +174,8 @@ class VolumeDeformer(Deformer):
     def deform(self, batch: FrameBatch) -> np.ndarray:
         out = frames_last(batch.points, reuse=True)
         origins, frames = self.joints.posed(batch)
-        axis = self.axis(batch.rotations, batch.translations).transpose(1, 2, 0)
-        for joint, region, c, f in zip(self.joints.joints, self.regions, origins, frames):
-            if region.rest_volume <= 0:
-                continue
-            v = region.vertices
-            r = out[v] - axis[self.slot[v]]  # offsets from the sweep axis (m, 3, F)
-            x, y = f[:, 0], f[:, 1]  # (3, F)
-            rx = np.einsum("mif,if->mf", r, x)
-            ry = np.einsum("mif,if->mf", r, y)
-            palmar = rx * smoothstep(rx / (PALMAR_RAMP * joint.radius))
-            move = region.gate[:, None, None] * (LATERAL * ry[:, None] * y + palmar[:, None] * x)
-            p = out[v][region.corners] - c  # (3, T, 3, F)
-            coef = cone_volume_terms(p.astype(np.float64), move[region.corners],
-                                     region.tri_weight)
-            beta = solve_cubic(coef, 6.0 * region.rest_volume, SCALE_LIMITS)
-            out[v] += (beta.astype(out.dtype) * move).astype(out.dtype)
+        axis = np.ascontiguousarray(
+            self.axis(batch.rotations, batch.translations).transpose(1, 2, 0))
+        for level in self.levels:
+            level.apply(out, axis[self.slot[level.vertex]], origins, frames)
         return out.transpose(2, 0, 1)
