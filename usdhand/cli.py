@@ -78,6 +78,20 @@ def _cmd_info(args) -> int:
     print(info.text())
     return EXIT_OK if info.ok else EXIT_CHECK
 
+def _cmd_quality(args) -> int:
+    import json
+
+    from usdhand.quality import format_table
+    from usdhand.usd.bake import terminal_progress
+    from usdhand.usd.quality import quality_file
+
+    rows = quality_file(args.input, args.poses, args.deformers, args.prim,
+                        progress=terminal_progress("measuring"))
+    print(json.dumps([r.as_dict() for r in rows], indent=1) if args.json
+          else format_table(rows))
+    return EXIT_OK
+
+
 def _cmd_render(args) -> int:
     from usdhand.render.job import parse_size, render_file
     from usdhand.usd.bake import terminal_progress
@@ -175,6 +189,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", help="rigged USD layer")
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("quality", help="volume, self-intersection (fold/contact), stretch "
+                       "and palm figures per deformer stack and pose")
+    p.add_argument("input", help="rigged USD layer (or a .glb/.gltf hand, rigged in memory)")
+    p.add_argument("--poses", help="comma-separated poses: rest, open, fist, grasp, point "
+                   "(default rest,fist,grasp)")
+    p.add_argument("--deformers", metavar="STACK;STACK",
+                   help="stacks separated by ';', stages by ',' (default: hand:deformers, "
+                   "plus lbs and dqs when registered)")
+    p.add_argument("--json", action="store_true",
+                   help="print the rows as JSON on stdout (every bone's volume change) "
+                   "instead of the table")
+    p.add_argument("--prim", help="rigged mesh prim path")
+    p.set_defaults(func=_cmd_quality)
 
     p = sub.add_parser("render", help="render frames or a turntable with pyrender (headless)")
     p.add_argument("input", help="posed or baked, rigged USD layer")

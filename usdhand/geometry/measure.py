@@ -60,3 +60,73 @@ def edge_ratios(rest: np.ndarray, posed: np.ndarray, triangles: np.ndarray) -> n
     p = np.linalg.norm(posed[e[:, 0]] - posed[e[:, 1]], axis=1)
     ok = r > 0
     return p[ok] / r[ok]
+
+
+
+class PartVolumes:
+    """Volume of each labelled part of a closed triangle mesh, every part closed by caps.
+
+    A part (the triangles with one label: a bone's skin) is an open surface. Each loop of its
+    border with one other part (edges whose other triangle has that label) is closed by a fan
+    of triangles to the loop's centroid, and the part's volume is the enclosed volume of part plus caps
+    (divergence theorem). So it needs no reference point inside the part, a rigid motion
+    keeps it, and as two neighbouring parts close a shared border with the same cap in
+    opposite orientations, the parts' volumes add up to the mesh's volume. The caps follow
+    the posed border, so the figure measures what a deformation does to the part's tissue
+    (a border loop in a bent joint is, of course, not flat).
+    """
+
+    def __init__(self, triangles: np.ndarray, labels: np.ndarray, n_labels: int) -> None:
+        import scipy.sparse as sp
+        from scipy.sparse.csgraph import connected_components
+
+        t = np.asarray(triangles, dtype=np.int64)
+        labels = np.asarray(labels, dtype=np.int64)
+        n = int(t.max()) + 1 if len(t) else 0
+        self.triangles, self.labels, self.n_labels = t, labels, n_labels
+        # directed edges (a, b) of each part without their reverse (b, a) in the same part
+        a = t.reshape(-1)
+        b = t[:, [1, 2, 0]].reshape(-1)
+        lab = np.repeat(labels, 3)
+        key = a * n + b
+        order = np.argsort(key)
+        at = np.minimum(np.searchsorted(key[order], b * n + a), len(key) - 1)
+        found = key[order][at] == b * n + a
+        other = np.where(found, lab[order][at], n_labels)  # the label across the edge
+        border = other != lab
+        a, b, lab, other = a[border], b[border], lab[border], other[border]
+        # loops: connected border edges between one part and one neighbour, so that the two
+        # parts of a border close it with the same cap
+        group = (lab * (n_labels + 1) + other) * n
+        va, vb = group + a, group + b
+        size = n_labels * (n_labels + 1) * n
+        graph = sp.coo_matrix((np.ones(len(va)), (va, vb)), shape=(size, size))
+        _, comp = connected_components(graph, directed=False)
+        loops, loop_of_edge = np.unique(comp[va], return_inverse=True)
+        # centroid of each loop: mean of its distinct vertices
+        members = np.unique(np.concatenate([va, vb]))
+        rows = np.searchsorted(loops, comp[members])
+        avg = sp.csr_matrix((np.ones(len(members)), (rows, members % n)),
+                            shape=(len(loops), n))
+        counts = np.asarray(avg.sum(axis=1)).ravel()
+        self.centroids = sp.csr_matrix(sp.diags(1.0 / counts) @ avg)
+        self.cap_edges = np.stack([b, a], axis=1)  # reversed: the cap closes the part
+        self.cap_loop = loop_of_edge.reshape(-1)
+        self.cap_labels = lab
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """Volumes (..., L) of every part for points (..., N, 3)."""
+        p = np.asarray(points, dtype=np.float64)
+        lead = p.shape[:-2]
+        flat = p.reshape((-1,) + p.shape[-2:])
+        out = np.zeros((len(flat), self.n_labels))
+        for f, q in enumerate(flat):
+            q = q - q.mean(axis=0)  # the sum does not depend on the origin: keep it near
+            c = self.centroids @ q
+            one = np.einsum("ij,ij->i", q[self.triangles[:, 0]],
+                            np.cross(q[self.triangles[:, 1]], q[self.triangles[:, 2]]))
+            cap = np.einsum("ij,ij->i", q[self.cap_edges[:, 0]],
+                            np.cross(q[self.cap_edges[:, 1]], c[self.cap_loop]))
+            out[f] = (np.bincount(self.labels, one, self.n_labels)
+                      + np.bincount(self.cap_labels, cap, self.n_labels)) / 6.0
+        return out.reshape(lead + (self.n_labels,))

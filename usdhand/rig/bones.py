@@ -1,0 +1,94 @@
+"""Which bone each vertex and triangle of a rigged hand belongs to (no pxr).
+
+The quality report splits self-intersections into *fold* (the two triangles belong to the same
+or adjacent bones: skin folding into itself at a bent joint, the deformer's fault) and
+*contact* (other pairs: a fingertip pressing into the palm, the pose's), and measures volume
+per bone. Bones come from the rig alone:
+
+- a vertex's digit is its dominant sweep (argmax of ``rig.weights``), its bone the segment of
+  its bind parameter t on that sweep between the sweep's ``joint_params`` (wrist, cmc, mp, pip,
+  dip, tip for a finger; wrist, cmc, mp, ip, tip for the thumb);
+- ``palm`` is everything proximal to a finger's MP (the four fingers' metacarpals together,
+  the wrist and forearm) and proximal to the thumb's CMC; the thumb's metacarpal is its own
+  bone, from its CMC to its MP;
+- past the last joint parameter below the tip (the DIP, the thumb's IP) is the distal bone.
+
+Adjacency (:func:`bone_graph`): palm - thumb metacarpal - thumb proximal - thumb distal, and
+palm - <finger> proximal - <finger> middle - <finger> distal.
+
+A triangle's bone is the bone of at least two of its corners, or, when all three differ,
+its first corner's (:func:`triangle_bones`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from usdhand.io.asset import FINGERS
+
+PHALANGES = {"thumb": ("proximal", "distal"), "finger": ("proximal", "middle", "distal")}
+
+
+def _bones() -> tuple[tuple[str, ...], dict[str, tuple[str, ...]]]:
+    names, joints = ["palm"], {"palm": ("wrist",) + tuple(f"{f}_mp" for f in FINGERS[1:])}
+    names.append("thumb_metacarpal")
+    joints["thumb_metacarpal"] = ("thumb_cmc", "thumb_mp")
+    for f in FINGERS:
+        chain = ("mp", "ip", "tip") if f == "thumb" else ("mp", "pip", "dip", "tip")
+        kinds = PHALANGES["thumb" if f == "thumb" else "finger"]
+        for k, kind in enumerate(kinds):
+            names.append(f"{f}_{kind}")
+            joints[f"{f}_{kind}"] = (f"{f}_{chain[k]}", f"{f}_{chain[k + 1]}")
+    return tuple(names), joints
+
+
+BONES, BONE_JOINTS = _bones()
+"""The 16 bones (palm, thumb metacarpal, 14 phalanges) and the joints that bound each."""
+BONE_INDEX = {b: i for i, b in enumerate(BONES)}
+
+
+def bone_graph() -> np.ndarray:
+    """(B, B) bool: bones i and j are the same or adjacent (share a joint of the chain)."""
+    adj = np.eye(len(BONES), dtype=bool)
+    for f in FINGERS:
+        kinds = ("metacarpal",) + PHALANGES["thumb"] if f == "thumb" else \
+            PHALANGES["finger"]
+        prev = "palm"
+        for kind in kinds:
+            i, j = BONE_INDEX[prev], BONE_INDEX[f"{f}_{kind}"]
+            adj[i, j] = adj[j, i] = True
+            prev = f"{f}_{kind}"
+    return adj
+
+
+def vertex_bones(rig) -> np.ndarray:
+    """(N,) index into :data:`BONES` of every rest vertex of ``rig``."""
+    k = np.argmax(rig.weights, axis=1)
+    t = rig.bind_t[np.arange(rig.n_points), k]
+    out = np.zeros(rig.n_points, dtype=np.int64)
+    for s, name in enumerate(rig.sweep_names):
+        mine = k == s
+        jp = rig.sweep(name).joint_params
+        if name == "thumb":  # wrist, cmc, mp, ip, tip
+            cuts, labels = jp[1:4], ("palm", "thumb_metacarpal", "thumb_proximal",
+                                     "thumb_distal")
+        else:  # wrist, cmc, mp, pip, dip, tip
+            cuts, labels = jp[2:5], ("palm",) + tuple(f"{name}_{p}"
+                                                      for p in PHALANGES["finger"])
+        seg = np.searchsorted(cuts, t[mine], side="right")
+        out[mine] = np.array([BONE_INDEX[b] for b in labels])[seg]
+    return out
+
+
+def triangle_bones(vertex_bone: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(T,) bone of each triangle: the bone of two or three of its corners, else the first
+    corner's."""
+    b = np.asarray(vertex_bone)[np.asarray(triangles, dtype=np.int64)]
+    return np.where((b[:, 1] == b[:, 2]) & (b[:, 0] != b[:, 1]), b[:, 1], b[:, 0])
+
+
+def is_fold(triangle_bone: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """(P,) True where the two triangles of each pair have the same or adjacent bones."""
+    tb = np.asarray(triangle_bone)
+    return bone_graph()[tb[pairs[:, 0]], tb[pairs[:, 1]]] if len(pairs) else \
+        np.zeros(0, dtype=bool)
+
