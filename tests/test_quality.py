@@ -137,11 +137,13 @@ def test_report_rows_rest_and_fist(coarse):
         assert abs(rest.volume_change) < 1e-3 and rest.pairs == 0
         assert rest.edge_min == pytest.approx(1.0, abs=1e-4)
         assert rest.palm["thickness"] == pytest.approx(1.0, abs=1e-4)
-    fist = rows[3]
-    # in a full fist the fingertips press into the palm: contact, the pose's
-    assert fist.contact_mm > 10.0 and fist.contact_pairs > 0
-    assert fist.volume_change < 0 and fist.edge_min < 1.0 < fist.edge_max
-    assert fist.worst_segment[0] in BONES
+    for fist in rows[1], rows[3]:
+        # in a full fist the fingertips press into the palm: contact, the pose's
+        assert fist.contact_mm > 10.0 and fist.contact_pairs > 0
+        assert fist.edge_min < 1.0 < fist.edge_max
+        assert fist.worst_segment[0] in BONES
+    # rigid cross-sections alone lose volume in the bent joints (sweep-lessons 5)
+    assert rows[1].volume_change < -0.5 and rows[1].worst_segment[1] < -5.0
 
 
 def test_parse_poses_and_stacks(monkeypatch):
@@ -229,3 +231,11 @@ def test_cli_on_the_gltf_hand(glb_path, tmp_path, capsys):
     rest, fist = out[1][0], out[1][1]
     assert rest["pairs"] == 0 and abs(rest["volume_change"]) < 1e-3
     assert fist["contact_mm"] > 10.0 and fist["volume_change"] < 0
+
+
+def test_json_rows_have_no_nan(coarse):
+    rig, tris = coarse
+    row = QualityMeter(rig, tris).measure(rig.rest_points, "sweep", "rest")
+    row.palm["thickness"] = float("nan")
+    text = json.dumps(row.as_dict(), allow_nan=False)
+    assert json.loads(text)["palm"]["thickness"] is None

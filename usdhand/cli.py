@@ -87,7 +87,7 @@ def _cmd_quality(args) -> int:
 
     rows = quality_file(args.input, args.poses, args.deformers, args.prim,
                         progress=terminal_progress("measuring"))
-    print(json.dumps([r.as_dict() for r in rows], indent=1) if args.json
+    print(json.dumps([r.as_dict() for r in rows], indent=1, allow_nan=False) if args.json
           else format_table(rows))
     return EXIT_OK
 

@@ -66,7 +66,13 @@ class QualityRow:
         return name, self.segments[name]
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        """The row as plain JSON values (a non-finite figure, e.g. a palm thickness with no
+        ray hit, becomes None)."""
+        def clean(x):
+            if isinstance(x, dict):
+                return {k: clean(v) for k, v in x.items()}
+            return None if isinstance(x, float) and not np.isfinite(x) else x
+        return clean(asdict(self))
 
 
 def parse_poses(spec: str | None) -> list[str]:
