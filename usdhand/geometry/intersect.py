@@ -6,6 +6,11 @@ vectorized over candidate pairs and extended to return the segment itself: each 
 meets the other's plane in an interval of the line where the two planes meet, and the
 triangles intersect in the overlap of the two intervals. Broad phase: a KD-tree on triangle
 centroids (bounding spheres), then an axis-aligned bounding-box overlap test.
+
+Limits: pairs that share a vertex are skipped (neighbours always touch), so a fold confined to
+the fan of one vertex is not seen; a crossing curve that runs exactly along a mesh edge is
+found by both triangles of that edge (counted twice), which posed meshes in general position
+do not do.
 """
 from __future__ import annotations
 
