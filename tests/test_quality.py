@@ -239,3 +239,14 @@ def test_json_rows_have_no_nan(coarse):
     row.palm["thickness"] = float("nan")
     text = json.dumps(row.as_dict(), allow_nan=False)
     assert json.loads(text)["palm"]["thickness"] is None
+
+
+def test_open_mesh_has_no_volume_change(coarse):
+    from usdhand.quality import format_table
+
+    rig, tris = coarse
+    meter = QualityMeter(rig, tris[:-3])  # a hole: the welded mesh is not closed
+    assert not meter.mesh.closed
+    row = meter.measure(rig.rest_points, "sweep", "rest")
+    assert row.volume_change is None and row.pairs == 0
+    assert format_table([row]).splitlines()[2].split()[2] == "n/a"
