@@ -8,7 +8,8 @@ from scipy.spatial.transform import Rotation
 from usdhand.deformers.stack import DeformerStack
 from usdhand.geometry.falloff import smoothstep
 from usdhand.geometry.joint_planes import JointPlanes, fold_clamp, joint_gate, joint_pairs
-from usdhand.geometry.mesh import face_normals, signed_volume, weld
+from usdhand.geometry.measure import welded_mesh
+from usdhand.geometry.mesh import face_normals
 from usdhand.rig.pose import angles_from_mapping
 from usdhand.rig.presets import FIST, preset_angles
 
@@ -127,11 +128,7 @@ def test_gate_excludes_far_vertices_and_neighbouring_joints():
 # ---- the stages on the hands ---------------------------------------------------------------
 
 def welded_volume(rig, points):
-    index, rep = weld(rig.rest_points, 1e-6 * np.ptp(rig.rest_points, axis=0).max())
-    tris = index[rig.triangles]
-    tris = tris[(tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2])
-                & (tris[:, 2] != tris[:, 0])]
-    return float(signed_volume(points[rep], tris))
+    return float(welded_mesh(rig.rest_points, rig.triangles).volume(points))
 
 
 @pytest.fixture(params=["sample_rig", "glb_rig"])
@@ -187,3 +184,17 @@ def test_volume_does_not_swell_the_back_of_the_hand(hand_rig):
     # measured along the rest palm normal, the back of the hand does not rise
     rise = -((after - before)[back] @ frame.palm_normal)
     assert rise.max() < 0.005 * frame.length
+
+
+def test_default_stack_beats_lbs_and_dqs_at_the_fist(hand_rig):
+    """Issue 4's figures: at the full fist the default stack keeps the volume within 1% and
+    better than both baselines, and folds less than dual quaternion skinning."""
+    from usdhand.quality import quality_report
+
+    rows = quality_report(hand_rig, hand_rig.triangles, poses=["fist"],
+                          stacks=[hand_rig.deformers, ["lbs"], ["dqs"]])
+    ours, lbs, dqs = rows
+    assert abs(ours.volume_change) < 1.0
+    assert abs(ours.volume_change) < min(abs(lbs.volume_change), abs(dqs.volume_change))
+    assert ours.fold_mm < dqs.fold_mm
+    assert ours.fold_mm < 10.0
