@@ -42,23 +42,24 @@ PALMAR_RAMP = 0.25
 NEWTON_STEPS = 6
 
 
-def _cross(b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Cross products of components-first vectors (3, ...)."""
-    return np.stack([b[1] * c[2] - b[2] * c[1], b[2] * c[0] - b[0] * c[2],
-                     b[0] * c[1] - b[1] * c[0]])
+def _cross(b, c) -> tuple:
+    """Cross products of vectors given as their three component arrays."""
+    return (b[1] * c[2] - b[2] * c[1], b[2] * c[0] - b[0] * c[2], b[0] * c[1] - b[1] * c[0])
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _dot(a, b) -> np.ndarray:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def cone_volume_terms(p: np.ndarray, y: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Coefficients (4, F) of 6 V(beta) = sum_t w_t det(p_t + beta y_t) over triangles, for
-    components-first corner offsets ``p`` and moves ``y`` shaped (3 corners, 3, T, F).
-    det is trilinear, so its expansion in beta has these four terms."""
+def cone_volume_terms(p, y, weights) -> np.ndarray:
+    """Coefficients (4, ...) of 6 V(beta) = sum_t w_t det(p_t + beta y_t) over triangles:
+    ``p`` and ``y`` hold each corner's offsets and moves as component arrays (3 corners x 3
+    components of (T, F)), ``weights`` is (T,) or a sparse (J, T) per-joint sum. det is
+    trilinear, so its expansion in beta has these four terms."""
     a, b, c = p
     da, db, dc = y
-    bc, mixed, dbdc = _cross(b, c), _cross(db, c) + _cross(b, dc), _cross(db, dc)
+    bc, dbdc = _cross(b, c), _cross(db, dc)
+    mixed = tuple(u + v for u, v in zip(_cross(db, c), _cross(b, dc)))
     return np.stack([weights @ _dot(a, bc),
                      weights @ (_dot(da, bc) + _dot(a, mixed)),
                      weights @ (_dot(da, mixed) + _dot(a, dbdc)),
@@ -101,7 +102,7 @@ class _Level:
             corners.append(local.reshape(-1, 3) + offset)
             tj.append(np.full(len(tris), j))
             tw.append(gate[tris].mean(axis=1))
-            p = (rest[tris] - joint.center).transpose(1, 2, 0)[..., None]
+            p = (rest[tris] - joint.center).transpose(1, 2, 0)[..., None]  # corner, xyz, T, 1
             rest_volume.append(cone_volume_terms(p, np.zeros_like(p), tw[-1])[0, 0])
             offset += len(verts)
         self.vertex, self.joint = np.concatenate(pv), np.concatenate(pj)
@@ -138,8 +139,8 @@ class _Level:
         rx, ry = _dot(r, x), _dot(r, y)
         move = gate * (LATERAL * ry * y + rx * smoothstep(rx / ramp) * x)
         p = here - origins[self.ids].astype(dt)[self.joint].transpose(1, 0, 2)
-        coef = cone_volume_terms(p[:, self.corners].transpose(1, 0, 2, 3),
-                                 move[:, self.corners].transpose(1, 0, 2, 3), sums)
+        coef = cone_volume_terms([p[:, k] for k in self.corners],
+                                 [move[:, k] for k in self.corners], sums)
         beta = solve_cubic(coef.astype(np.float64), self.rest_terms, SCALE_LIMITS)
         moves = beta.astype(dt)[self.joint] * move  # (3, Q, F)
         frames_n = out.shape[2]

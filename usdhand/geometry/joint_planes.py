@@ -52,16 +52,18 @@ BAND = 0.05
 
 
 def joint_gate(rest: np.ndarray, t: np.ndarray, weight: np.ndarray, t_joint: float,
-               t_prev: float, t_next: float, center: np.ndarray, radius: float) -> np.ndarray:
+               t_prev: float, t_next: float, center: np.ndarray, radius: float,
+               reach: tuple[float, float] = GATE_RADIUS) -> np.ndarray:
     """How much each vertex (N,) belongs to one joint's fold region, in [0, 1].
 
     ``rest`` (N, 3) rest points, ``t`` (N,) their parameters on the joint's sweep and
     ``weight`` (N,) their weights on it; the joint sits at ``t_joint`` between its neighbours
     ``t_prev`` < ``t_joint`` < ``t_next``, at rest position ``center``, with skin of
     cross-section ``radius``. The gate is the weight times a spatial fall-off
-    (:data:`GATE_RADIUS`) times a parametric one (:data:`GATE_SPAN`)."""
-    near = 1.0 - smoothstep((np.linalg.norm(rest - center, axis=1) - GATE_RADIUS[0] * radius)
-                            / ((GATE_RADIUS[1] - GATE_RADIUS[0]) * radius))
+    (1 within ``reach[0]`` radii of the joint, 0 beyond ``reach[1]``) times a parametric one
+    (:data:`GATE_SPAN`)."""
+    near = 1.0 - smoothstep((np.linalg.norm(rest - center, axis=1) - reach[0] * radius)
+                            / ((reach[1] - reach[0]) * radius))
     below = t < t_joint
     span = np.where(below, (t - t_prev) / (t_joint - t_prev), (t_next - t) / (t_next - t_joint))
     return weight * near * smoothstep(span / GATE_SPAN)
@@ -129,18 +131,25 @@ class JointPlanes:
         frames-last ``points`` (N, 3, F) and planes through ``origins`` (J, 3, F) with unit
         distal ``normals`` (J, 3, F)."""
         side = self._arrays(points.dtype)[1]
-        offset = points[self.vertex] - origins[self.plane]
-        return -side * np.einsum("pcf,pcf->pf", offset, normals[self.plane])
+        level = np.einsum("jcf,jcf->jf", origins, normals)  # each plane's offset n . o
+        along = np.einsum("pcf,pcf->pf", points[self.vertex], normals[self.plane])
+        return -side * (along - level[self.plane])
 
     def apply(self, points: np.ndarray, origins: np.ndarray, normals: np.ndarray) -> None:
         """Apply the fold rule to frames-last ``points`` (N, 3, F) in place (arguments as
-        for :meth:`depths`)."""
+        for :meth:`depths`). Only pairs within their band in some frame of the batch are
+        moved (the rest move by exactly 0)."""
         if not len(self.vertex):
             return
         scatter, side, eps, gate, allow = self._arrays(points.dtype)
         u = self.depths(points, origins, normals) - allow
-        du = (fold_clamp(u, eps) - u) * gate
-        pair_moves = (-side * du)[:, None, :] * normals[self.plane]  # u changes by du
+        active = np.nonzero(np.any(u > -eps, axis=1))[0]
+        if not len(active):
+            return
+        u = u[active]
+        du = (fold_clamp(u, eps[active]) - u) * gate[active]
+        # u changes by du along -side n
+        pair_moves = (-side[active] * du)[:, None, :] * normals[self.plane[active]]
         f = points.shape[2]
-        moves = scatter @ pair_moves.reshape(len(self.vertex), 3 * f)
+        moves = scatter[:, active] @ pair_moves.reshape(len(active), 3 * f)
         points[self.moved] += np.asarray(moves).reshape(len(self.moved), 3, f)
