@@ -23,9 +23,13 @@ class SelfIntersectionDeformer(Deformer):
     def __init__(self, rig) -> None:
         super().__init__(rig)
         self.joints = FoldJoints(rig)
+        # sqrt: a vertex shared by two sweeps (the webs, the palm under the MPs) obeys each
+        # of their planes more than its weight says (measured on the glTF fist: fold 12.9 mm
+        # with the weights, 1.5 mm with their square roots)
         self.planes = JointPlanes.concatenate([
-            joint_pairs(rig.rest_points, rig.bind_t[:, j.sweep], rig.weights[:, j.sweep],
-                        j.t_joint, j.t_prev, j.t_next, j.center, j.normal, j.radius)
+            joint_pairs(rig.rest_points, rig.bind_t[:, j.sweep],
+                        np.sqrt(rig.weights[:, j.sweep]), j.t_joint, j.t_prev, j.t_next,
+                        j.center, j.normal, j.radius)
             for j in self.joints.joints])
 
     def posed_planes(self, batch: FrameBatch) -> tuple[np.ndarray, np.ndarray]:
