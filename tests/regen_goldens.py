@@ -7,7 +7,8 @@ rigged with ``build_rig``, the conftest fixtures) at 256x256 with the same rende
 ``usdhand render`` (headless EGL): rest, the last frame of the fist and grasp presets, a
 4-view turntable of the fist, and the fist with ``--color weights``, with ``--color palm``
 and with ``--guides``.
-``VERSIONS.txt`` beside the images records the GL renderer, Mesa and package versions.
+``VERSIONS.txt`` beside the images records the GL renderer, Mesa and package versions, and
+the anti-aliasing (the renderer's default sample count).
 
 Regenerate only when a change is MEANT to change the pixels (a new default deformer stage,
 lighting, material, camera), after looking at the new images; never to make a failing
@@ -67,9 +68,12 @@ def render_cases(asset, rig) -> dict[str, np.ndarray]:
 
 
 def versions_text() -> str:
-    from usdhand.render.gl import renderer_info
+    from usdhand.render.gl import DEFAULT_SAMPLES, renderer_info
 
-    return "".join(f"{k}: {v}\n" for k, v in renderer_info().items())
+    info = renderer_info()
+    info["antialiasing"] = (f"{DEFAULT_SAMPLES}x multisampling" if DEFAULT_SAMPLES
+                            else "1 sample per pixel + FXAA (usdhand.render.antialias)")
+    return "".join(f"{k}: {v}\n" for k, v in info.items())
 
 
 def regenerate() -> None:

@@ -2,7 +2,8 @@
 
 Implements Lee, Yoon and Kim, "Human Hand Deformation with Splines". Importing the package
 registers the ``HandRigAPI`` schema plugin (see :mod:`usdhand.usd.schema`) before anything
-builds USD's schema registry.
+builds USD's schema registry; the public names below are imported on first use (PEP 562),
+so a command such as ``usdhand render`` loads only the modules it needs.
 
 Python API (see README)::
 
@@ -16,31 +17,56 @@ Python API (see README)::
 """
 from __future__ import annotations
 
+from importlib import import_module
+from typing import TYPE_CHECKING
+
 from usdhand.usd.schema import register_schema as _register_schema
 
 _register_schema()
 
-# ruff: noqa: E402  (the schema must be registered first)
-from usdhand.deformers.registry import register as register_deformer
-from usdhand.io.asset import HandAsset
-from usdhand.io.loaders import load_hand
-from usdhand.io.sample import make_sample_hand
-from usdhand.rig.build import build_rig
-from usdhand.rig.model import HandRig
-from usdhand.rig.skeleton import DOF_NAMES
-from usdhand.usd.authoring import animate_file, rig_file, write_sample
-from usdhand.usd.bake import bake
-from usdhand.usd.rigio import read_rig, write_rig
-
 __version__ = "0.1.0"
 
-__all__ = [
+_PUBLIC = {
     # hands
-    "HandAsset", "load_hand", "make_sample_hand",
+    "HandAsset": "usdhand.io.asset", "load_hand": "usdhand.io.loaders",
+    "make_sample_hand": "usdhand.io.sample",
     # rigs
-    "HandRig", "build_rig", "DOF_NAMES", "read_rig", "write_rig",
+    "HandRig": "usdhand.rig.model", "build_rig": "usdhand.rig.build",
+    "DOF_NAMES": "usdhand.rig.skeleton", "read_rig": "usdhand.usd.rigio",
+    "write_rig": "usdhand.usd.rigio",
     # files (the CLI verbs)
-    "write_sample", "rig_file", "animate_file", "bake",
+    "write_sample": "usdhand.usd.authoring", "rig_file": "usdhand.usd.authoring",
+    "animate_file": "usdhand.usd.authoring", "bake": "usdhand.usd.bake",
     # extension
-    "register_deformer",
-]
+    "register_deformer": ("usdhand.deformers.registry", "register"),
+}
+"""Public name -> module holding it (or (module, name there))."""
+
+__all__ = list(_PUBLIC)
+
+
+def __getattr__(name: str):
+    target = _PUBLIC.get(name)
+    if target is None:
+        raise AttributeError(f"module 'usdhand' has no attribute {name!r}")
+    module, attr = target if isinstance(target, tuple) else (target, name)
+    value = getattr(import_module(module), attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_PUBLIC])
+
+
+if TYPE_CHECKING:  # the names as static tools see them
+    from usdhand.deformers.registry import register as register_deformer  # noqa: F401
+    from usdhand.io.asset import HandAsset  # noqa: F401
+    from usdhand.io.loaders import load_hand  # noqa: F401
+    from usdhand.io.sample import make_sample_hand  # noqa: F401
+    from usdhand.rig.build import build_rig  # noqa: F401
+    from usdhand.rig.model import HandRig  # noqa: F401
+    from usdhand.rig.skeleton import DOF_NAMES  # noqa: F401
+    from usdhand.usd.authoring import animate_file, rig_file, write_sample  # noqa: F401
+    from usdhand.usd.bake import bake  # noqa: F401
+    from usdhand.usd.rigio import read_rig, write_rig  # noqa: F401

@@ -85,7 +85,7 @@ def _cmd_render(args) -> int:
     report = render_file(args.input, args.output, frames=args.frames, turntable=args.turntable,
                          size=parse_size(args.size), fmt=args.format, sheet=args.sheet,
                          color=args.color, guides=args.guides, prim_path=args.prim,
-                         progress=terminal_progress("rendering"))
+                         progress=terminal_progress("rendering"), samples=args.samples)
     print(f"wrote {len(report.images)} images to {args.output}"
           + (f" and the contact sheet {report.sheet}" if report.sheet else ""))
     return EXIT_OK
@@ -191,6 +191,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--guides", action="store_true",
                    help="draw the rig's guides (sweep curves and keys, palm surface and "
                    "points, creases) over the mesh")
+    p.add_argument("--samples", type=int, default=0, metavar="N",
+                   help="multisamples per pixel: 0 (default) draws one and smooths edges with "
+                   "FXAA; 4 is multisampling as pyrender does it (about twice as slow on "
+                   "llvmpipe)")
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_render)
 

@@ -1,4 +1,5 @@
-"""The one place pyrender is imported: headless EGL and the numpy-2 shim come first.
+"""Where pyrender is imported (here and, through :func:`pyrender`, in ``sampled``):
+headless EGL and the numpy-2 shim come first.
 
 ``PYOPENGL_PLATFORM`` must name the platform before PyOpenGL is first imported; usdhand
 renders with EGL on Mesa's software rasterizer (llvmpipe) unless the caller chose another
@@ -36,11 +37,19 @@ def pyrender() -> ModuleType:
     return module
 
 
-def offscreen_renderer(width: int, height: int):
-    """A pyrender OffscreenRenderer, or :class:`RenderUnavailable` naming what to install."""
-    pr = pyrender()
+DEFAULT_SAMPLES = 0
+"""Multisamples per pixel of ``usdhand render`` (0: one sample, edges smoothed by FXAA)."""
+
+
+def offscreen_renderer(width: int, height: int, samples: int = 4):
+    """A pyrender OffscreenRenderer drawing with ``samples`` multisamples per pixel (0: none),
+    or :class:`RenderUnavailable` naming what to install."""
     try:
-        return pr.OffscreenRenderer(width, height)
+        from usdhand.render.sampled import SampledOffscreenRenderer
+
+        return SampledOffscreenRenderer(width, height, samples)
+    except RenderUnavailable:
+        raise
     except Exception as exc:  # pyrender raises ValueError, RuntimeError or GL errors here
         raise _unavailable(exc) from exc
 

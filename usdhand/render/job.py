@@ -10,12 +10,14 @@ from pathlib import Path
 import numpy as np
 
 from usdhand.render.colors import vertex_colors
+from usdhand.render.gl import DEFAULT_SAMPLES
 from usdhand.render.images import FORMATS, contact_sheet, sheet_cell, write_image
 from usdhand.render.scene import AZIMUTH, BACKGROUND, Framing, HandRenderer
 from usdhand.render.source import REST, RenderSource
 from usdhand.usd.stage import UsdInputError
 
 MAX_SIZE = 8192
+MAX_SAMPLES = 32
 
 
 @dataclass
@@ -52,14 +54,19 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
                 turntable: int | None = None, size: tuple[int, int] = (512, 512),
                 fmt: str = "png", sheet: bool = False, color: str = "skin",
                 guides: bool = False, prim_path: str | None = None,
-                progress: Callable[[int, int], None] | None = None) -> RenderReport:
+                progress: Callable[[int, int], None] | None = None,
+                samples: int = DEFAULT_SAMPLES) -> RenderReport:
     """Render ``input_path`` into ``output_dir``: ``frame.NNNN.<fmt>`` per time code, or
     ``turntable.NNN.<fmt>`` for ``turntable`` views around the up axis at one frame (the
-    last of ``frames``, default the stage's last); ``sheet`` adds ``sheet.<fmt>``."""
+    last of ``frames``, default the stage's last); ``sheet`` adds ``sheet.<fmt>``.
+    ``samples``: multisamples per pixel (0: one, with FXAA on the edges; see
+    :class:`~usdhand.render.scene.HandRenderer`)."""
     if fmt not in FORMATS:
         raise ValueError(f"--format {fmt!r}: choose from {', '.join(FORMATS)}")
     if turntable is not None and not 1 <= turntable <= 3600:
         raise ValueError(f"--turntable {turntable}: need 1 to 3600 views")
+    if not 0 <= samples <= MAX_SAMPLES:
+        raise ValueError(f"--samples {samples}: need 0 (FXAA) to {MAX_SAMPLES}")
     out = Path(output_dir)
     if out.exists() and not out.is_dir():
         raise UsdInputError(f"{out}: exists and is not a folder")
@@ -85,7 +92,7 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
     report = RenderReport()
     kept, pending = [], []
     # files are written on a second thread while the next view renders
-    with HandRenderer(src.triangles, size, src.seam) as renderer, \
+    with HandRenderer(src.triangles, size, src.seam, samples) as renderer, \
             ThreadPoolExecutor(max_workers=1) as writer:
         out.mkdir(parents=True, exist_ok=True)
         shown = None
@@ -97,7 +104,7 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
             rgb, mask = renderer.render(framing, azimuth)
             pending.append(writer.submit(write_image, out / f"{stem}.{fmt}", rgb, fmt))
             report.labels.append(label)
-            report.coverage.append(float(mask.mean()))
+            report.coverage.append(np.count_nonzero(mask) / mask.size)
             if sheet:
                 kept.append(sheet_cell(rgb))
             if progress:

@@ -14,7 +14,8 @@ from typing import Self
 import numpy as np
 
 from usdhand.geometry.mesh import vertex_face_matrix, vertex_normals
-from usdhand.render.gl import offscreen_renderer, pyrender
+from usdhand.render.antialias import fxaa
+from usdhand.render.gl import DEFAULT_SAMPLES, offscreen_renderer, pyrender
 
 BACKGROUND = np.array([0.20, 0.21, 0.24])
 """Clear colour (linear 0..1): dark blue-grey, far from any skin or weight colour."""
@@ -153,11 +154,12 @@ class HandRenderer:
     """One pyrender scene and renderer for one mesh topology, reused for every image.
 
     Use as a context manager (or call :meth:`close`): the GL context is freed by
-    ``renderer.delete()``.
+    ``renderer.delete()``. ``samples`` is the multisample count; with 0 (the default) each
+    image is drawn with one sample per pixel and its edges smoothed by :func:`fxaa`.
     """
 
     def __init__(self, triangles: np.ndarray, size: tuple[int, int],
-                 seam: np.ndarray | None = None) -> None:
+                 seam: np.ndarray | None = None, samples: int = DEFAULT_SAMPLES) -> None:
         pr = pyrender()
         self._pr = pr
         self.width, self.height = size
@@ -176,7 +178,8 @@ class HandRenderer:
                                                     metallicFactor=0.0, roughnessFactor=0.6)
         self._hand_node = None
         self._guide_node = None
-        self.renderer = offscreen_renderer(self.width, self.height)
+        self.samples = samples
+        self.renderer = offscreen_renderer(self.width, self.height, samples)
 
     def __enter__(self) -> Self:
         return self
@@ -229,7 +232,7 @@ class HandRenderer:
             guides.mesh.is_visible = False
         color, depth = self.renderer.render(self.scene)
         if guides is None:
-            return np.array(color), depth > 0
+            return self._antialiased(color), depth > 0
         guides.mesh.is_visible = True
         self._hand_node.mesh.is_visible = False
         g_color, g_depth = self.renderer.render(self.scene)
@@ -238,4 +241,7 @@ class HandRenderer:
         front = hit & ((depth == 0) | (g_depth <= depth))
         alpha = np.where(front, 1.0, np.where(hit, GUIDE_SEEN_THROUGH, 0.0))[..., None]
         out = alpha * g_color + (1 - alpha) * color
-        return np.round(out).astype(np.uint8), depth > 0
+        return self._antialiased(np.round(out).astype(np.uint8)), depth > 0
+
+    def _antialiased(self, rgb: np.ndarray) -> np.ndarray:
+        return fxaa(rgb) if self.samples == 0 else rgb

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 from usdhand.io.asset import FINGERS
 
@@ -125,6 +124,8 @@ def mask_profile(mask: np.ndarray, uv: np.ndarray) -> np.ndarray:
     the stroke's edge and e_max its largest value in that stroke (the half-width), so a stroke
     painted around a polyline gives the polyline's profile; sampled bilinearly.
     """
+    from scipy import ndimage  # here, not at module level: loading a rig needs no ndimage
+
     paint = np.clip((mask - PAINT_THRESHOLD) / (1.0 - PAINT_THRESHOLD), 0.0, 1.0)
     inside = paint > 0
     edge = ndimage.distance_transform_edt(inside)
