@@ -83,9 +83,8 @@ def test_one_sample_with_fxaa_looks_like_multisampling(sample_asset, sample_rig)
         with HandRenderer(tris, (256, 256), seam, samples=samples) as r:
             r.set_hand(pts)
             images[samples], masks[samples] = r.render(Framing.of(pts, up))
-            if samples == 0:
-                r.samples = -1  # the raw single-sampled image, no FXAA
-                images["raw"], _ = r.render(Framing.of(pts, up))
+            if samples == 0:  # the raw single-sampled image, no FXAA
+                images["raw"], _ = r.render(Framing.of(pts, up), finish=False)
     assert 0.05 < masks[0].mean() < 0.7
     assert abs(masks[0].mean() - masks[4].mean()) < 0.01
     # measured: 0.26% of the pixels over 0.1 with FXAA, 0.59% without (256x256, llvmpipe)

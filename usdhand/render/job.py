@@ -90,8 +90,14 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
         views = [(f, AZIMUTH) for f in range(len(times))]
         names = [_frame_name(t) for t in times]
     report = RenderReport()
-    kept, pending = [], []
-    # files are written on a second thread while the next view renders
+    pending = []
+
+    def finish(rgb: np.ndarray, path: Path) -> np.ndarray | None:
+        rgb = renderer.finish(rgb)
+        write_image(path, rgb, fmt)
+        return sheet_cell(rgb) if sheet else None
+
+    # views are anti-aliased and written on a second thread while the next view draws
     with HandRenderer(src.triangles, size, src.seam, samples) as renderer, \
             ThreadPoolExecutor(max_workers=1) as writer:
         out.mkdir(parents=True, exist_ok=True)
@@ -101,17 +107,18 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
                 renderer.set_hand(points[f], colors)
                 renderer.set_guides(guide_geo[f] if guide_geo else None)
                 shown = f
-            rgb, mask = renderer.render(framing, azimuth)
-            pending.append(writer.submit(write_image, out / f"{stem}.{fmt}", rgb, fmt))
+            rgb, mask = renderer.render(framing, azimuth, finish=False)
+            path = out / f"{stem}.{fmt}"
+            pending.append(writer.submit(finish, rgb, path))
+            report.images.append(path)
             report.labels.append(label)
             report.coverage.append(np.count_nonzero(mask) / mask.size)
-            if sheet:
-                kept.append(sheet_cell(rgb))
             if progress:
                 progress(i + 1, len(views))
-        report.images = [p.result() for p in pending]
+        cells = [p.result() for p in pending]
     if sheet:
-        report.sheet = write_image(out / f"sheet.{fmt}", contact_sheet(kept, report.labels), fmt)
+        report.sheet = write_image(out / f"sheet.{fmt}", contact_sheet(cells, report.labels),
+                                   fmt)
     return report
 
 

@@ -107,6 +107,16 @@ class SampledOffscreenRenderer(_pr.OffscreenRenderer):
         self.samples = samples
         super().__init__(width, height)
 
+    def delete(self) -> None:
+        """Free the GL objects and the context (pyrender's delete also runs a full garbage
+        collection, ~0.1 s at the end of every render job, which nothing here needs)."""
+        if self._renderer is None:
+            return
+        self._platform.make_current()
+        self._renderer.delete()
+        self._platform.delete_context()
+        self._renderer = self._platform = None
+
     def _create(self) -> None:
         super()._create()  # the context, and a stock Renderer (it holds no GL objects yet)
         self._renderer = SampledRenderer(self.viewport_width, self.viewport_height,

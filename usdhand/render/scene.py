@@ -221,9 +221,12 @@ class HandRenderer:
         self._guide_node = self._replace(self._guide_node, guides.vertices, guides.faces,
                                          normals, guides.colors, self.painted)
 
-    def render(self, framing: Framing, azimuth: float = AZIMUTH,
-               elevation: float = ELEVATION) -> tuple[np.ndarray, np.ndarray]:
-        """RGB uint8 (H, W, 3) and a coverage mask (H, W) of the hand (guides excluded)."""
+    def render(self, framing: Framing, azimuth: float = AZIMUTH, elevation: float = ELEVATION,
+               finish: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """RGB uint8 (H, W, 3) and a coverage mask (H, W) of the hand (guides excluded).
+
+        ``finish=False`` returns the image before :meth:`finish` (FXAA when drawn with one
+        sample), so a caller can anti-alias on another thread while the next view draws."""
         pose = framing.camera_pose(self.width / self.height, azimuth, elevation)
         self.camera.znear, self.camera.zfar = framing.clip(pose)
         self.scene.set_pose(self.camera_node, pose)
@@ -232,7 +235,7 @@ class HandRenderer:
             guides.mesh.is_visible = False
         color, depth = self.renderer.render(self.scene)
         if guides is None:
-            return self._antialiased(color), depth > 0
+            return self.finish(color) if finish else color, depth > 0
         guides.mesh.is_visible = True
         self._hand_node.mesh.is_visible = False
         g_color, g_depth = self.renderer.render(self.scene)
@@ -241,7 +244,10 @@ class HandRenderer:
         front = hit & ((depth == 0) | (g_depth <= depth))
         alpha = np.where(front, 1.0, np.where(hit, GUIDE_SEEN_THROUGH, 0.0))[..., None]
         out = alpha * g_color + (1 - alpha) * color
-        return self._antialiased(np.round(out).astype(np.uint8)), depth > 0
+        out = np.round(out).astype(np.uint8)
+        return self.finish(out) if finish else out, depth > 0
 
-    def _antialiased(self, rgb: np.ndarray) -> np.ndarray:
+    def finish(self, rgb: np.ndarray) -> np.ndarray:
+        """The image of ``render(..., finish=False)`` as ``render`` returns it: edges smoothed
+        by FXAA when drawn with one sample per pixel, as it is otherwise."""
         return fxaa(rgb) if self.samples == 0 else rgb
