@@ -1,13 +1,16 @@
-"""Render speed: a 36-view 512x512 turntable of the baked fist, through the CLI, start-up included.
+"""Render speed: a 36-view 512x512 turntable of the fist, through the CLI, start-up included.
 
     .venv/bin/python benchmarks/bench_render.py [--vertices 7500] [--views 36] [--size 512x512]
-                                                [--rounds 3]
+                                                [--rounds 3] [--samples 0,4]
 
-Prepares sample -> rig -> fist -> bake in a temporary folder (not timed), then prints, median of
-``--rounds``: the wall and CPU seconds of ``usdhand render BAKED --turntable N --size WxH`` in a
-fresh process (what a user waits for), the seconds a fresh process spends importing
-(``usdhand.cli`` + pyrender), and the in-process milliseconds per view (render + PNG write).
-The machine's load average is printed too: on a shared 2-core machine wall times double.
+Prepares sample -> rig -> fist -> bake in a temporary folder (not timed), then prints, for the
+posed layer (the rig deforms the last frame) and the baked one, and for each ``--samples``
+(0: one sample per pixel + FXAA, the default; 4: pyrender's 4x multisampling): the wall and
+CPU seconds of ``usdhand render INPUT --turntable N --size WxH --samples S`` in a fresh
+process (what a user waits for; best of ``--rounds``, and the range), then the seconds a fresh
+process spends importing what the render verb needs, and the in-process milliseconds per view
+(render + anti-aliasing + PNG write). The machine's load average is printed too: on a shared
+2-core machine, wall times double when others run.
 """
 from __future__ import annotations
 
@@ -40,13 +43,24 @@ def timed(cmd: list[str]) -> tuple[float, float]:
     return time.perf_counter() - t0, _child_cpu() - cpu0
 
 
+def _runs(label: str, runs: list[tuple[float, float]]) -> str:
+    walls = sorted(r[0] for r in runs)
+    best = min(runs)
+    return (f"  {label}: {best[0]:.2f} s wall (best of {len(runs)}; range {walls[0]:.2f} to "
+            f"{walls[-1]:.2f}), {best[1]:.2f} s CPU")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vertices", type=int, default=7500)
     ap.add_argument("--views", type=int, default=36)
     ap.add_argument("--size", default="512x512")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--samples", default="0,4", help="comma-separated sample counts")
     args = ap.parse_args()
+    samples = [int(s) for s in args.samples.split(",")]
+    load0 = os.getloadavg()[0]
+    lines = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         usdhand.write_sample(usdhand.make_sample_hand(args.vertices, "right"),
@@ -55,27 +69,34 @@ def main() -> None:
         usdhand.animate_file(str(tmp / "rig.usda"), "fist", str(tmp / "fist.usda"))
         baked = tmp / "fist.usdc"
         usdhand.bake(str(tmp / "fist.usda"), str(baked))
-        render = [*CLI, "render", str(baked), "-o", str(tmp / "out"), "--turntable",
-                  str(args.views), "--size", args.size]
-        imports = [sys.executable, "-c", ("import usdhand.cli, usdhand.render.job\n"
-                                          "from usdhand.render.gl import pyrender; pyrender()")]
-        runs = [timed(render) for _ in range(args.rounds)]
-        imp = [timed(imports)[0] for _ in range(args.rounds)]
-        per_view = []
-        for _ in range(args.rounds):
-            t0 = time.perf_counter()
-            render_file(str(baked), str(tmp / "inproc"), turntable=args.views,
-                        size=parse_size(args.size))
-            per_view.append((time.perf_counter() - t0) / args.views)
+        for name, path in (("posed fist.usda", tmp / "fist.usda"), ("baked fist.usdc", baked)):
+            for s in samples:
+                render = [*CLI, "render", str(path), "-o", str(tmp / "out"), "--turntable",
+                          str(args.views), "--size", args.size, "--samples", str(s)]
+                runs = [timed(render) for _ in range(args.rounds)]
+                lines.append(_runs(f"{name}, --samples {s}", runs))
+        imports = [sys.executable, "-c",
+                   "import usdhand.cli, usdhand.render.job, usdhand.render.sampled"]
+        imp = min(timed(imports)[0] for _ in range(args.rounds))
+        per_view = {}
+        for s in samples:
+            best = np.inf
+            for _ in range(args.rounds):
+                t0 = time.perf_counter()
+                render_file(str(baked), str(tmp / "inproc"), turntable=args.views,
+                            size=parse_size(args.size), samples=s)
+                best = min(best, (time.perf_counter() - t0) / args.views)
+            per_view[s] = best
         n = len(list((tmp / "out").glob("turntable.*.png")))
-    wall, cpu = np.median([r[0] for r in runs]), np.median([r[1] for r in runs])
-    print(f"sample hand, {args.vertices} vertices; {n} views at {args.size}; "
-          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print(f"  usdhand render --turntable {args.views} (fresh process): {wall:.2f} s wall, "
-          f"{cpu:.2f} s CPU (median of {args.rounds}; runs: "
-          f"{', '.join(f'{r[0]:.2f}' for r in runs)})")
-    print(f"  of which start-up imports: {np.median(imp):.2f} s")
-    print(f"  in-process: {1e3 * np.median(per_view):.1f} ms per view (render + write)")
+    print(f"sample hand, {args.vertices} vertices; {n} views at {args.size}; load average "
+          f"{load0:.2f} -> {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(f"usdhand render INPUT -o OUT --turntable {args.views} --size {args.size} "
+          "--samples S (fresh process):")
+    print("\n".join(lines))
+    print(f"  of which start-up imports: {imp:.2f} s (best of {args.rounds})")
+    print("  in-process, per view (render + anti-aliasing + PNG), best of "
+          f"{args.rounds}: " + ", ".join(f"--samples {s}: {1e3 * v:.1f} ms"
+                                          for s, v in per_view.items()))
 
 
 if __name__ == "__main__":
