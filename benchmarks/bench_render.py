@@ -76,7 +76,7 @@ def main() -> None:
                 runs = [timed(render) for _ in range(args.rounds)]
                 lines.append(_runs(f"{name}, --samples {s}", runs))
         imports = [sys.executable, "-c",
-                   "import usdhand.cli, usdhand.render.job, usdhand.render.sampled"]
+                   "import usdhand.cli, usdhand.render.job, usdhand.render.offscreen"]
         imp = min(timed(imports)[0] for _ in range(args.rounds))
         per_view = {}
         for s in samples:

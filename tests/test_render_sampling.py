@@ -53,7 +53,7 @@ def _fist(sample_asset, sample_rig):
             weld(sample_rig.rest_points)[0], pts, sample_asset.up_axis)
 
 
-def test_sampled_renderer_with_4_samples_is_pyrenders_own(sample_asset, sample_rig):
+def test_tuned_renderer_with_4_samples_is_pyrenders_own(sample_asset, sample_rig):
     """The subclass with 4 samples draws pyrender 0.1.45's fixed 4x pipeline pixel for pixel,
     and its coverage is pyrender's depth > 0."""
     from usdhand.render.gl import pyrender
@@ -70,6 +70,33 @@ def test_sampled_renderer_with_4_samples_is_pyrenders_own(sample_asset, sample_r
         stock.delete()
     assert np.array_equal(ours, color)
     assert np.array_equal(mask, depth > 0)
+
+
+def test_fixed_light_counts_follow_the_scene(sample_asset, sample_rig):
+    """The mesh program with constant light counts lights like pyrender's own, also after a
+    light is added (a new program for the new counts)."""
+    from usdhand.render.gl import pyrender
+    from usdhand.render.offscreen import FixedLightsProgram
+    from usdhand.render.scene import Framing, HandRenderer
+
+    pr = pyrender()
+    tris, seam, pts, up = _fist(sample_asset, sample_rig)
+    framing = Framing.of(pts, up)
+    with HandRenderer(tris, (96, 96), seam, samples=4) as r:
+        r.set_hand(pts)
+        three, _ = r.render(framing)
+        r.scene.add(pr.PointLight(color=np.ones(3), intensity=40.0),
+                    pose=r.scene.get_pose(r.camera_node))
+        four, _ = r.render(framing)
+        programs = list(r.renderer._renderer._program_cache._program_cache.values())
+    assert sum(isinstance(p, FixedLightsProgram) for p in programs) == 2
+    assert not np.array_equal(three, four)  # the point light shows
+    stock = pr.OffscreenRenderer(96, 96)
+    try:
+        color, _ = stock.render(r.scene)
+    finally:
+        stock.delete()
+    assert np.abs(color.astype(int) - four).max() <= 1
 
 
 def test_one_sample_with_fxaa_looks_like_multisampling(sample_asset, sample_rig):

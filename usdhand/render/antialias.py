@@ -7,7 +7,7 @@ neighbour row across it, until the luma leaves the edge's average, and the pixel
 towards the neighbour across by how close it is to the nearer end of the edge (0..0.5), or by
 the sub-pixel term for isolated pixels. Only the edge pixels (a few percent of a hand render)
 go through the search, so a 512x512 image takes a few milliseconds. On llvmpipe this costs a
-fraction of what 4x multisampling does (see ``usdhand.render.sampled``).
+fraction of what 4x multisampling does (see ``usdhand.render.offscreen``).
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Where pyrender is imported (here and, through :func:`pyrender`, in ``sampled``):
+"""Where pyrender is imported (here and, through :func:`pyrender`, in ``offscreen``):
 headless EGL and the numpy-2 shim come first.
 
 ``PYOPENGL_PLATFORM`` must name the platform before PyOpenGL is first imported; usdhand
@@ -45,9 +45,9 @@ def offscreen_renderer(width: int, height: int, samples: int = 4):
     """A pyrender OffscreenRenderer drawing with ``samples`` multisamples per pixel (0: none),
     or :class:`RenderUnavailable` naming what to install."""
     try:
-        from usdhand.render.sampled import SampledOffscreenRenderer
+        from usdhand.render.offscreen import TunedOffscreenRenderer
 
-        return SampledOffscreenRenderer(width, height, samples)
+        return TunedOffscreenRenderer(width, height, samples)
     except RenderUnavailable:
         raise
     except Exception as exc:  # pyrender raises ValueError, RuntimeError or GL errors here

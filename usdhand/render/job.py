@@ -130,7 +130,7 @@ def _preload_renderer() -> None:
     """Import pyrender and OpenGL (a third of the start-up); errors surface when the
     renderer is made."""
     with contextlib.suppress(Exception):
-        import usdhand.render.sampled  # noqa: F401
+        import usdhand.render.offscreen  # noqa: F401
 
 
 def coverage_of(rgb: np.ndarray) -> float:

@@ -1,38 +1,103 @@
-"""pyrender's offscreen renderer with a chosen multisample count, reading back only what
+"""pyrender's offscreen renderer tuned for Mesa's software rasterizer (llvmpipe): a chosen
+multisample count, a mesh shader with constant light counts, and only the read-back
 ``usdhand render`` uses.
 
-pyrender 0.1.45 (pinned exactly in pyproject.toml) draws offscreen into a fixed 4x
-multisampled framebuffer, resolves it into a single-sampled one and reads colour and depth,
-converting the depth to linear units on the CPU. On Mesa's llvmpipe the 4x multisampling is
-most of a 512x512 view's cost (about 45 of 50 ms draw time; llvmpipe offers 4x only, so 2x
-means 4x there). :class:`SampledRenderer` overrides the two framebuffer methods of
-``pyrender.renderer.Renderer`` it relies on (``_configure_main_framebuffer`` and
-``_read_main_framebuffer``, plus ``_delete_main_framebuffer``; private API of 0.1.45, so
-re-check them when pyrender moves): ``samples`` > 0 sets up the same resolve pipeline with
-that many samples, 0 draws straight into a single-sampled framebuffer. Depth comes back as
-window depth in [0, 1) (0 where nothing was drawn): ordered like distance, which is all
-coverage masks and the guide overlay need, without pyrender's per-pixel conversion.
+pyrender 0.1.45 (pinned exactly in pyproject.toml) is used as it is; :class:`TunedRenderer`
+overrides these parts of ``pyrender.renderer.Renderer`` (private API of 0.1.45; re-check them
+when pyrender moves):
+
+- ``_configure_main_framebuffer``, ``_delete_main_framebuffer``, ``_read_main_framebuffer``:
+  pyrender draws into a fixed 4x multisampled framebuffer, resolves it and reads colour and
+  depth, converting depth to linear units on the CPU. On llvmpipe 4x multisampling is most
+  of a view's cost (llvmpipe offers 4x only: 2x means 4x there). ``samples`` > 0 sets up the
+  same resolve with that many samples; 0 draws straight into a single-sampled framebuffer.
+  Depth comes back as window depth in [0, 1) (0 where nothing was drawn): ordered like
+  distance, which is all coverage masks and the guide overlay need.
+- ``render`` and the shader program cache: pyrender's ``mesh.frag`` loops over
+  ``n_directional_lights`` (and point and spot lights), uniforms, so llvmpipe compiles
+  loops of unknown length over dynamically indexed uniform arrays, about 2.5x slower than
+  the same shader with the counts fixed (13 instead of 35 ms per 512x512 view of the hand,
+  same pixels to one level in 255). The program here is pyrender's own ``mesh.frag`` with
+  those three uniforms turned into constants of the scene's light counts (a program per
+  combination of counts, cached like pyrender's others).
 """
 from __future__ import annotations
+
+import os
 
 import numpy as np
 
 from usdhand.render.gl import pyrender
 
 _pr = pyrender()  # PYOPENGL_PLATFORM and the numpy shim before OpenGL is first imported
+import OpenGL.contextdata
 from OpenGL import GL
 from pyrender.constants import RenderFlags
 from pyrender.renderer import Renderer
+from pyrender.shader_program import ShaderProgram, ShaderProgramCache
+
+LIGHT_COUNTS = ("n_directional_lights", "n_spot_lights", "n_point_lights")
+"""The mesh shader's light-count uniforms, in the order of ``_compute_max_n_lights``."""
+_FIXED = "USDHAND_FIXED_"
+"""Prefix of the defines carrying the counts (appears nowhere in pyrender's shaders)."""
 
 
-class SampledRenderer(Renderer):
-    """A pyrender Renderer whose offscreen framebuffer has ``samples`` samples per pixel."""
+class FixedLightsProgram(ShaderProgram):
+    """pyrender's ShaderProgram whose fragment shader has constant light counts, from the
+    defines ``USDHAND_FIXED_<uniform name>``."""
+
+    def _load(self, shader_filename: str) -> str:
+        text = super()._load(shader_filename)
+        if shader_filename != self.fragment_shader:
+            return text
+        for name in LIGHT_COUNTS:
+            decl = f"uniform int {name};"
+            if decl not in text:
+                raise RuntimeError(f"{shader_filename}: no '{decl}' (pyrender's mesh shader "
+                                   "changed; see usdhand/render/offscreen.py)")
+            text = text.replace(decl, f"const int {name} = {int(self.defines[_FIXED + name])};")
+        return text
+
+
+class FixedLightsProgramCache(ShaderProgramCache):
+    """pyrender's program cache; the mesh program is a :class:`FixedLightsProgram` for the
+    light counts last set in :attr:`light_counts`."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.light_counts: tuple[int, int, int] | None = None
+
+    def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
+        if fragment_shader != "mesh.frag" or self.light_counts is None:
+            return super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
+        defines = {**(defines or {}),
+                   **{_FIXED + n: c for n, c in zip(LIGHT_COUNTS, self.light_counts)}}
+        key = (OpenGL.contextdata.getContext(), vertex_shader, fragment_shader,
+               geometry_shader, tuple(sorted(defines.items())))
+        if key not in self._program_cache:
+            vs, fs, gs = (None if name is None else os.path.join(self.shader_dir, name)
+                          for name in (vertex_shader, fragment_shader, geometry_shader))
+            self._program_cache[key] = FixedLightsProgram(vs, fs, gs, defines)
+        return self._program_cache[key]
+
+
+class TunedRenderer(Renderer):
+    """A pyrender Renderer whose offscreen framebuffer has ``samples`` samples per pixel and
+    whose mesh shader has the scene's light counts as constants."""
 
     def __init__(self, width: int, height: int, samples: int = 4) -> None:
         super().__init__(width, height)
         if samples < 0:
             raise ValueError(f"samples {samples}: must be 0 (no multisampling) or more")
         self.samples = int(samples)
+        self._program_cache = FixedLightsProgramCache()
+
+    def render(self, scene, flags, seg_node_map=None):
+        # the counts _bind_lighting sets as uniforms, made constants of the mesh program
+        most = self._compute_max_n_lights(flags)
+        have = (scene.directional_light_nodes, scene.spot_light_nodes, scene.point_light_nodes)
+        self._program_cache.light_counts = tuple(min(len(h), m) for h, m in zip(have, most))
+        return super().render(scene, flags, seg_node_map)
 
     def _configure_main_framebuffer(self) -> None:
         if self._main_fb is not None and self._main_fb_dims != (self.viewport_width,
@@ -99,9 +164,9 @@ def _framebuffer(width: int, height: int, samples: int) -> tuple[int, int, int]:
     return int(fb), int(color), int(depth)
 
 
-class SampledOffscreenRenderer(_pr.OffscreenRenderer):
+class TunedOffscreenRenderer(_pr.OffscreenRenderer):
     """pyrender's OffscreenRenderer (EGL/OSMesa context handling unchanged) drawing with a
-    :class:`SampledRenderer` of ``samples`` samples per pixel."""
+    :class:`TunedRenderer` of ``samples`` samples per pixel."""
 
     def __init__(self, width: int, height: int, samples: int = 4) -> None:
         self.samples = samples
@@ -119,5 +184,5 @@ class SampledOffscreenRenderer(_pr.OffscreenRenderer):
 
     def _create(self) -> None:
         super()._create()  # the context, and a stock Renderer (it holds no GL objects yet)
-        self._renderer = SampledRenderer(self.viewport_width, self.viewport_height,
-                                         self.samples)
+        self._renderer = TunedRenderer(self.viewport_width, self.viewport_height,
+                                       self.samples)
