@@ -193,8 +193,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "points, creases) over the mesh")
     p.add_argument("--samples", type=int, default=0, metavar="N",
                    help="multisamples per pixel: 0 (default) draws one and smooths edges with "
-                   "FXAA; 4 is multisampling as pyrender does it (about twice as slow on "
-                   "llvmpipe)")
+                   "FXAA; 4 is multisampling as pyrender does it (about 1.5x slower per view "
+                   "on llvmpipe)")
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_render)
 

@@ -8,8 +8,8 @@ when pyrender moves):
 
 - ``_configure_main_framebuffer``, ``_delete_main_framebuffer``, ``_read_main_framebuffer``:
   pyrender draws into a fixed 4x multisampled framebuffer, resolves it and reads colour and
-  depth, converting depth to linear units on the CPU. On llvmpipe 4x multisampling is most
-  of a view's cost (llvmpipe offers 4x only: 2x means 4x there). ``samples`` > 0 sets up the
+  depth, converting depth to linear units on the CPU. On llvmpipe 4x multisampling nearly
+  doubles a view's draw time (llvmpipe offers 4x only: 2x means 4x there). ``samples`` > 0 sets up the
   same resolve with that many samples; 0 draws straight into a single-sampled framebuffer.
   Depth comes back as window depth in [0, 1) (0 where nothing was drawn): ordered like
   distance, which is all coverage masks and the guide overlay need.
