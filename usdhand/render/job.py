@@ -2,6 +2,8 @@
 optional contact sheet. One scene and one renderer for the whole job."""
 from __future__ import annotations
 
+import contextlib
+import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -10,12 +12,14 @@ from pathlib import Path
 import numpy as np
 
 from usdhand.render.colors import vertex_colors
+from usdhand.render.gl import DEFAULT_SAMPLES
 from usdhand.render.images import FORMATS, contact_sheet, sheet_cell, write_image
 from usdhand.render.scene import AZIMUTH, BACKGROUND, Framing, HandRenderer
 from usdhand.render.source import REST, RenderSource
-from usdhand.usd.stage import UsdInputError
+from usdhand.usd.stage import UsdInputError, is_crate
 
 MAX_SIZE = 8192
+MAX_SAMPLES = 32
 
 
 @dataclass
@@ -52,17 +56,24 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
                 turntable: int | None = None, size: tuple[int, int] = (512, 512),
                 fmt: str = "png", sheet: bool = False, color: str = "skin",
                 guides: bool = False, prim_path: str | None = None,
-                progress: Callable[[int, int], None] | None = None) -> RenderReport:
+                progress: Callable[[int, int], None] | None = None,
+                samples: int = DEFAULT_SAMPLES) -> RenderReport:
     """Render ``input_path`` into ``output_dir``: ``frame.NNNN.<fmt>`` per time code, or
     ``turntable.NNN.<fmt>`` for ``turntable`` views around the up axis at one frame (the
-    last of ``frames``, default the stage's last); ``sheet`` adds ``sheet.<fmt>``."""
+    last of ``frames``, default the stage's last); ``sheet`` adds ``sheet.<fmt>``.
+    ``samples``: multisamples per pixel (0: one, with FXAA on the edges; see
+    :class:`~usdhand.render.scene.HandRenderer`)."""
     if fmt not in FORMATS:
         raise ValueError(f"--format {fmt!r}: choose from {', '.join(FORMATS)}")
     if turntable is not None and not 1 <= turntable <= 3600:
         raise ValueError(f"--turntable {turntable}: need 1 to 3600 views")
+    if not 0 <= samples <= MAX_SAMPLES:
+        raise ValueError(f"--samples {samples}: need 0 (FXAA) to {MAX_SAMPLES}")
     out = Path(output_dir)
     if out.exists() and not out.is_dir():
         raise UsdInputError(f"{out}: exists and is not a folder")
+    if is_crate(input_path):  # read first by a child process (usd.stage): load GL meanwhile
+        threading.Thread(target=_preload_renderer, daemon=True).start()
     src = RenderSource.open(input_path, prim_path)
     src.rig  # noqa: B018 -- validates the rig (and the poses or baked points) before any output
     colors = vertex_colors(color, lambda: src.rig)
@@ -83,9 +94,15 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
         views = [(f, AZIMUTH) for f in range(len(times))]
         names = [_frame_name(t) for t in times]
     report = RenderReport()
-    kept, pending = [], []
-    # files are written on a second thread while the next view renders
-    with HandRenderer(src.triangles, size, src.seam) as renderer, \
+    pending = []
+
+    def finish(rgb: np.ndarray, path: Path) -> np.ndarray | None:
+        rgb = renderer.finish(rgb)
+        write_image(path, rgb, fmt)
+        return sheet_cell(rgb) if sheet else None
+
+    # views are anti-aliased and written on a second thread while the next view draws
+    with HandRenderer(src.triangles, size, src.seam, samples) as renderer, \
             ThreadPoolExecutor(max_workers=1) as writer:
         out.mkdir(parents=True, exist_ok=True)
         shown = None
@@ -94,18 +111,26 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
                 renderer.set_hand(points[f], colors)
                 renderer.set_guides(guide_geo[f] if guide_geo else None)
                 shown = f
-            rgb, mask = renderer.render(framing, azimuth)
-            pending.append(writer.submit(write_image, out / f"{stem}.{fmt}", rgb, fmt))
+            rgb, mask = renderer.render(framing, azimuth, finish=False)
+            path = out / f"{stem}.{fmt}"
+            pending.append(writer.submit(finish, rgb, path))
+            report.images.append(path)
             report.labels.append(label)
-            report.coverage.append(float(mask.mean()))
-            if sheet:
-                kept.append(sheet_cell(rgb))
+            report.coverage.append(np.count_nonzero(mask) / mask.size)
             if progress:
                 progress(i + 1, len(views))
-        report.images = [p.result() for p in pending]
+        cells = [p.result() for p in pending]
     if sheet:
-        report.sheet = write_image(out / f"sheet.{fmt}", contact_sheet(kept, report.labels), fmt)
+        report.sheet = write_image(out / f"sheet.{fmt}", contact_sheet(cells, report.labels),
+                                   fmt)
     return report
+
+
+def _preload_renderer() -> None:
+    """Import pyrender and OpenGL (a third of the start-up); errors surface when the
+    renderer is made."""
+    with contextlib.suppress(Exception):
+        import usdhand.render.offscreen  # noqa: F401
 
 
 def coverage_of(rgb: np.ndarray) -> float:
