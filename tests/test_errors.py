@@ -4,6 +4,7 @@ edges only warn."""
 from __future__ import annotations
 
 import os
+import signal
 import shutil
 import subprocess
 import sys
@@ -344,8 +345,8 @@ def test_a_crash_of_the_usd_reader_becomes_one_line(tmp_path, monkeypatch, capsy
     good = tmp_path / "ok.usdc"
     Usd.Stage.CreateInMemory().Export(str(good))
     assert stage_mod.is_crate(good)
-    monkeypatch.setattr(stage_mod, "_PROBE", "import os, signal\nos.kill(os.getpid(), "
-                        "signal.SIGSEGV)\n")
+    monkeypatch.setattr(stage_mod, "_read_everything",
+                        lambda paths: os.kill(os.getpid(), signal.SIGSEGV))
     assert main(["bake", str(good), "-o", str(tmp_path / "out.usdc")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "usd-core's reader crashed on it (SIGSEGV)" in err[0]

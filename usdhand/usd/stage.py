@@ -29,17 +29,16 @@ def usd_reason(exc: BaseException) -> str:
 
 CRATE_MAGIC = b"PXR-USDC"
 PROBE_TIMEOUT = 60.0
-_PROBE = """
-import sys
-from pxr import Usd
-for path in sys.argv[1:]:
-    stage = Usd.Stage.Open(path)
-    if stage is not None:
-        for prim in stage.Traverse():
-            for attr in prim.GetAttributes():
-                attr.Get()
-                attr.GetTimeSamples()
-"""
+def _read_everything(paths: list[str]) -> None:
+    """What the probe does: open each stage (with its sublayers) and read every attribute's
+    default value and time-sample times."""
+    for path in paths:
+        stage = Usd.Stage.Open(path)
+        if stage is not None:
+            for prim in stage.Traverse():
+                for attr in prim.GetAttributes():
+                    attr.Get()
+                    attr.GetTimeSamples()
 
 
 def is_crate(path: str | os.PathLike) -> bool:
@@ -56,27 +55,68 @@ def probe_crate_files(shown: Path, paths: list[str]) -> None:
 
     usd-core's binary reader can crash the process (SIGSEGV) on a damaged .usdc, which no
     exception handler sees (the fuzz run found such files: the crash came while composing
-    the stage). The child opens the stage, with its sublayers, and reads every attribute's
-    default value and time-sample times; if it dies by a signal, that becomes a one-line
-    error. Costs one short-lived process (~0.2-0.5 s) per command with crate inputs; text
-    layers are opened in-process directly.
+    the stage). The child (:func:`_read_everything`) opens the stage, with its sublayers,
+    and reads every attribute's default value and time-sample times; if it dies by a signal,
+    that becomes a one-line error. The child is a fork where the platform has one (it needs
+    no start-up: ~0.02-0.2 s, the reading itself), else a fresh interpreter (~0.2-0.5 s);
+    text layers are opened in-process directly.
     """
     import signal
-    import subprocess
-    import sys
 
     if not paths:
         return
+    status = _probe_forked(paths) if hasattr(os, "fork") else _probe_spawned(paths)
+    if status == "timeout":
+        raise UsdInputError(f"{shown}: reading it did not finish in {PROBE_TIMEOUT:g} s "
+                            "(a damaged .usdc?)")
+    if status:
+        raise UsdInputError(f"{shown}: corrupted USD file: usd-core's reader crashed on it "
+                            f"({signal.Signals(status).name})")
+
+
+def _probe_forked(paths: list[str]) -> int | str | None:
+    """Run the probe in a forked child: the signal that killed it, "timeout", or None."""
+    import time
+
+    pid = os.fork()
+    if pid == 0:  # the child: read, say nothing, and leave without running any cleanup
+        try:
+            import faulthandler
+
+            faulthandler.disable()  # a crash here is the expected report, not a bug
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 1)
+            os.dup2(devnull, 2)
+            _read_everything(paths)
+        finally:
+            os._exit(0)
+    deadline = time.monotonic() + PROBE_TIMEOUT
+    delay = 0.0005
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return os.WTERMSIG(status) if os.WIFSIGNALED(status) else None
+        if time.monotonic() > deadline:
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            return "timeout"
+        time.sleep(delay)
+        delay = min(2 * delay, 0.02)
+
+
+def _probe_spawned(paths: list[str]) -> int | str | None:
+    """Run the probe in a fresh interpreter (where there is no fork)."""
+    import subprocess
+    import sys
+
+    code = "import sys\nfrom usdhand.usd.stage import _read_everything\n" \
+           "_read_everything(sys.argv[1:])\n"
     try:
-        proc = subprocess.run([sys.executable, "-c", _PROBE, *paths], capture_output=True,
+        proc = subprocess.run([sys.executable, "-c", code, *paths], capture_output=True,
                               timeout=PROBE_TIMEOUT, check=False)
     except subprocess.TimeoutExpired:
-        raise UsdInputError(f"{shown}: reading it did not finish in {PROBE_TIMEOUT:g} s "
-                            "(a damaged .usdc?)") from None
-    if proc.returncode < 0:
-        name = signal.Signals(-proc.returncode).name
-        raise UsdInputError(f"{shown}: corrupted USD file: usd-core's reader crashed on it "
-                            f"({name})")
+        return "timeout"
+    return -proc.returncode if proc.returncode < 0 else None
 
 
 def open_stage(path: str | os.PathLike) -> Usd.Stage:
