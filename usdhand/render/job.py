@@ -2,8 +2,6 @@
 optional contact sheet. One scene and one renderer for the whole job."""
 from __future__ import annotations
 
-import contextlib
-import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -16,7 +14,7 @@ from usdhand.render.gl import DEFAULT_SAMPLES
 from usdhand.render.images import FORMATS, contact_sheet, sheet_cell, write_image
 from usdhand.render.scene import AZIMUTH, BACKGROUND, Framing, HandRenderer
 from usdhand.render.source import REST, RenderSource
-from usdhand.usd.stage import UsdInputError, is_crate
+from usdhand.usd.stage import UsdInputError
 
 MAX_SIZE = 8192
 MAX_SAMPLES = 32
@@ -72,8 +70,6 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
     out = Path(output_dir)
     if out.exists() and not out.is_dir():
         raise UsdInputError(f"{out}: exists and is not a folder")
-    if is_crate(input_path):  # read first by a child process (usd.stage): load GL meanwhile
-        threading.Thread(target=_preload_renderer, daemon=True).start()
     src = RenderSource.open(input_path, prim_path)
     src.rig  # noqa: B018 -- validates the rig (and the poses or baked points) before any output
     colors = vertex_colors(color, lambda: src.rig)
@@ -124,13 +120,6 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
         report.sheet = write_image(out / f"sheet.{fmt}", contact_sheet(cells, report.labels),
                                    fmt)
     return report
-
-
-def _preload_renderer() -> None:
-    """Import pyrender and OpenGL (a third of the start-up); errors surface when the
-    renderer is made."""
-    with contextlib.suppress(Exception):
-        import usdhand.render.offscreen  # noqa: F401
 
 
 def coverage_of(rgb: np.ndarray) -> float:
