@@ -80,8 +80,11 @@ def _start_bake(args: list[str], pause_in_write: bool) -> tuple[subprocess.Popen
     master, slave = pty.openpty()
     cmd = [sys.executable, "-c", PAUSE_IN_WRITE] if pause_in_write else \
         [sys.executable, "-m", "usdhand.cli"]
+    # SIGINT back to its default: a test run started in the background of a shell ignores it,
+    # and the child would inherit that
     proc = subprocess.Popen([*cmd, "bake", *args], stdout=subprocess.DEVNULL, stderr=slave,
-                            stdin=subprocess.DEVNULL)
+                            stdin=subprocess.DEVNULL,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     os.close(slave)
     return proc, master
 
