@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from usdhand.deformers.base import FrameBatch
-from usdhand.geometry.joint_planes import GATE_RADIUS, joint_gate
+from usdhand.geometry.joint_planes import joint_gate
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.pose import pose_keys
 
@@ -35,12 +35,12 @@ class FoldJoint:
     level: int
     """Where along its digit: 0 at the MP, 1 at the PIP (thumb: IP), 2 at the DIP."""
 
-    def gate(self, rig, reach: tuple[float, float] = GATE_RADIUS) -> np.ndarray:
+    def gate(self, rig) -> np.ndarray:
         """Each vertex's membership (N,) of this joint's fold region (see
         :func:`~usdhand.geometry.joint_planes.joint_gate`)."""
         return joint_gate(rig.rest_points, rig.bind_t[:, self.sweep],
                           rig.weights[:, self.sweep], self.t_joint, self.t_prev, self.t_next,
-                          self.center, self.radius, reach)
+                          self.center, self.radius)
 
 
 def joint_radius(rest: np.ndarray, t: np.ndarray, weight: np.ndarray, t_joint: float,

@@ -52,18 +52,16 @@ BAND = 0.05
 
 
 def joint_gate(rest: np.ndarray, t: np.ndarray, weight: np.ndarray, t_joint: float,
-               t_prev: float, t_next: float, center: np.ndarray, radius: float,
-               reach: tuple[float, float] = GATE_RADIUS) -> np.ndarray:
+               t_prev: float, t_next: float, center: np.ndarray, radius: float) -> np.ndarray:
     """How much each vertex (N,) belongs to one joint's fold region, in [0, 1].
 
     ``rest`` (N, 3) rest points, ``t`` (N,) their parameters on the joint's sweep and
     ``weight`` (N,) their weights on it; the joint sits at ``t_joint`` between its neighbours
     ``t_prev`` < ``t_joint`` < ``t_next``, at rest position ``center``, with skin of
     cross-section ``radius``. The gate is the weight times a spatial fall-off
-    (1 within ``reach[0]`` radii of the joint, 0 beyond ``reach[1]``) times a parametric one
-    (:data:`GATE_SPAN`)."""
-    near = 1.0 - smoothstep((np.linalg.norm(rest - center, axis=1) - reach[0] * radius)
-                            / ((reach[1] - reach[0]) * radius))
+    (:data:`GATE_RADIUS`) times a parametric one (:data:`GATE_SPAN`)."""
+    near = 1.0 - smoothstep((np.linalg.norm(rest - center, axis=1) - GATE_RADIUS[0] * radius)
+                            / ((GATE_RADIUS[1] - GATE_RADIUS[0]) * radius))
     below = t < t_joint
     span = np.where(below, (t - t_prev) / (t_joint - t_prev), (t_next - t) / (t_next - t_joint))
     return weight * near * smoothstep(span / GATE_SPAN)

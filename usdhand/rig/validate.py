@@ -528,14 +528,13 @@ class NonManifoldEdges(MeshRule):
     description = "edges shared by more than two triangles"
 
     def check(self, points, triangles):
-        from usdhand.geometry.mesh import edges, weld
+        from usdhand.geometry.measure import welded_mesh
+        from usdhand.geometry.mesh import edges
 
         if not len(triangles):
             return
-        seam, _ = weld(points)  # UV-seam duplicates are one vertex of the surface
-        tri = seam[np.asarray(triangles)]
-        tri = tri[(tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])]
-        e, counts = edges(tri)
+        # UV-seam duplicates (exactly coincident) are one vertex of the surface
+        e, counts = edges(welded_mesh(points, triangles, tol=0.0).triangles)
         bad = counts > 2
         if np.any(bad):
             a, b = e[np.nonzero(bad)[0][0]]

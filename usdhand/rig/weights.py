@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from usdhand.geometry.falloff import smoothstep
 from usdhand.io.asset import FINGERS, chain
 from usdhand.rig.skeleton import JOINT_INDEX
 
@@ -67,11 +68,6 @@ def finger_radius(joints: np.ndarray) -> float:
     return 0.5 * float(np.mean(np.linalg.norm(np.diff(mps, axis=0), axis=1)))
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
 def fingerness(points: np.ndarray, joints: np.ndarray) -> np.ndarray:
     """(N,) 0 on the palm, rising to 1 past a finger's base (``RAMP_START`` to ``RAMP_END``)
     within 1.5 finger radii of its axis (fading out by 2.5): where the funnel narrows to the
@@ -79,10 +75,10 @@ def fingerness(points: np.ndarray, joints: np.ndarray) -> np.ndarray:
     r = axis_distances(points, joints)
     x = finger_coordinates(points, joints)
     rho = finger_radius(joints)
-    near = _smoothstep((2.5 * rho - r) / rho)
+    near = smoothstep((2.5 * rho - r) / rho)
     # squared: the exponent stays low across the webs between fingers (which reach about
     # half-way along the proximal phalanges) and reaches FINGER_POWER only past them
-    along = _smoothstep((x - RAMP_START) / (RAMP_END - RAMP_START)) ** 2
+    along = smoothstep((x - RAMP_START) / (RAMP_END - RAMP_START)) ** 2
     return np.max(near * along, axis=1)
 
 
