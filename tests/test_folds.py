@@ -159,7 +159,7 @@ def test_self_intersection_puts_folded_vertices_back(hand_rig):
     stack = DeformerStack(hand_rig, BEFORE + ["selfIntersection"])
     fist = preset_angles("fist", 2)[-1:]
     stage = stack.stages[-1]
-    batches = list(stack.steps(fist))
+    batches = list(stack.steps(fist, keep=("crease",)))
     _, fb, outputs = batches[0]
     origins, normals = stage.posed_planes(fb)
     planes = stage.planes

@@ -2,6 +2,7 @@
 
 - the sweep stage's sparse sampled operator vs eq. (1) evaluated exactly in float64;
 - the batched normals (numpy and, when installed, numba) vs per-frame float64 normals;
+- the compiled fold and volume kernels (numba, when installed) vs the numpy stages;
 - the streamed (chunked, incremental-save) .usdc bake vs the in-memory layer path, and vs
   the deformer and normals evaluated directly;
 - the bake deforming in a forked child (usdhand.usd.ahead) vs in-process: the same bytes.
@@ -72,6 +73,23 @@ def test_finer_sampling_converges_to_exact(sample_rig):
     assert errs[1] < errs[0] / 2.5 and errs[2] < errs[1] / 2.5
 
 
+@pytest.mark.filterwarnings("ignore:.*outside its limits")
+def test_axis_blend_follows_the_position_curves(rig):
+    """bind_tdh=None: the blended points on the sweeps' axes (the volume stage's), i.e. eq. (1)
+    with zero offsets, up to the chords between samples; 2 operator entries per pair."""
+    zeros = np.zeros_like(rig.bind_tdh)
+    on_axis = SweepBlend(rig.sweeps, rig.parents, rig.bind_t, zeros, rig.weights)
+    axis = SweepBlend(rig.sweeps, rig.parents, rig.bind_t, None, rig.weights)
+    assert axis.operator.nnz * 4 == _blend(rig).operator.nnz
+    for preset in ("rest", "fist", "grasp"):
+        rot, trans = _poses(rig, "fist" if preset == "rest" else preset, 3)
+        if preset == "rest":
+            rot[:], trans[:] = np.eye(3), 0.0
+        # measured: 1.3e-4 (rest, the chords) and 3.3e-4 (fist) of the hand length
+        err = np.abs(axis(rot, trans) - on_axis.exact(rot, trans)).max()
+        assert err <= POSED_TOLERANCE * rig.frame.length
+
+
 def test_sweep_stage_output_layout(sample_rig):
     stack = DeformerStack(sample_rig)
     angles = clamp_angles(sample_rig.dofs, preset_angles("fist", 5))
@@ -137,6 +155,28 @@ def test_numba_and_numpy_normals_agree(sample_rig, sample_asset, monkeypatch):
         clamp_angles(sample_rig.dofs, preset_angles("grasp", 4)))
     layout = np.ascontiguousarray(pts.transpose(1, 2, 0), dtype=np.float32)
     np.testing.assert_allclose(vn(layout), vn.numpy(layout), atol=1e-5)
+
+
+KERNEL_TOLERANCE = 1e-6
+"""Max difference between the numba and numpy stacks, in hand lengths (measured: 1e-7 at the
+fist on the 7,500-vertex sample hand; the kernels sum the cone volumes in another order)."""
+
+
+@pytest.mark.skipif(not kernels.installed(), reason="numba not installed (optional extra)")
+@pytest.mark.filterwarnings("ignore:.*outside its limits")
+@pytest.mark.parametrize("preset", ["fist", "grasp"])
+def test_numba_and_numpy_stages_agree(rig, preset, monkeypatch):
+    angles = clamp_angles(rig.dofs, preset_angles(preset, 6))
+    stack = DeformerStack(rig)
+    monkeypatch.setenv("USDHAND_NUMBA", "0")
+    ref = stack.evaluate(angles)
+    monkeypatch.setenv("USDHAND_NUMBA", "1")
+    got = stack.evaluate(angles)
+    length = rig.frame.length
+    assert np.abs(got - ref).max() <= KERNEL_TOLERANCE * length
+    # and the two kernel stages did move the skin in these poses
+    before = DeformerStack(rig, ["sweep", "palm", "crease"]).evaluate(angles)
+    assert np.abs(got - before).max() > 1e-3 * length
 
 
 def _samples(path):

@@ -6,8 +6,9 @@ its constructor) and then deforms batches of frames: arrays shaped [frames, vert
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
-from typing import ClassVar
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -18,13 +19,24 @@ class FrameBatch:
 
     ``angles`` (F, 24) clamped DOF angles in degrees; ``rotations`` (F, J, 3, 3) and
     ``translations`` (F, J, 3) the posed joints; ``points`` (F, N, 3) the result of the
-    previous stages (the rest points broadcast, before the first).
+    previous stages (the rest points broadcast, before the first); ``memo`` values derived
+    from the pose alone that several stages share (see :meth:`once`).
     """
 
     angles: np.ndarray
     rotations: np.ndarray
     translations: np.ndarray
     points: np.ndarray
+    memo: dict = field(default_factory=dict, repr=False)
+
+    def once(self, key: Hashable, compute: Callable[[], Any]) -> Any:
+        """``compute()`` the first time ``key`` is asked for in this batch, then its value
+        (e.g. the sweeps' sampled motions, which the sweep and volume stages both need). The
+        key must name everything the value depends on besides the batch's pose; values are
+        read-only."""
+        if key not in self.memo:
+            self.memo[key] = compute()
+        return self.memo[key]
 
 
 def frames_last(points: np.ndarray, reuse: bool = False) -> np.ndarray:

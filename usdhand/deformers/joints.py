@@ -78,7 +78,11 @@ class FoldJoints:
         return len(self.joints)
 
     def posed(self, batch: FrameBatch) -> tuple[np.ndarray, np.ndarray]:
-        """Origins (J, 3, F) and frames (J, 3, 3, F) of the joints in the batch."""
-        pos, frames = pose_keys(self.keys, self.rig.parents, batch.rotations,
-                                batch.translations)
-        return pos.transpose(1, 2, 0), frames.transpose(1, 2, 3, 0)
+        """Origins (J, 3, F) and frames (J, 3, 3, F) of the joints in the batch (computed once
+        per batch for the stages that share them)."""
+        def compute() -> tuple[np.ndarray, np.ndarray]:
+            pos, frames = pose_keys(self.keys, self.rig.parents, batch.rotations,
+                                    batch.translations)
+            return pos.transpose(1, 2, 0), frames.transpose(1, 2, 3, 0)
+
+        return batch.once(("fold joints", id(self.rig)), compute)

@@ -38,11 +38,13 @@ class DeformerStack:
         for sl, fb, _ in self.steps(angles, times, batch):
             yield sl, fb.points
 
-    def steps(self, angles: np.ndarray, times=None, batch: int = BATCH
+    def steps(self, angles: np.ndarray, times=None, batch: int = BATCH,
+              keep: tuple[str, ...] = ()
               ) -> Iterator[tuple[slice, FrameBatch, dict[str, np.ndarray]]]:
         """Like :meth:`batches`, yielding the whole posed :class:`FrameBatch` (final points)
-        and every stage's own output by name, for callers that reuse them (the bake's
-        guides)."""
+        and the own output (F, N, 3) of every stage named in ``keep``, for callers that reuse
+        them (the bake's guides read the sweep stage's). Kept outputs are copies, because a
+        later stage may update its input in place."""
         angles = clamp_angles(self.rig.dofs, np.atleast_2d(angles), times)
         rest = self.rig.rest_points
         for start in range(0, len(angles), batch):
@@ -53,10 +55,10 @@ class DeformerStack:
             outputs = {}
             for i, (name, stage) in enumerate(zip(self.names, self.stages)):
                 fb.points = stage.deform(fb)
-                # later stages may update their input in place: keep a copy of this one
-                last = i == len(self.stages) - 1
-                outputs[name] = fb.points if last else \
-                    frames_last(fb.points).transpose(2, 0, 1)
+                if name in keep:
+                    last = i == len(self.stages) - 1
+                    outputs[name] = fb.points if last else \
+                        frames_last(fb.points).transpose(2, 0, 1)
             yield sl, fb, outputs
 
     def evaluate(self, angles: np.ndarray | Mapping[str, float], times=None) -> np.ndarray:

@@ -30,9 +30,12 @@ class SweepBlend:
     ``bind_t`` (M, S), ``bind_tdh`` (M, S, 3) and ``weights`` (M, S) over the S sweeps; only
     pairs with a non-zero weight are evaluated. ``dtype`` is the arithmetic of the per-frame
     product (float32 halves its memory traffic; the rest pose stays exact to ~1e-7 relative).
+    ``bind_tdh`` None blends the points on the sweeps' axes instead: T(u) interpolated between
+    the samples (the position curves' chords), 2 operator entries per pair instead of 8.
     """
 
-    def __init__(self, sweeps, parents: np.ndarray, bind_t: np.ndarray, bind_tdh: np.ndarray,
+    def __init__(self, sweeps, parents: np.ndarray, bind_t: np.ndarray,
+                 bind_tdh: np.ndarray | None,
                  weights: np.ndarray, per_segment: int = SAMPLES_PER_SEGMENT,
                  dtype=np.float64) -> None:
         self.sweeps = list(sweeps)
@@ -46,29 +49,38 @@ class SweepBlend:
                                        per_segment)
         self.n_samples = len(self.grid)
         # 8 entries per (point, sweep) pair: two hat nodes x (R(u)'s 3 columns, T(u))
+        per_pair = 8 if bind_tdh is not None else 2
         rows, cols, vals = [], [], []
         for k, keys in enumerate(self.sweeps):
             idx = np.nonzero(weights[:, k] > 0)[0]
             t = bind_t[idx, k]
-            rest = reconstruct_rest(keys.params, keys.positions, keys.frames, t,
-                                    bind_tdh[idx, k])
+            rest = None if bind_tdh is None else reconstruct_rest(
+                keys.params, keys.positions, keys.frames, t, bind_tdh[idx, k])
             j, lam = hat_weights(self.grid.samples[k], t)
             pair_cols, pair_vals = [], []
             for node, h in ((j, 1.0 - lam), (j + 1, lam)):
                 q = self.grid.sample_start[k] + node
                 w = weights[idx, k] * h
-                pair_vals += [w[:, None] * self.grid.offsets(k, node, rest), w[:, None]]
-                pair_cols.append(4 * q[:, None] + np.arange(4))
+                if rest is None:  # on the axis: T(u) only
+                    pair_vals.append(w[:, None])
+                    pair_cols.append(4 * q[:, None] + 3)
+                else:
+                    pair_vals += [w[:, None] * self.grid.offsets(k, node, rest), w[:, None]]
+                    pair_cols.append(4 * q[:, None] + np.arange(4))
             rows.append(idx)
             cols.append(np.hstack(pair_cols))
             vals.append(np.hstack(pair_vals))
         rows = np.concatenate(rows)
         order = np.argsort(rows, kind="stable")
-        indptr = np.concatenate([[0], np.cumsum(8 * np.bincount(rows, minlength=self.n_points))])
+        indptr = np.concatenate([[0], np.cumsum(per_pair * np.bincount(rows,
+                                                                       minlength=self.n_points))])
         self.operator = sp.csr_matrix(
             (np.concatenate(vals)[order].reshape(-1).astype(self.dtype),
              np.concatenate(cols)[order].reshape(-1).astype(np.int32), indptr),
             shape=(self.n_points, 4 * self.n_samples))
+        # what the motions depend on besides the pose: blends of the same sweeps share them
+        self.motions_key = ("sweep motions", tuple(map(id, self.sweeps)), per_segment,
+                            self.dtype.str)
 
     def motions(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
         """The sampled sweep frames and points, stacked for the operator: (4 Q, 3, F)."""
@@ -76,15 +88,22 @@ class SweepBlend:
         x = self.grid.motions(pos, key_frames, self.dtype)
         return x.reshape(4 * self.n_samples, 3, len(rotations))
 
-    def __call__(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
-        """Posed points (F, M, 3) for joint rotations (F, J, 3, 3) and translations (F, J, 3).
+    def __call__(self, rotations: np.ndarray, translations: np.ndarray,
+                 batch: FrameBatch | None = None) -> np.ndarray:
+        """Posed points (F, M, 3) for joint rotations (F, J, 3, 3) and translations (F, J, 3)
+        (those of ``batch``, when given: then the motions are computed once per batch for
+        every blend of the same sweeps, :meth:`FrameBatch.once`).
 
         The result is a transposed view of a C-contiguous (M, 3, F) array (frames innermost,
         the layout the product yields); ``np.ascontiguousarray(out.transpose(1, 2, 0))``
         recovers it without a copy.
         """
         frames = len(rotations)
-        x = self.motions(rotations, translations).reshape(4 * self.n_samples, 3 * frames)
+        if batch is None:
+            x = self.motions(rotations, translations)
+        else:
+            x = batch.once(self.motions_key, lambda: self.motions(rotations, translations))
+        x = x.reshape(4 * self.n_samples, 3 * frames)
         y = self.operator @ x
         return y.reshape(self.n_points, 3, frames).transpose(2, 0, 1)
 
@@ -115,4 +134,4 @@ class SweepDeformer(Deformer):
                                 dtype=np.float32)
 
     def deform(self, batch: FrameBatch) -> np.ndarray:
-        return self.blend(batch.rotations, batch.translations)
+        return self.blend(batch.rotations, batch.translations, batch)

@@ -29,6 +29,7 @@ import numpy as np
 from usdhand.deformers.base import Deformer, FrameBatch, frames_last
 from usdhand.deformers.joints import FoldJoints
 from usdhand.deformers.sweep import SweepBlend
+from usdhand.geometry import kernels
 from usdhand.geometry.falloff import smoothstep
 
 SCALE_LIMITS = (-0.25, 0.6)
@@ -93,13 +94,17 @@ class _Level:
         pv, pj, pg, pr, corners, tj, tw, rest_volume = [], [], [], [], [], [], [], []
         offset = 0
         for j, (joint, gate) in enumerate(zip(joints, gates)):
-            tris = triangles[np.any(gate[triangles] > 0, axis=1)]
-            verts, local = np.unique(tris, return_inverse=True)
+            inside = gate > 0
+            tris = triangles[inside[triangles].any(axis=1)]
+            used = np.zeros(len(rest), dtype=bool)  # the region's vertices, in vertex order
+            used[tris] = True
+            verts = np.flatnonzero(used)
+            local = (np.cumsum(used) - 1)[tris]
             pv.append(verts)
             pj.append(np.full(len(verts), j))
             pg.append(gate[verts])
             pr.append(np.full(len(verts), PALMAR_RAMP * joint.radius))
-            corners.append(local.reshape(-1, 3) + offset)
+            corners.append(local + offset)
             tj.append(np.full(len(tris), j))
             tw.append(gate[tris].mean(axis=1))
             p = (rest[tris] - joint.center).transpose(1, 2, 0)[..., None]  # corner, xyz, T, 1
@@ -108,9 +113,10 @@ class _Level:
         self.vertex, self.joint = np.concatenate(pv), np.concatenate(pj)
         self.gate, self.ramp = np.concatenate(pg), np.concatenate(pr)
         self.corners = np.concatenate(corners).T  # (3, T) into the pairs
-        tri_joint = np.concatenate(tj)
-        self.sums = sp.csr_matrix((np.concatenate(tw), (tri_joint, np.arange(len(tri_joint)))),
-                                  shape=(len(joints), len(tri_joint)))
+        self.tri_joint, self.tri_weight = np.concatenate(tj), np.concatenate(tw)
+        self.sums = sp.csr_matrix((self.tri_weight, (self.tri_joint,
+                                                     np.arange(len(self.tri_joint)))),
+                                  shape=(len(joints), len(self.tri_joint)))
         self.rest_terms = np.array(rest_volume)[:, None]  # 6 V_rest per joint
         self.moved, row = np.unique(self.vertex, return_inverse=True)
         self.scatter = sp.csr_matrix((np.ones(len(row)), (row, np.arange(len(row)))),
@@ -122,15 +128,30 @@ class _Level:
         if dtype not in self._typed:
             self._typed[dtype] = (self.sums.astype(dtype), self.scatter.astype(dtype),
                                   self.gate[:, None].astype(dtype),
-                                  self.ramp[:, None].astype(dtype))
+                                  self.ramp[:, None].astype(dtype),
+                                  np.ascontiguousarray(self.corners.T),
+                                  self.tri_weight.astype(dtype))
         return self._typed[dtype]
 
-    def apply(self, out: np.ndarray, axis: np.ndarray, origins: np.ndarray,
-              frames: np.ndarray) -> None:
+    def apply(self, out: np.ndarray, axis: np.ndarray, axis_row: np.ndarray,
+              origins: np.ndarray, frames: np.ndarray) -> None:
         """Widen this level's regions of frames-last ``out`` (N, 3, F) in place, for the
-        posed sweep axis points ``axis`` of the pairs (Q, 3, F) and the joints' posed
-        ``origins`` (J, 3, F) and ``frames`` (J, 3, 3, F)."""
-        sums, scatter, gate, ramp = self.typed(out.dtype)
+        posed sweep axis points ``axis[axis_row]`` (Q, 3, F) of the pairs and the joints'
+        posed ``origins`` (J, 3, F) and ``frames`` (J, 3, 3, F)."""
+        if kernels.available():
+            dt = out.dtype
+            _, _, gate, ramp, corners, tri_weight = self.typed(dt)
+            kernels.volume_level_kernel()(
+                out, axis, axis_row, self.vertex, self.joint, self.ids, origins.astype(dt),
+                frames.astype(dt), gate[:, 0], ramp[:, 0], LATERAL, corners, self.tri_joint,
+                tri_weight, self.rest_terms[:, 0], *SCALE_LIMITS, NEWTON_STEPS)
+            return
+        self.numpy(out, axis[axis_row], origins, frames)
+
+    def numpy(self, out: np.ndarray, axis: np.ndarray, origins: np.ndarray,
+              frames: np.ndarray) -> None:
+        """The numpy path of :meth:`apply`, for the pairs' axis points ``axis`` (Q, 3, F)."""
+        sums, scatter, gate, ramp = self.typed(out.dtype)[:4]
         dt = out.dtype
         here = out[self.vertex].transpose(1, 0, 2)  # (3, Q, F), components first
         r = here - axis.transpose(1, 0, 2)
@@ -168,15 +189,14 @@ class VolumeDeformer(Deformer):
         self.moved = np.unique(np.concatenate([lv.vertex for lv in self.levels]))
         self.slot = np.full(rig.n_points, -1)
         self.slot[self.moved] = np.arange(len(self.moved))
-        zeros = np.zeros((len(self.moved),) + rig.bind_tdh.shape[1:])
-        self.axis = SweepBlend(rig.sweeps, rig.parents, rig.bind_t[self.moved], zeros,
+        self.axis = SweepBlend(rig.sweeps, rig.parents, rig.bind_t[self.moved], None,
                                rig.weights[self.moved], dtype=np.float32)
 
     def deform(self, batch: FrameBatch) -> np.ndarray:
         out = frames_last(batch.points, reuse=True)
         origins, frames = self.joints.posed(batch)
         axis = np.ascontiguousarray(
-            self.axis(batch.rotations, batch.translations).transpose(1, 2, 0))
+            self.axis(batch.rotations, batch.translations, batch).transpose(1, 2, 0))
         for level in self.levels:
-            level.apply(out, axis[self.slot[level.vertex]], origins, frames)
+            level.apply(out, axis, self.slot[level.vertex], origins, frames)
         return out.transpose(2, 0, 1)

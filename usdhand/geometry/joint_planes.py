@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from usdhand.geometry import kernels
 from usdhand.geometry.falloff import smoothstep
 
 
@@ -139,6 +140,16 @@ class JointPlanes:
         moved (the rest move by exactly 0)."""
         if not len(self.vertex):
             return
+        if kernels.available():
+            dt = points.dtype
+            _, side, eps, gate, allow = self._arrays(dt)
+            kernels.fold_planes_kernel()(points, origins, normals, self.vertex, self.plane,
+                                         side[:, 0], gate[:, 0], eps[:, 0], allow[:, 0])
+            return
+        self.numpy(points, origins, normals)
+
+    def numpy(self, points: np.ndarray, origins: np.ndarray, normals: np.ndarray) -> None:
+        """The numpy path of :meth:`apply`."""
         scatter, side, eps, gate, allow = self._arrays(points.dtype)
         u = self.depths(points, origins, normals) - allow
         active = np.nonzero(np.any(u > -eps, axis=1))[0]

@@ -1,9 +1,9 @@
 """Rotation helpers: axis-angle matrices, bone frames and the piecewise-slerp orientation curve.
 
 The orientation curve of a sweep (paper section 2.2) interpolates the key quaternions with a
-degree-1 B-spline, i.e. slerp between consecutive keys. scipy's Rotation supplies the log map
-(shortest arc, which keeps consecutive keys in one hemisphere); the per-vertex part is an
-exact Rodrigues rotation applied to the bound offset, vectorised over frames and vertices.
+degree-1 B-spline, i.e. slerp between consecutive keys. The log map is in closed form
+(shortest arc, which keeps consecutive keys in one hemisphere; scipy's Rotation near a half
+turn) and the exponential in Rodrigues form, vectorised over frames and keys.
 """
 from __future__ import annotations
 
@@ -34,15 +34,47 @@ def frame_from_axes(z: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
 
 
 def slerp_matrices(a: np.ndarray, b: np.ndarray, s: float | np.ndarray) -> np.ndarray:
-    """Shortest-arc interpolation a -> b of rotation matrices (..., 3, 3) at fraction s (...)."""
-    rel = np.swapaxes(a, -1, -2) @ b
-    return a @ rotvec_matrices(rotvecs(rel) * np.asarray(s, dtype=np.float64)[..., None])
+    """Shortest-arc interpolation a -> b of rotation matrices (..., 3, 3) at fraction s (...):
+    a exp(s log(a^T b)), in Rodrigues form."""
+    axis, angle = axis_angle(np.swapaxes(a, -1, -2) @ b)
+    phi = (angle * np.asarray(s, dtype=np.float64))[..., None, None]
+    k = skew(axis)
+    return a @ (np.eye(3) + np.sin(phi) * k + (1.0 - np.cos(phi)) * (k @ k))
 
 
 def rotvecs(matrices: np.ndarray) -> np.ndarray:
     """Log map (rotation vectors, shortest arc) of rotation matrices (..., 3, 3)."""
     shape = matrices.shape[:-2]
     return Rotation.from_matrix(matrices.reshape(-1, 3, 3)).as_rotvec().reshape(shape + (3,))
+
+
+def skew(u: np.ndarray) -> np.ndarray:
+    """Cross-product matrices [u]x of vectors (..., 3) -> (..., 3, 3)."""
+    z = np.zeros(u.shape[:-1])
+    return np.stack([np.stack([z, -u[..., 2], u[..., 1]], -1),
+                     np.stack([u[..., 2], z, -u[..., 0]], -1),
+                     np.stack([-u[..., 1], u[..., 0], z], -1)], -2)
+
+
+def axis_angle(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit axes (..., 3) and angles (...) of rotation matrices, shortest arc.
+
+    Closed form from the trace and the skew part (10x cheaper than scipy's Rotation on small
+    batches); rotations within 0.3 rad of a half turn, where the skew part vanishes, go
+    through :func:`rotvecs`. A zero rotation gets axis 0.
+    """
+    skew = np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
+                     m[..., 1, 0] - m[..., 0, 1]], -1)
+    two_sin = np.linalg.norm(skew, axis=-1)
+    cos = (np.trace(m, axis1=-2, axis2=-1) - 1.0) / 2.0
+    angle = np.arctan2(two_sin / 2.0, cos)
+    axis = skew / np.where(two_sin > 1e-300, two_sin, 1.0)[..., None]
+    near_half_turn = angle > np.pi - 0.3
+    if np.any(near_half_turn):
+        rv = rotvecs(m[near_half_turn])
+        angle[near_half_turn] = np.linalg.norm(rv, axis=-1)
+        axis[near_half_turn] = rv / angle[near_half_turn][..., None]
+    return axis, angle
 
 
 def rodrigues(rotvec: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -15,37 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from usdhand.geometry import kernels
 from usdhand.geometry.bspline import interpolating_spline, interpolation_operator
-from usdhand.geometry.rotations import rodrigues, rotvecs
-
-
-def _skew(u: np.ndarray) -> np.ndarray:
-    """Cross-product matrices [u]x of vectors (..., 3) -> (..., 3, 3)."""
-    z = np.zeros(u.shape[:-1])
-    return np.stack([np.stack([z, -u[..., 2], u[..., 1]], -1),
-                     np.stack([u[..., 2], z, -u[..., 0]], -1),
-                     np.stack([-u[..., 1], u[..., 0], z], -1)], -2)
-
-
-def _axis_angle(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit axes (..., 3) and angles (...) of rotation matrices, shortest arc.
-
-    Closed form from the trace and the skew part (10x cheaper than scipy's Rotation on small
-    batches); rotations within 0.3 rad of a half turn, where the skew part vanishes, go
-    through :func:`rotvecs`. A zero rotation gets axis 0.
-    """
-    skew = np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
-                     m[..., 1, 0] - m[..., 0, 1]], -1)
-    two_sin = np.linalg.norm(skew, axis=-1)
-    cos = (np.trace(m, axis1=-2, axis2=-1) - 1.0) / 2.0
-    angle = np.arctan2(two_sin / 2.0, cos)
-    axis = skew / np.where(two_sin > 1e-300, two_sin, 1.0)[..., None]
-    near_half_turn = angle > np.pi - 0.3
-    if np.any(near_half_turn):
-        rv = rotvecs(m[near_half_turn])
-        angle[near_half_turn] = np.linalg.norm(rv, axis=-1)
-        axis[near_half_turn] = rv / angle[near_half_turn][..., None]
-    return axis, angle
+from usdhand.geometry.rotations import axis_angle, rodrigues, rotvecs, skew
 
 
 def slerp_basis(key_frames: np.ndarray, left: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -56,8 +28,8 @@ def slerp_basis(key_frames: np.ndarray, left: np.ndarray) -> tuple[np.ndarray, .
     R_a [n]x^2 (..., P, 3, 3) and |w| (..., P) for key frames (..., K, 3, 3).
     """
     frames_a = key_frames[..., left, :, :]
-    axis, angle = _axis_angle(np.swapaxes(frames_a, -1, -2) @ key_frames[..., left + 1, :, :])
-    k = _skew(axis)
+    axis, angle = axis_angle(np.swapaxes(frames_a, -1, -2) @ key_frames[..., left + 1, :, :])
+    k = skew(axis)
     a1 = frames_a @ k
     return frames_a, a1, a1 @ k, angle
 
@@ -122,7 +94,7 @@ def reconstruct_rest(params: np.ndarray, key_positions: np.ndarray, key_frames: 
     (Rodrigues' formula on vectors, cheaper than forming R(t) per point)."""
     seg, s = orientation_segments(params, t)
     left = key_frames[:-1]
-    axis, angle = _axis_angle(np.swapaxes(left, -1, -2) @ key_frames[1:])
+    axis, angle = axis_angle(np.swapaxes(left, -1, -2) @ key_frames[1:])
     phi = (angle[seg] * s)[:, None]
     n, offsets = axis[seg], local_offsets(tdh)
     rotated = (offsets * np.cos(phi) + np.cross(n, offsets) * np.sin(phi)
@@ -216,18 +188,21 @@ class SweepSamples:
         """
         frames = len(key_frames)
         left, a1, a2, angle = slerp_basis(key_frames, self.pair_left)
-        basis = np.stack([left, a1, a2], axis=1)            # (F, 3, P, i, c)
-        basis = np.ascontiguousarray(basis.transpose(2, 1, 4, 3, 0), dtype=dtype)  # (P, 3, c, i, F)
-        phi = (angle[:, self.pair] * self.fraction).T       # (Q, F)
-        sin = np.sin(phi).astype(dtype)[:, None, None, :]
-        vers = (1.0 - np.cos(phi)).astype(dtype)[:, None, None, :]
-        b = basis[self.pair]
         out = np.empty((len(self), 4, 3, frames), dtype=dtype)
-        rot = out[:, :3]
-        np.multiply(b[:, 1], sin, out=rot)
-        rot += b[:, 0]
-        b[:, 2] *= vers
-        rot += b[:, 2]
+        if kernels.available():
+            kernels.sample_rotations_kernel()(left, a1, a2, angle, self.pair, self.fraction, out)
+        else:
+            basis = np.stack([left, a1, a2], axis=1)            # (F, 3, P, i, c)
+            basis = np.ascontiguousarray(basis.transpose(2, 1, 4, 3, 0), dtype=dtype)
+            phi = (angle[:, self.pair] * self.fraction).T       # (Q, F)
+            sin = np.sin(phi).astype(dtype)[:, None, None, :]
+            vers = (1.0 - np.cos(phi)).astype(dtype)[:, None, None, :]
+            b = basis[self.pair]                                # (Q, 3, c, i, F)
+            rot = out[:, :3]
+            np.multiply(b[:, 1], sin, out=rot)
+            rot += b[:, 0]
+            b[:, 2] *= vers
+            rot += b[:, 2]
         pos = self.position_operator @ key_positions.transpose(1, 2, 0).reshape(
             key_positions.shape[1], -1)
         out[:, 3] = pos.reshape(len(self), 3, frames)

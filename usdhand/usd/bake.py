@@ -128,7 +128,7 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
         """Per batch: the points (N, 3, F) float32, frames innermost; the extents (F, 2, 3);
         the guides' points. Pure numpy: with 2+ CPUs it runs in a forked process
         (:mod:`usdhand.usd.ahead`) while this one computes normals and writes."""
-        for sl, fb, outputs in stack.steps(angles, times):
+        for sl, fb, outputs in stack.steps(angles, times, keep=("sweep",) if guides else ()):
             # frames innermost (N, 3, F): free for the sweep stage's output, a copy otherwise
             pts = np.ascontiguousarray(np.asarray(fb.points).transpose(1, 2, 0),
                                        dtype=np.float32)

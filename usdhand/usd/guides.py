@@ -84,10 +84,7 @@ def _curve_params(rig: HandRig) -> list[np.ndarray]:
 
 def _once(batch: FrameBatch, name: str, compute: Callable[[], np.ndarray]) -> np.ndarray:
     """``compute()`` once per batch: several guide kinds share the posed keys and palm grid."""
-    cache = batch.__dict__.setdefault("_guide_cache", {})
-    if name not in cache:
-        cache[name] = compute()
-    return cache[name]
+    return batch.once(("guides", name), compute)
 
 
 def _sweep_key_positions(rig: HandRig, batch: FrameBatch) -> np.ndarray:
