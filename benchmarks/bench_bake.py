@@ -5,7 +5,8 @@
 
 For the sample hand at each size and the fist animation it times, in ONE process and
 interleaved round by round: (a) the deformer alone, per stage (every stage of the default
-stack, plus the posing of the skeleton) and for the whole stack; (b) ``usdhand.bake`` to a
+stack, plus the posing of the skeleton, on one thread) and for the whole stack (on
+``deform_threads()`` threads and on one); (b) ``usdhand.bake`` to a
 .usdc layer (points + normals + extent, written), as it runs by default (deforming in a forked
 child process while the main one computes normals and writes, usdhand.usd.ahead) and with
 ``USDHAND_BAKE_PROCESSES=1`` (everything in one process, one thread); (c) ``UsdSkel.BakeSkinning`` of the same
@@ -43,7 +44,7 @@ from pxr import Gf, Sdf, Usd, UsdSkel, Vt  # noqa: E402
 
 import usdhand  # noqa: E402
 from usdhand.deformers.base import FrameBatch  # noqa: E402
-from usdhand.deformers.stack import BATCH, DeformerStack  # noqa: E402
+from usdhand.deformers.stack import BATCH, DeformerStack, deform_threads  # noqa: E402
 from usdhand.geometry import kernels  # noqa: E402
 from usdhand.rig.pose import clamp_angles, pose_skeleton  # noqa: E402
 from usdhand.rig.presets import preset_angles  # noqa: E402
@@ -132,10 +133,11 @@ def measure_round(case: dict) -> dict:
     base, frames = case["base"], len(case["times"])
     stack, angles = case["stack"], case["angles"]
     out = {}
-    t0 = time.perf_counter()
-    for _ in stack.batches(angles):
-        pass
-    out["deform"] = time.perf_counter() - t0
+    for key, threads in (("deform", None), ("deform1", 1)):  # default threads / one
+        t0 = time.perf_counter()
+        for _ in stack.batches(angles, threads=threads):
+            pass
+        out[key] = time.perf_counter() - t0
     out.update({f"stage:{k}": v for k, v in stage_times(stack, angles).items()})
     for old in (Path(f"{base}_baked.usdc"), Path(f"{base}_skelbaked.usdc")):
         old.unlink(missing_ok=True)  # both bakes write a new file
@@ -161,7 +163,8 @@ def summarize(n_vertices: int, rounds: list[dict], peak_mib: float) -> dict:
         return 1e3 * float(np.median([r[key] for r in rounds])) / frames
 
     row = {"vertices": n_vertices, "frames": frames, "rounds": len(rounds),
-           "deform_ms_per_frame": ms("deform"), "bake_ms_per_frame": ms("bake"),
+           "deform_ms_per_frame": ms("deform"), "deform_threads": deform_threads(),
+           "deform_one_thread_ms_per_frame": ms("deform1"), "bake_ms_per_frame": ms("bake"),
            "usdskel_bake_ms_per_frame": ms("usdskel"),
            "ratio_bake_vs_usdskel": float(np.median([r["bake"] / r["usdskel"]
                                                      for r in rounds])),
@@ -175,6 +178,7 @@ def summarize(n_vertices: int, rounds: list[dict], peak_mib: float) -> dict:
                                                                for r in rounds]))
                                       for k in rounds[0] if k.startswith("stage:")}}
     row["deform_fps"] = 1e3 / row["deform_ms_per_frame"]
+    row["deform_one_thread_fps"] = 1e3 / row["deform_one_thread_ms_per_frame"]
     row["ns_per_vertex_frame"] = {
         k: 1e6 * row[f"{k}_ms_per_frame"] / n_vertices for k in ("deform", "bake", "usdskel_bake")}
     return row
@@ -182,12 +186,14 @@ def summarize(n_vertices: int, rounds: list[dict], peak_mib: float) -> dict:
 
 def print_table(rows: list[dict]) -> None:
     stages = list(rows[0]["stages_ms_per_frame"])
-    head = (f"{'vertices':>8} {'deform':>8} {'fps':>7} " + " ".join(f"{s:>8}" for s in stages)
+    head = (f"{'vertices':>8} {'deform':>8} {'fps':>7} {'fps 1t':>7} "
+            + " ".join(f"{s:>8}" for s in stages)
             + f" {'bake':>8} {'usdskel':>8} {'ratio':>6} {'bake 1p':>8} {'ratio 1p':>8}"
             f" {'sweep/sk':>8}"
             f" {'ns/v/f':>7} {'sk ns/v':>7} {'np MiB':>7}")
     print(head)
-    print("  (ms per frame, median of rounds; ratio = usdhand bake / UsdSkel bake and "
+    print(f"  (deform = the whole stack on {rows[0]['deform_threads']} threads, fps 1t = on one; "
+          "ms per frame, median of rounds; ratio = usdhand bake / UsdSkel bake and "
           "1p = usdhand bake deforming in-process (USDHAND_BAKE_PROCESSES=1); "
           "sweep/sk = sweep stage / UsdSkel bake, medians of per-round ratios; "
           "ns/v/f = usdhand bake per vertex per frame; np MiB = numpy peak in the bake)")
@@ -195,6 +201,7 @@ def print_table(rows: list[dict]) -> None:
         st = " ".join(f"{r['stages_ms_per_frame'][s]:>8.3f}" for s in stages)
         sweep = r["ratio_stage_vs_usdskel"].get("sweep", float("nan"))
         print(f"{r['vertices']:>8,} {r['deform_ms_per_frame']:>8.3f} {r['deform_fps']:>7.0f} "
+              f"{r['deform_one_thread_fps']:>7.0f} "
               f"{st} {r['bake_ms_per_frame']:>8.3f} {r['usdskel_bake_ms_per_frame']:>8.3f} "
               f"{r['ratio_bake_vs_usdskel']:>6.2f} {r['bake_one_process_ms_per_frame']:>8.3f} "
               f"{r['ratio_bake_one_process_vs_usdskel']:>8.2f} {sweep:>8.2f} "

@@ -90,6 +90,18 @@ def test_axis_blend_follows_the_position_curves(rig):
         assert err <= POSED_TOLERANCE * rig.frame.length
 
 
+def test_threaded_batches_equal_one_thread(sample_rig):
+    """Consecutive batches deformed on two threads give the same points, in order."""
+    stack = DeformerStack(sample_rig)
+    angles = clamp_angles(sample_rig.dofs, preset_angles("fist", 40))  # 3 batches
+    one = list(stack.batches(angles, threads=1))
+    two = list(stack.batches(angles, threads=2))
+    assert [sl for sl, _ in one] == [sl for sl, _ in two] == [slice(0, 16), slice(16, 32),
+                                                              slice(32, 40)]
+    for (_, a), (_, b) in zip(one, two):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_sweep_stage_output_layout(sample_rig):
     stack = DeformerStack(sample_rig)
     angles = clamp_angles(sample_rig.dofs, preset_angles("fist", 5))

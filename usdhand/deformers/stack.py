@@ -1,7 +1,10 @@
 """Running a stack of deformer stages over frames, in batches (DESIGN.md, "The deformer")."""
 from __future__ import annotations
 
+import os
+from collections import deque
 from collections.abc import Iterator, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
@@ -11,6 +14,17 @@ from usdhand.rig.pose import angles_from_mapping, clamp_angles, pose_skeleton
 
 BATCH = 16
 """Frames evaluated together: enough to amortize numpy overhead, small enough for memory."""
+
+
+def deform_threads() -> int:
+    """Threads :meth:`DeformerStack.batches` deforms consecutive batches on: one per CPU, at
+    most 2, or ``USDHAND_DEFORM_THREADS``. The compiled kernels, scipy's sparse products and
+    numpy's large operations release the GIL, so two batches overlap on two cores."""
+    try:
+        n = int(os.environ.get("USDHAND_DEFORM_THREADS", "0"))
+    except ValueError:
+        n = 0
+    return n if n > 0 else min(2, os.cpu_count() or 1)
 
 
 class DeformerStack:
@@ -32,34 +46,56 @@ class DeformerStack:
             self._stages = [cls(self.rig) for cls in self._classes]
         return self._stages
 
-    def batches(self, angles: np.ndarray, times=None,
-                batch: int = BATCH) -> Iterator[tuple[slice, np.ndarray]]:
-        """Yield (frame slice, points (f, N, 3)) over angles (F, 24), clamping to the limits."""
-        for sl, fb, _ in self.steps(angles, times, batch):
-            yield sl, fb.points
+    def batches(self, angles: np.ndarray, times=None, batch: int = BATCH,
+                threads: int | None = None) -> Iterator[tuple[slice, np.ndarray]]:
+        """Yield (frame slice, points (f, N, 3)) over angles (F, 24), clamping to the limits,
+        in order; consecutive batches are deformed on ``threads`` threads at once (default
+        :func:`deform_threads`; the results do not depend on it)."""
+        angles = clamp_angles(self.rig.dofs, np.atleast_2d(angles), times)
+        slices = [slice(s, min(s + batch, len(angles))) for s in range(0, len(angles), batch)]
+        threads = deform_threads() if threads is None else threads
+        if threads <= 1 or len(slices) <= 1:
+            for sl in slices:
+                yield sl, self._step(angles, sl, ())[0].points
+            return
+        _ = self.stages  # built once, before the threads share them
+        with ThreadPoolExecutor(threads, thread_name_prefix="usdhand-deform") as pool:
+            running: deque[tuple[slice, Future]] = deque()
+            for sl in slices:
+                running.append((sl, pool.submit(self._step, angles, sl, ())))
+                if len(running) >= threads:
+                    done, future = running.popleft()
+                    yield done, future.result()[0].points
+            while running:
+                done, future = running.popleft()
+                yield done, future.result()[0].points
 
     def steps(self, angles: np.ndarray, times=None, batch: int = BATCH,
               keep: tuple[str, ...] = ()
               ) -> Iterator[tuple[slice, FrameBatch, dict[str, np.ndarray]]]:
-        """Like :meth:`batches`, yielding the whole posed :class:`FrameBatch` (final points)
-        and the own output (F, N, 3) of every stage named in ``keep``, for callers that reuse
-        them (the bake's guides read the sweep stage's). Kept outputs are copies, because a
-        later stage may update its input in place."""
+        """Like :meth:`batches` (in this thread), yielding the whole posed
+        :class:`FrameBatch` (final points) and the own output (F, N, 3) of every stage named
+        in ``keep``, for callers that reuse them (the bake's guides read the sweep stage's).
+        Kept outputs are copies, because a later stage may update its input in place."""
         angles = clamp_angles(self.rig.dofs, np.atleast_2d(angles), times)
-        rest = self.rig.rest_points
         for start in range(0, len(angles), batch):
             sl = slice(start, min(start + batch, len(angles)))
-            a = angles[sl]
-            rot, trans = pose_skeleton(self.rig, a)
-            fb = FrameBatch(a, rot, trans, np.broadcast_to(rest, (len(a),) + rest.shape))
-            outputs = {}
-            for i, (name, stage) in enumerate(zip(self.names, self.stages)):
-                fb.points = stage.deform(fb)
-                if name in keep:
-                    last = i == len(self.stages) - 1
-                    outputs[name] = fb.points if last else \
-                        frames_last(fb.points).transpose(2, 0, 1)
-            yield sl, fb, outputs
+            yield (sl, *self._step(angles, sl, keep))
+
+    def _step(self, angles: np.ndarray, sl: slice, keep: tuple[str, ...]
+              ) -> tuple[FrameBatch, dict[str, np.ndarray]]:
+        """Pose and deform the frames ``sl`` of clamped ``angles``."""
+        a = angles[sl]
+        rot, trans = pose_skeleton(self.rig, a)
+        rest = self.rig.rest_points
+        fb = FrameBatch(a, rot, trans, np.broadcast_to(rest, (len(a),) + rest.shape))
+        outputs = {}
+        for i, (name, stage) in enumerate(zip(self.names, self.stages)):
+            fb.points = stage.deform(fb)
+            if name in keep:
+                last = i == len(self.stages) - 1
+                outputs[name] = fb.points if last else frames_last(fb.points).transpose(2, 0, 1)
+        return fb, outputs
 
     def evaluate(self, angles: np.ndarray | Mapping[str, float], times=None) -> np.ndarray:
         """All frames at once: angles (F, 24) or a {dof: degrees} dict -> (F, N, 3)."""

@@ -2,9 +2,10 @@
 
 The pxr bindings hold Python's GIL while they convert arrays and save a layer, so a thread
 cannot overlap deformation with writing (measured: no gain); a forked child can. The child
-inherits everything already built (rig, deformer stack, normal operators), runs the batch
-generator and puts each batch's arrays into one of two shared-memory slots, sending only
-their layout through a pipe; the parent writes from the slot and hands it back. So the child
+is forked as soon as the rig is read: it inherits the rig and the deformer stack, builds the
+stages while the parent prepares the output, runs the batch generator and puts each batch's
+arrays into one of two shared-memory slots, sending only their layout through a pipe; the
+parent writes from the slot and hands it back. So the child
 is at most two batches ahead and memory stays proportional to a batch. The child never
 touches pxr and ends with ``os._exit``. Without ``fork``, with one CPU, or with
 ``USDHAND_BAKE_PROCESSES=1``, the batches are computed here, in order, with the same results.
@@ -71,79 +72,100 @@ class _Slot:
         return item
 
 
-def ahead(produce: Callable[[], Iterator[Any]], slot_bytes: int,
-          meanwhile: Callable[[], None] | None = None) -> Iterator[Any]:
-    """Yield the items of ``produce()``, computed in a forked child when :func:`parallel`.
+class Ahead:
+    """The items of ``produce()``, computed in a forked child (when :func:`parallel`) that
+    starts at construction, so the caller can prepare the consumer's side meanwhile.
 
-    Items are lists, tuples and dicts of numpy arrays and small picklable values; an item's
-    arrays are views of shared memory, valid until the next item is asked for.
-    ``slot_bytes`` should hold one item's arrays. ``meanwhile()`` runs here while the child
-    starts (set-up the consumer needs, overlapped with the child's own). An exception in the child is raised here
-    (it must pickle); if the child dies, a RuntimeError. When the consumer stops early (an
-    error, Ctrl-C) the child is killed.
+    Items are lists, tuples and dicts of numpy arrays and small picklable values; iterating
+    yields them in order, each item's arrays views of shared memory valid until the next item
+    is asked for. ``slot_bytes`` should hold one item's arrays. An exception in the child is
+    raised here (it must pickle); if the child dies, a RuntimeError. Use as a context manager:
+    leaving it early (an error, Ctrl-C) kills the child. Without :func:`parallel` the items
+    are computed here, in order, as they are asked for.
     """
-    if not parallel():
-        if meanwhile is not None:
-            meanwhile()
-        yield from produce()
-        return
-    from multiprocessing.connection import Pipe
 
-    size = max(int(slot_bytes), 1)
-    shared = mmap.mmap(-1, SLOTS * size)
-    slots = [_Slot(memoryview(shared)[i * size:(i + 1) * size]) for i in range(SLOTS)]
-    items_in, items_out = Pipe(duplex=False)
-    free_in, free_out = Pipe(duplex=False)
-    with warnings.catch_warnings():
-        # Python 3.12+ warns when forking with threads running (USD's worker pool): the
-        # child runs only this module's numpy/scipy producer and never touches pxr
-        warnings.filterwarnings("ignore", message=".*multi-threaded.*fork",
-                                category=DeprecationWarning)
-        pid = os.fork()
-    if pid == 0:  # the child: compute and hand over, nothing else
-        try:
-            items_in.close()
-            free_out.close()
-            signal.signal(signal.SIGINT, signal.SIG_DFL)
-            signal.signal(signal.SIGTERM, signal.SIG_DFL)
-            for n, item in enumerate(produce()):
-                if n >= SLOTS:
-                    free_in.recv()  # the parent is done with slot n % SLOTS
-                items_out.send((True, slots[n % SLOTS].pack(item)))
-            items_out.send((False, None))
-        except BaseException as exc:  # noqa: BLE001 - handed to the parent
-            with contextlib.suppress(BaseException):  # unless the parent is gone
-                items_out.send((False, exc))
-        finally:
-            os._exit(0)
-    items_out.close()
-    free_in.close()
-    finished = False
-    try:
-        if meanwhile is not None:
-            meanwhile()
+    def __init__(self, produce: Callable[[], Iterator[Any]], slot_bytes: int) -> None:
+        self.produce = produce
+        self.pid: int | None = None
+        self.finished = False
+        if not parallel():
+            return
+        from multiprocessing.connection import Pipe
+
+        size = max(int(slot_bytes), 1)
+        self.shared = mmap.mmap(-1, SLOTS * size)
+        self.slots = [_Slot(memoryview(self.shared)[i * size:(i + 1) * size])
+                      for i in range(SLOTS)]
+        self.items_in, items_out = Pipe(duplex=False)
+        free_in, self.free_out = Pipe(duplex=False)
+        with warnings.catch_warnings():
+            # Python 3.12+ warns when forking with threads running (USD's worker pool): the
+            # child runs only this module's numpy/scipy producer and never touches pxr
+            warnings.filterwarnings("ignore", message=".*multi-threaded.*fork",
+                                    category=DeprecationWarning)
+            self.pid = os.fork()
+        if self.pid == 0:  # the child: compute and hand over, nothing else
+            try:
+                self.items_in.close()
+                self.free_out.close()
+                signal.signal(signal.SIGINT, signal.SIG_DFL)
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                for n, item in enumerate(produce()):
+                    if n >= SLOTS:
+                        free_in.recv()  # the parent is done with slot n % SLOTS
+                    items_out.send((True, self.slots[n % SLOTS].pack(item)))
+                items_out.send((False, None))
+            except BaseException as exc:  # noqa: BLE001 - handed to the parent
+                with contextlib.suppress(BaseException):  # unless the parent is gone
+                    items_out.send((False, exc))
+            finally:
+                os._exit(0)
+        items_out.close()
+        free_in.close()
+
+    def __iter__(self) -> Iterator[Any]:
+        if self.pid is None:
+            yield from self.produce()
+            return
         n = 0
         while True:
             try:
-                more, item = items_in.recv()
+                more, item = self.items_in.recv()
             except EOFError:
                 raise RuntimeError("the bake's deforming process ended unexpectedly") from None
             if not more:
-                finished = True
+                self.finished = True
                 if item is not None:
                     raise item
                 return
-            yield slots[n % SLOTS].unpack(item)
+            yield self.slots[n % SLOTS].unpack(item)
             with contextlib.suppress(BrokenPipeError):  # the child may have sent its last
-                free_out.send(n)
+                self.free_out.send(n)
             n += 1
-    finally:
-        items_in.close()
-        free_out.close()
-        if not finished:
+
+    def close(self) -> None:
+        """Stop the child unless it has finished, reap it and free the shared memory."""
+        if self.pid is None:
+            return
+        pid, self.pid = self.pid, None
+        self.items_in.close()
+        self.free_out.close()
+        if not self.finished:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
         os.waitpid(pid, 0)
-        del slots
+        del self.slots
         with contextlib.suppress(BufferError):
-            shared.close()
+            self.shared.close()
+
+    def __enter__(self) -> Ahead:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def ahead(produce: Callable[[], Iterator[Any]], slot_bytes: int) -> Iterator[Any]:
+    """The items of ``produce()`` through :class:`Ahead`, as one generator."""
+    with Ahead(produce, slot_bytes) as items:
+        yield from items

@@ -18,8 +18,13 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 from usdhand.deformers.stack import BATCH, DeformerStack
 from usdhand.geometry.mesh import VertexNormals, triangulate, weld
 from usdhand.rig.pose import clamp_angles
-from usdhand.usd.ahead import ahead
-from usdhand.usd.guides import guide_points, guide_targets, write_guide_samples
+from usdhand.usd.ahead import Ahead
+from usdhand.usd.guides import (
+    guide_points,
+    guide_targets,
+    present_guide_kinds,
+    write_guide_samples,
+)
 from usdhand.usd.pose import pose_times, read_pose
 from usdhand.usd.rigio import has_rig
 from usdhand.usd.stage import (
@@ -104,31 +109,15 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
     times = parse_frames(frames, stage, prim)
     angles = clamp_angles(rig.dofs, read_pose(prim, times, rig), times)  # warns here
     stack = DeformerStack(rig, deformers)
-    mesh = UsdGeom.Mesh(prim)
-    tris = triangulate(np.array(mesh.GetFaceVertexCountsAttr().Get()),
-                       np.array(mesh.GetFaceVertexIndicesAttr().Get()))
-    normals_attr, face_varying = _normals_target(mesh)
-    face_idx = np.array(mesh.GetFaceVertexIndicesAttr().Get()) if face_varying else None
-
-    layer = new_layer_over(stage, input_path)
-    layer.startTimeCode, layer.endTimeCode = times[0], times[-1]
-    out_stage = Usd.Stage.Open(layer)
-    out_mesh = UsdGeom.Mesh(out_stage.OverridePrim(prim.GetPath()))
-    _unbind_skeleton(out_stage.GetPrimAtPath(prim.GetPath()))
-    paths = [out_mesh.CreatePointsAttr().GetPath(), out_mesh.CreateExtentAttr().GetPath()]
-    if normals_attr:  # an attribute spec in the new layer, with the input's type
-        src = prim.GetAttribute(normals_attr)
-        paths.append(out_mesh.GetPrim().CreateAttribute(
-            normals_attr, src.GetTypeName(), custom=src.IsCustom()).GetPath())
-    guides = guide_targets(out_stage, prim.GetPath(), rig)
-    del out_stage
+    with_guides = bool(present_guide_kinds(stage, prim.GetPath(), rig))
     where = str(prim.GetPath())
 
     def computed() -> Iterator[tuple[slice, np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
         """Per batch: the points (N, 3, F) float32, frames innermost; the extents (F, 2, 3);
         the guides' points. Pure numpy: with 2+ CPUs it runs in a forked process
         (:mod:`usdhand.usd.ahead`) while this one computes normals and writes."""
-        for sl, fb, outputs in stack.steps(angles, times, keep=("sweep",) if guides else ()):
+        keep = ("sweep",) if with_guides else ()
+        for sl, fb, outputs in stack.steps(angles, times, keep=keep):
             # frames innermost (N, 3, F): free for the sweep stage's output, a copy otherwise
             pts = np.ascontiguousarray(np.asarray(fb.points).transpose(1, 2, 0),
                                        dtype=np.float32)
@@ -136,39 +125,57 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
             if not np.all(np.isfinite(ext)):  # min and max propagate NaN and keep +-inf
                 raise ValueError(f"{where}: the deformer produced non-finite points "
                                  f"at time {times[sl.start]:g}; nothing written")
-            guide = guide_points(rig, fb.angles, fb, outputs.get("sweep")) if guides else {}
+            guide = guide_points(rig, fb.angles, fb, outputs.get("sweep")) if with_guides else {}
             yield sl, pts, ext.transpose(2, 0, 1), guide
 
-    def write_frames(target: Sdf.Layer, flush: Callable[[], None]) -> None:
-        batch_bytes = BATCH * 12 * (rig.n_points + 2) + 2**21  # + the guides
-        normals: list[VertexNormals] = []
+    batch_bytes = BATCH * 12 * (rig.n_points + 2) + 2**21  # + the guides
+    # the deforming child starts now and builds the stages while this process prepares the
+    # output layer and the normals (ahead.parallel(); otherwise batches come as they are read)
+    with Ahead(computed, batch_bytes) as batches:
+        mesh = UsdGeom.Mesh(prim)
+        normals_attr, face_varying = _normals_target(mesh)
+        face_idx = np.array(mesh.GetFaceVertexIndicesAttr().Get()) if face_varying else None
+        layer = new_layer_over(stage, input_path)
+        layer.startTimeCode, layer.endTimeCode = times[0], times[-1]
+        out_stage = Usd.Stage.Open(layer)
+        out_mesh = UsdGeom.Mesh(out_stage.OverridePrim(prim.GetPath()))
+        _unbind_skeleton(out_stage.GetPrimAtPath(prim.GetPath()))
+        paths = [out_mesh.CreatePointsAttr().GetPath(), out_mesh.CreateExtentAttr().GetPath()]
+        normals = None
+        if normals_attr:  # an attribute spec in the new layer, with the input's type
+            src = prim.GetAttribute(normals_attr)
+            paths.append(out_mesh.GetPrim().CreateAttribute(
+                normals_attr, src.GetTypeName(), custom=src.IsCustom()).GetPath())
+            tris = triangulate(np.array(mesh.GetFaceVertexCountsAttr().Get()),
+                               np.array(mesh.GetFaceVertexIndicesAttr().Get()))
+            normals = VertexNormals(tris, rig.n_points, weld(rig.rest_points)[0],
+                                    np.float32).prepared()
+        guides = guide_targets(out_stage, prim.GetPath(), rig)
+        del out_stage
 
-        def prepare_normals() -> None:  # while the child builds the stack
-            if normals_attr:
-                normals.append(VertexNormals(tris, rig.n_points, weld(rig.rest_points)[0],
-                                             np.float32).prepared())
+        def write_frames(target: Sdf.Layer, flush: Callable[[], None]) -> None:
+            for sl, pts, ext, guide in batches:
+                # each (F, ., 3) float32; FromNumpy copies a strided frame as fast as a
+                # contiguous one
+                values = [pts.transpose(2, 0, 1), ext]
+                if normals is not None:
+                    nrm = normals(pts)
+                    values.append((nrm[face_idx] if face_varying else nrm).transpose(2, 0, 1))
+                with Sdf.ChangeBlock():
+                    for i, f in enumerate(range(sl.start, sl.stop)):
+                        for path, v in zip(paths, values):
+                            target.SetTimeSample(path, times[f], Vt.Vec3fArray.FromNumpy(v[i]))
+                    if guides:
+                        write_guide_samples(target, guides, rig, guide, times[sl])
+                flush()
+                if progress:
+                    progress(sl.stop, len(times))
 
-        for sl, pts, ext, guide in ahead(computed, batch_bytes, prepare_normals):
-            # each (F, ., 3) float32; FromNumpy copies a strided frame as fast as a contiguous one
-            values = [pts.transpose(2, 0, 1), ext]
-            if normals:
-                nrm = normals[0](pts)
-                values.append((nrm[face_idx] if face_varying else nrm).transpose(2, 0, 1))
-            with Sdf.ChangeBlock():
-                for i, f in enumerate(range(sl.start, sl.stop)):
-                    for path, v in zip(paths, values):
-                        target.SetTimeSample(path, times[f], Vt.Vec3fArray.FromNumpy(v[i]))
-                if guides:
-                    write_guide_samples(target, guides, rig, guide, times[sl])
-            flush()
-            if progress:
-                progress(sl.stop, len(times))
-
-    if Path(output_path).suffix.lower() in (".usdc", ".usd"):
-        _stream_to_crate(layer, output_path, write_frames)
-    else:
-        write_frames(layer, lambda: None)
-        export_layer(layer, output_path)
+        if Path(output_path).suffix.lower() in (".usdc", ".usd"):
+            _stream_to_crate(layer, output_path, write_frames)
+        else:
+            write_frames(layer, lambda: None)
+            export_layer(layer, output_path)
     return BakeReport(Path(output_path), str(prim.GetPath()), len(times), rig.n_points,
                       stack.names)
 

@@ -334,14 +334,19 @@ class GuideTarget:
     extent: Sdf.Path
 
 
+def present_guide_kinds(stage: Usd.Stage, mesh_path: Sdf.Path, rig: HandRig
+                        ) -> list[GuideKind]:
+    """The guide kinds of the rig whose prims the stage has (the ones a bake animates)."""
+    root = guides_path(mesh_path)
+    return [k for k in guide_kinds(rig) if stage.GetPrimAtPath(root.AppendChild(k.name))]
+
+
 def guide_targets(stage: Usd.Stage, mesh_path: Sdf.Path, rig: HandRig) -> list[GuideTarget]:
     """Over the guide prims the stage has, create points and extent attribute specs in its
     edit target, for :func:`write_guide_samples`."""
     root = guides_path(mesh_path)
     out = []
-    for kind in guide_kinds(rig):
-        if not stage.GetPrimAtPath(root.AppendChild(kind.name)):
-            continue
+    for kind in present_guide_kinds(stage, mesh_path, rig):
         geom = UsdGeom.PointBased(stage.OverridePrim(root.AppendChild(kind.name)))
         out.append(GuideTarget(kind, geom.CreatePointsAttr().GetPath(),
                                geom.CreateExtentAttr().GetPath()))
