@@ -277,3 +277,36 @@ def test_ahead_items_and_errors(monkeypatch, processes):
 
     with pytest.raises(ValueError, match="non-finite points"):
         list(ahead.ahead(failing, slot_bytes=1024))
+
+
+def test_ahead_child_starts_at_construction_and_stops_when_left(tmp_path, monkeypatch):
+    """The bake forks its deforming child as soon as the rig is read (it builds the stages
+    while the parent prepares the output): the producer runs before anything is asked for,
+    and leaving the context early stops an endless producer."""
+    import time
+
+    monkeypatch.setenv("USDHAND_BAKE_PROCESSES", "2")
+    if not ahead.parallel():
+        pytest.skip("needs fork and 2 CPUs")
+    marker = tmp_path / "started"
+
+    def produce():
+        marker.write_text("1")
+        n = 0
+        while True:
+            yield np.full(3, n)
+            n += 1
+
+    with ahead.Ahead(produce, slot_bytes=1024) as items:
+        deadline = time.monotonic() + 30
+        while not marker.exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert marker.exists()
+        got = []
+        for x in items:
+            got.append(x.tolist())
+            if len(got) == 3:
+                break
+    assert got == [[0, 0, 0], [1, 1, 1], [2, 2, 2]]
+    assert items.pid is None  # reaped
+

@@ -1,10 +1,14 @@
 """Optional compiled kernels (numba), each with a numpy twin that gives the same results.
 
-numba is an optional extra (``pip install 'usdhand[fast]'``) and opt-in: the kernels run only
-with ``USDHAND_NUMBA=1`` in the environment. A fresh process pays ~0.4 s to import numba and
-load the cached kernel, more than the kernel saves on a bake below ~40 million
-vertex-frames, so the numpy path is the default. :func:`backend` says which one runs (the
-benchmarks print it).
+The kernels: vertex normals (:class:`~usdhand.geometry.mesh.VertexNormals`), the fold rule
+(:meth:`~usdhand.geometry.joint_planes.JointPlanes.apply`), one level of the volume stage
+(:class:`usdhand.deformers.volume._Level`) and the sweeps' sampled orientations
+(:meth:`~usdhand.geometry.sweep.SweepSamples.motions`). numba is an optional extra
+(``pip install 'usdhand[fast]'``) and opt-in: the kernels run only with ``USDHAND_NUMBA=1`` in
+the environment. A fresh process pays ~1 s to import numba and load the cached kernels
+(measured: ``usdhand bake`` of the 7,500-vertex fist, 120 frames, 1.6-1.9 s with numpy and
+2.6-3.0 s with numba), more than they save on a bake of a few hundred frames, so numpy is
+the default. :func:`backend` says which one runs (the benchmarks print it).
 """
 from __future__ import annotations
 

@@ -258,7 +258,8 @@ def guide_points(rig: HandRig, angles: np.ndarray, posed: FrameBatch | None = No
         posed = FrameBatch(a, rot, trans, rest)
     batch = FrameBatch(posed.angles, posed.rotations, posed.translations, posed.points)
     if swept is not None and rig.palm is not None:
-        _once(batch, "corners", lambda: frames_last(np.asarray(swept))[rig.palm.host_triangles])
+        _once(batch, "corners",
+              lambda: frames_last(np.asarray(swept), reuse=True)[rig.palm.host_triangles])
     return {k.name: k.positions(rig, batch) for k in guide_kinds(rig)}
 
 
