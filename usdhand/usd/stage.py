@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from pxr import Sdf, Tf, Usd, UsdGeom
@@ -29,16 +29,40 @@ def usd_reason(exc: BaseException) -> str:
 
 CRATE_MAGIC = b"PXR-USDC"
 PROBE_TIMEOUT = 60.0
-def _read_everything(paths: list[str]) -> None:
-    """What the probe does: open each stage (with its sublayers) and read every attribute's
-    default value and time-sample times."""
-    for path in paths:
+
+
+def _read_stage(path: str) -> Usd.Stage | None:
+    """Open one stage (with its sublayers) and read every attribute's default value and
+    time-sample times."""
+    try:
         stage = Usd.Stage.Open(path)
-        if stage is not None:
-            for prim in stage.Traverse():
-                for attr in prim.GetAttributes():
-                    attr.Get()
-                    attr.GetTimeSamples()
+    except Tf.ErrorException:
+        return None
+    if stage is not None:
+        for prim in stage.Traverse():
+            for attr in prim.GetAttributes():
+                attr.Get()
+                attr.GetTimeSamples()
+    return stage
+
+
+def _read_everything(paths: list[str]) -> Iterator[str]:
+    """What the probe does: read each stage of ``paths`` (:func:`_read_stage`) and, as a
+    stage of its own, every crate layer of its layer stack (what opening that sublayer alone
+    reads), yielding each crate file's real path once it has been read. A file that does not
+    open is passed over (the parent then reports it)."""
+    pending, done = [os.path.realpath(p) for p in paths], set()
+    while pending:
+        path = pending.pop(0)
+        if path in done:
+            continue
+        done.add(path)
+        stage = _read_stage(path)
+        if stage is None:
+            continue
+        pending += [lay.realPath for lay in stage.GetLayerStack(includeSessionLayers=False)
+                    if lay.realPath and lay.realPath not in done and is_crate(lay.realPath)]
+        yield path
 
 
 def is_crate(path: str | os.PathLike) -> bool:
@@ -50,73 +74,125 @@ def is_crate(path: str | os.PathLike) -> bool:
         return False
 
 
-def probe_crate_files(shown: Path, paths: list[str]) -> None:
-    """Open the crate files ``paths`` (and their sublayers) in a child process first.
+def probe_crate_files(shown: Path, paths: list[str]) -> set[str]:
+    """Open the crate files ``paths`` (and their sublayers) in a child process first; return
+    the real paths of the crate files it read (``paths`` and every crate layer below them).
 
     usd-core's binary reader can crash the process (SIGSEGV) on a damaged .usdc, which no
     exception handler sees (the fuzz run found such files: the crash came while composing
-    the stage). The child (:func:`_read_everything`) opens the stage, with its sublayers,
+    the stage). The child (:func:`_read_everything`) opens each stage, with its sublayers,
     and reads every attribute's default value and time-sample times; if it dies by a signal,
-    that becomes a one-line error. The child is a fork where the platform has one (it needs
-    no start-up: ~0.02-0.2 s, the reading itself), else a fresh interpreter (~0.2-0.5 s);
-    text layers are opened in-process directly.
+    that becomes a one-line error naming ``shown``. One child reads all the files; it is a
+    fork where the platform has one (no start-up: the cost is the reading itself), else a
+    fresh interpreter (~0.2-0.5 s). Text layers are opened in-process directly.
     """
     import signal
 
     if not paths:
-        return
-    status = _probe_forked(paths) if hasattr(os, "fork") else _probe_spawned(paths)
+        return set()
+    # build USD's schema registry (lazily built, once) here, where every later use needs it:
+    # in the forked child it would be built anew, at copy-on-write cost (~10 ms)
+    Usd.SchemaRegistry()
+    status, read = _probe_forked(paths) if hasattr(os, "fork") else _probe_spawned(paths)
     if status == "timeout":
         raise UsdInputError(f"{shown}: reading it did not finish in {PROBE_TIMEOUT:g} s "
                             "(a damaged .usdc?)")
     if status:
         raise UsdInputError(f"{shown}: corrupted USD file: usd-core's reader crashed on it "
                             f"({signal.Signals(status).name})")
+    return read
 
 
-def _probe_forked(paths: list[str]) -> int | str | None:
-    """Run the probe in a forked child: the signal that killed it, "timeout", or None."""
-    import time
-
+def _probe_forked(paths: list[str]) -> tuple[int | str | None, set[str]]:
+    """Run the probe in a forked child: (the signal that killed it, "timeout" or None; the
+    files it read, reported through a pipe, NUL-separated)."""
+    r, w = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child: read, say nothing, and leave without running any cleanup
         try:
             import faulthandler
 
+            os.close(r)
             faulthandler.disable()  # a crash here is the expected report, not a bug
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, 1)
             os.dup2(devnull, 2)
-            _read_everything(paths)
+            for path in _read_everything(paths):
+                os.write(w, os.fsencode(path) + b"\0")
         finally:
             os._exit(0)
-    deadline = time.monotonic() + PROBE_TIMEOUT
-    delay = 0.0005
-    while True:
-        done, status = os.waitpid(pid, os.WNOHANG)
-        if done:
-            return os.WTERMSIG(status) if os.WIFSIGNALED(status) else None
-        if time.monotonic() > deadline:
-            os.kill(pid, 9)
-            os.waitpid(pid, 0)
-            return "timeout"
-        time.sleep(delay)
-        delay = min(2 * delay, 0.02)
+    os.close(w)
+    try:
+        reports = _wait_reading(pid, r, PROBE_TIMEOUT)
+    except BaseException:  # Ctrl-C while waiting: leave no child behind
+        os.kill(pid, 9)
+        os.waitpid(pid, 0)
+        raise
+    finally:
+        os.close(r)
+    if reports is None:
+        os.kill(pid, 9)
+        os.waitpid(pid, 0)
+        return "timeout", set()
+    _, status = os.waitpid(pid, 0)
+    signum = os.WTERMSIG(status) if os.WIFSIGNALED(status) else None
+    return signum, {os.fsdecode(p) for p in reports.split(b"\0") if p}
 
 
-def _probe_spawned(paths: list[str]) -> int | str | None:
+def _wait_reading(pid: int, r: int, timeout: float) -> bytes | None:
+    """What the child ``pid`` writes to the pipe ``r`` until it ends, or None if it runs
+    past ``timeout`` seconds. Returns as soon as the child ends: at the pipe's end of file
+    (the child holds its only write end) or, where Linux has pidfds, when the child's pidfd
+    becomes readable (even if some other process inherited the write end)."""
+    import select
+    import time
+
+    deadline = time.monotonic() + timeout
+    try:
+        pidfd = os.pidfd_open(pid)
+    except (AttributeError, OSError):
+        pidfd = None
+    chunks = []
+    try:
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            ready = select.select([r] if pidfd is None else [r, pidfd], [], [], left)[0]
+            if r in ready:
+                data = os.read(r, 65536)
+                if not data:
+                    return b"".join(chunks)
+                chunks.append(data)
+            elif ready:  # the child ended: all it wrote is in the pipe
+                os.set_blocking(r, False)
+                try:
+                    while data := os.read(r, 65536):
+                        chunks.append(data)
+                except BlockingIOError:
+                    pass
+                return b"".join(chunks)
+    finally:
+        if pidfd is not None:
+            os.close(pidfd)
+
+
+def _probe_spawned(paths: list[str]) -> tuple[int | str | None, set[str]]:
     """Run the probe in a fresh interpreter (where there is no fork)."""
     import subprocess
     import sys
 
+    mark = "usdhand-probe-read:"
     code = "import sys\nfrom usdhand.usd.stage import _read_everything\n" \
-           "_read_everything(sys.argv[1:])\n"
+           f"for p in _read_everything(sys.argv[1:]):\n    print({mark!r} + p)\n"
     try:
         proc = subprocess.run([sys.executable, "-c", code, *paths], capture_output=True,
                               timeout=PROBE_TIMEOUT, check=False)
     except subprocess.TimeoutExpired:
-        return "timeout"
-    return -proc.returncode if proc.returncode < 0 else None
+        return "timeout", set()
+    read = {line[len(mark):] for line in os.fsdecode(proc.stdout).splitlines()
+            if line.startswith(mark)}
+    return (-proc.returncode if proc.returncode < 0 else None), read
 
 
 def open_stage(path: str | os.PathLike) -> Usd.Stage:
@@ -131,13 +207,14 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
         raise UsdInputError(f"{p}: not readable (permission denied)")
     if p.suffix.lower() in (".glb", ".gltf"):
         raise UsdInputError(f"{p}: a glTF file, not USD; run `usdhand rig` on it first")
+    read = set()  # crate files a probe has read
     if is_crate(p) and Sdf.Layer.Find(str(p)) is None:
-        probe_crate_files(p, [str(p)])  # it and every layer below it
+        read = probe_crate_files(p, [str(p)])  # it and every crate layer below it
     try:
         root = Sdf.Layer.FindOrOpen(str(p))
         if root is None:
             raise UsdInputError(f"{p}: cannot open as USD (not a USD file?)")
-        _check_sublayers(p, root, set())
+        _check_sublayers(p, root, read)
         stage = Usd.Stage.Open(root)
     except Tf.ErrorException as exc:
         raise UsdInputError(f"{p}: cannot open as USD: {usd_reason(exc)}") from None
@@ -146,22 +223,32 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
     return stage
 
 
-def _check_sublayers(path: Path, layer: Sdf.Layer, seen: set[str]) -> None:
-    """Every sublayer of ``layer`` (recursively) opens, or a UsdInputError names it."""
-    seen.add(layer.identifier)
-    for sub in layer.subLayerPaths:
-        resolved = layer.ComputeAbsolutePath(sub)
-        if resolved and is_crate(resolved) and Sdf.Layer.Find(resolved) is None:
-            probe_crate_files(path, [resolved])
-        try:
-            child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
-        except Tf.ErrorException as exc:
-            raise UsdInputError(f"{path}: sublayer {sub} cannot be opened: "
-                                f"{usd_reason(exc)}") from None
-        if child is None:
-            raise UsdInputError(f"{path}: sublayer {sub} (of {layer.identifier}) not found")
-        if child.identifier not in seen:
-            _check_sublayers(path, child, seen)
+def _check_sublayers(path: Path, root: Sdf.Layer, read: set[str]) -> None:
+    """Every sublayer of ``root`` (recursively) opens, or a UsdInputError names it.
+
+    Layers are opened depth by depth; crate files neither in memory nor already ``read`` by
+    a probe are probed before they are opened, all of one depth in one child (a crate root's
+    probe has read every crate layer below it, so a crate root needs none)."""
+    seen = {root.identifier}
+    depth = [root]
+    while depth:
+        subs = [(layer, sub) for layer in depth for sub in layer.subLayerPaths]
+        resolved = [layer.ComputeAbsolutePath(sub) for layer, sub in subs]
+        unread = [r for r in dict.fromkeys(resolved) if r and is_crate(r)
+                  and Sdf.Layer.Find(r) is None and os.path.realpath(r) not in read]
+        read |= probe_crate_files(path, unread)
+        depth = []
+        for layer, sub in subs:
+            try:
+                child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
+            except Tf.ErrorException as exc:
+                raise UsdInputError(f"{path}: sublayer {sub} cannot be opened: "
+                                    f"{usd_reason(exc)}") from None
+            if child is None:
+                raise UsdInputError(f"{path}: sublayer {sub} (of {layer.identifier}) not found")
+            if child.identifier not in seen:
+                seen.add(child.identifier)
+                depth.append(child)
 
 
 def copy_stage_metadata(src: Usd.Stage, layer: Sdf.Layer) -> None:
