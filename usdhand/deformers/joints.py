@@ -61,12 +61,14 @@ class FoldJoints:
         self.joints: list[FoldJoint] = []
         picked = []
         for s, keys in enumerate(rig.sweeps):
+            # the vertices bound mostly to this sweep (the only ones joint_radius counts)
+            strong = np.nonzero(rig.weights[:, s] >= 0.5)[0]
+            rest, t, w = rig.rest_points[strong], rig.bind_t[strong, s], rig.weights[strong, s]
             for i in range(2, len(keys.joint_params) - 1):
                 k = int(np.argmin(np.abs(keys.params - keys.joint_params[i])))
                 tp, tj, tn = keys.joint_params[i - 1:i + 2]
                 center = keys.positions[k]
-                radius = joint_radius(rig.rest_points, rig.bind_t[:, s], rig.weights[:, s],
-                                      tj, tp, tn, center)
+                radius = joint_radius(rest, t, w, tj, tp, tn, center)
                 self.joints.append(FoldJoint(s, float(tj), float(tp), float(tn), center,
                                              keys.frames[k][:, 2], radius, i - 2))
                 picked.append((s, k))

@@ -45,30 +45,39 @@ class SweepBlend:
         self.grid = SweepSamples.build([(k.params, k.positions, k.frames) for k in self.sweeps],
                                        per_segment)
         self.n_samples = len(self.grid)
-        # 8 entries per (point, sweep) pair: two hat nodes x (R(u)'s 3 columns, T(u))
-        rows, cols, vals = [], [], []
+        self.operator = self._operator(bind_t, bind_tdh, weights)
+
+    def _operator(self, bind_t: np.ndarray, bind_tdh: np.ndarray, weights: np.ndarray
+                  ) -> sp.csr_matrix:
+        """The blend operator (M, 4 Q): 8 entries per (point, sweep) pair with a non-zero
+        weight, two hat nodes x (the offset l_u times R(u)'s 3 columns, T(u)), weighted.
+
+        Each sweep's pairs are computed together and written straight to their rows' slots
+        of the CSR arrays (pairs in row-major order: by point, then by sweep)."""
+        bound = weights > 0
+        # where each (point, sweep) pair sits in the row-major (CSR) order
+        slot = np.cumsum(bound.reshape(-1)).reshape(bound.shape) - 1
+        data = np.empty((int(bound.sum()), 8), dtype=self.dtype)
+        cols = np.empty((len(data), 8), dtype=np.int32)
         for k, keys in enumerate(self.sweeps):
-            idx = np.nonzero(weights[:, k] > 0)[0]
+            idx = np.nonzero(bound[:, k])[0]
             t = bind_t[idx, k]
             rest = reconstruct_rest(keys.params, keys.positions, keys.frames, t,
                                     bind_tdh[idx, k])
             j, lam = hat_weights(self.grid.samples[k], t)
-            pair_cols, pair_vals = [], []
-            for node, h in ((j, 1.0 - lam), (j + 1, lam)):
-                q = self.grid.sample_start[k] + node
-                w = weights[idx, k] * h
-                pair_vals += [w[:, None] * self.grid.offsets(k, node, rest), w[:, None]]
-                pair_cols.append(4 * q[:, None] + np.arange(4))
-            rows.append(idx)
-            cols.append(np.hstack(pair_cols))
-            vals.append(np.hstack(pair_vals))
-        rows = np.concatenate(rows)
-        order = np.argsort(rows, kind="stable")
-        indptr = np.concatenate([[0], np.cumsum(8 * np.bincount(rows, minlength=self.n_points))])
-        self.operator = sp.csr_matrix(
-            (np.concatenate(vals)[order].reshape(-1).astype(self.dtype),
-             np.concatenate(cols)[order].reshape(-1).astype(np.int32), indptr),
-            shape=(self.n_points, 4 * self.n_samples))
+            w = weights[idx, k]
+            vals = np.empty((len(idx), 8))
+            for first, node, h in ((0, j, 1.0 - lam), (4, j + 1, lam)):
+                vals[:, first + 3] = w * h
+                np.multiply(vals[:, first + 3, None], self.grid.offsets(k, node, rest),
+                            out=vals[:, first:first + 3])
+            at = slot[idx, k]
+            data[at] = vals
+            cols[at] = 4 * (self.grid.sample_start[k] + j)[:, None] + np.arange(8)  # j, j + 1
+        indptr = np.zeros(self.n_points + 1, dtype=np.int64)
+        np.cumsum(8 * bound.sum(axis=1), out=indptr[1:])
+        return sp.csr_matrix((data.reshape(-1), cols.reshape(-1), indptr),
+                             shape=(self.n_points, 4 * self.n_samples))
 
     def motions(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
         """The sampled sweep frames and points, stacked for the operator: (4 Q, 3, F)."""

@@ -60,11 +60,17 @@ def joint_gate(rest: np.ndarray, t: np.ndarray, weight: np.ndarray, t_joint: flo
     ``t_prev`` < ``t_joint`` < ``t_next``, at rest position ``center``, with skin of
     cross-section ``radius``. The gate is the weight times a spatial fall-off
     (:data:`GATE_RADIUS`) times a parametric one (:data:`GATE_SPAN`)."""
-    near = 1.0 - smoothstep((np.linalg.norm(rest - center, axis=1) - GATE_RADIUS[0] * radius)
-                            / ((GATE_RADIUS[1] - GATE_RADIUS[0]) * radius))
     below = t < t_joint
     span = np.where(below, (t - t_prev) / (t_joint - t_prev), (t_next - t) / (t_next - t_joint))
-    return weight * near * smoothstep(span / GATE_SPAN)
+    # the gate is exactly 0 where the weight or the parametric fall-off is: the distances
+    # are needed only for the other vertices (a few of the mesh per joint)
+    live = np.nonzero((weight > 0) & (span > 0))[0]
+    near = 1.0 - smoothstep((np.linalg.norm(rest[live] - center, axis=1)
+                             - GATE_RADIUS[0] * radius)
+                            / ((GATE_RADIUS[1] - GATE_RADIUS[0]) * radius))
+    gate = np.zeros(len(t))
+    gate[live] = weight[live] * near * smoothstep(span[live] / GATE_SPAN)
+    return gate
 
 
 def joint_pairs(rest: np.ndarray, t: np.ndarray, weight: np.ndarray, t_joint: float,

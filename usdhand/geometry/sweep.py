@@ -19,6 +19,16 @@ from usdhand.geometry.bspline import interpolating_spline, interpolation_operato
 from usdhand.geometry.rotations import rodrigues, rotvecs
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (n, 3) arrays (np.cross's arithmetic, without its
+    generic-axis overhead)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def _skew(u: np.ndarray) -> np.ndarray:
     """Cross-product matrices [u]x of vectors (..., 3) -> (..., 3, 3)."""
     z = np.zeros(u.shape[:-1])
@@ -124,11 +134,12 @@ def reconstruct_rest(params: np.ndarray, key_positions: np.ndarray, key_frames: 
     left = key_frames[:-1]
     axis, angle = _axis_angle(np.swapaxes(left, -1, -2) @ key_frames[1:])
     phi = (angle[seg] * s)[:, None]
-    n, offsets = axis[seg], local_offsets(tdh)
-    rotated = (offsets * np.cos(phi) + np.cross(n, offsets) * np.sin(phi)
-               + n * (np.einsum("ni,ni->n", n, offsets)[:, None] * (1.0 - np.cos(phi))))
+    cos = np.cos(phi)
+    n, offsets = np.take(axis, seg, axis=0), local_offsets(tdh)
+    rotated = (offsets * cos + _cross(n, offsets) * np.sin(phi)
+               + n * (np.einsum("ni,ni->n", n, offsets)[:, None] * (1.0 - cos)))
     curve = interpolating_spline(params, key_positions)(np.asarray(t, dtype=np.float64))
-    return np.einsum("nij,nj->ni", left[seg], rotated) + curve
+    return np.einsum("nij,nj->ni", np.take(left, seg, axis=0), rotated) + curve
 
 
 def sample_params(params: np.ndarray, per_segment: int) -> np.ndarray:
@@ -201,7 +212,8 @@ class SweepSamples:
         """Rest offsets l_u = R0(u)^T (V - T0(u)) of points (n, 3) at samples ``node`` of
         ``sweep`` (indices into ``samples[sweep]``)."""
         q = self.sample_start[sweep] + node
-        return np.einsum("nji,nj->ni", self.rest_rotation[q], points - self.rest_position[q])
+        return np.einsum("nji,nj->ni", np.take(self.rest_rotation, q, axis=0),
+                         points - np.take(self.rest_position, q, axis=0))
 
     def motions(self, key_positions: np.ndarray, key_frames: np.ndarray,
                 dtype=np.float64) -> np.ndarray:

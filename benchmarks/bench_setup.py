@@ -1,0 +1,109 @@
+"""The fixed costs of one ``usdhand bake``: everything done once before the first frame.
+
+    .venv/bin/python benchmarks/bench_setup.py [--rounds 15] [--sizes 7500,30000] [--keep DIR]
+
+For the sample hand at each size, rigged and animated with the fist (120 frames) in a chain
+of .usdc layers (hand -> rig -> fist, each sublayering the previous), it times, interleaved
+round by round, and prints the median ms of:
+
+* ``open_stage`` of the fist layer (the crate probe included: the layers are released
+  between rounds, so every round probes and opens them anew),
+* ``check_rig_prim`` (validation and reading of the rig) and ``read_pose`` (120 frames),
+* the construction of each default stage (``registry.get(name)(rig)``) and their sum, which
+  is what ``DeformerStack(rig).stages`` costs.
+
+Single-threaded (BLAS and USD thread limits set to 1). No assertions: run it on demand.
+"""
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+             "PXR_WORK_THREAD_LIMIT"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import gc  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+from pxr import Sdf  # noqa: E402
+
+import usdhand  # noqa: E402
+from usdhand.deformers import registry  # noqa: E402
+from usdhand.usd.bake import find_rigged_mesh, parse_frames  # noqa: E402
+from usdhand.usd.pose import read_pose  # noqa: E402
+from usdhand.usd.stage import open_stage  # noqa: E402
+from usdhand.usd.validate import check_rig_prim  # noqa: E402
+
+FRAMES = 120
+
+
+def build_files(folder: Path, vertices: int) -> list[Path]:
+    """hand.usdc <- rig.usdc <- fist.usdc (each sublayers the one before); the fist first."""
+    hand, rig, fist = (folder / f"h{vertices}{s}.usdc" for s in ("", "_rig", "_fist"))
+    if not fist.exists():
+        usdhand.write_sample(usdhand.make_sample_hand(vertices), str(hand))
+        usdhand.rig_file(str(hand), str(rig))
+        usdhand.animate_file(str(rig), "fist", str(fist), frames=f"1:{FRAMES}")
+    return [fist, rig, hand]
+
+
+def one_round(files: list[Path]) -> dict[str, float]:
+    """Seconds of each fixed cost, once."""
+    for f in files:
+        if Sdf.Layer.Find(str(f)) is not None:
+            raise RuntimeError(f"{f} is still open: the probe would be skipped")
+    spent = {}
+    t0 = time.perf_counter()
+    stage = open_stage(files[0])
+    spent["open_stage"] = time.perf_counter() - t0
+    prim = find_rigged_mesh(stage, None)
+    t0 = time.perf_counter()
+    rig = check_rig_prim(prim, needs_pose=True)
+    spent["check_rig_prim"] = time.perf_counter() - t0
+    times = parse_frames(None, stage, prim)
+    t0 = time.perf_counter()
+    read_pose(prim, times, rig)
+    spent["read_pose"] = time.perf_counter() - t0
+    for name in rig.deformers:
+        cls = registry.get(name)
+        t0 = time.perf_counter()
+        cls(rig)
+        spent[f"stage {name}"] = time.perf_counter() - t0
+    spent["stages (all)"] = sum(v for k, v in spent.items() if k.startswith("stage "))
+    del prim, stage
+    gc.collect()
+    return spent
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--rounds", type=int, default=15)
+    ap.add_argument("--sizes", default="7500,30000")
+    ap.add_argument("--keep", help="folder for the sample files (reused when present)")
+    args = ap.parse_args()
+    sizes = [int(s) for s in args.sizes.split(",")]
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(args.keep or tmp)
+        folder.mkdir(parents=True, exist_ok=True)
+        files = {n: build_files(folder, n) for n in sizes}
+        for n in sizes:  # warm-up: imports, USD's registries, numpy/scipy caches
+            one_round(files[n])
+        rounds: dict[int, list[dict[str, float]]] = {n: [] for n in sizes}
+        for _ in range(args.rounds):
+            for n in sizes:
+                rounds[n].append(one_round(files[n]))
+    keys = list(rounds[sizes[0]][0])
+    print(f"fixed costs of one bake, median ms of {args.rounds} rounds (interleaved), "
+          f"{FRAMES} frames, single-threaded")
+    print(f"{'':<26}" + "".join(f"{n:>12,}" for n in sizes))
+    for k in keys:
+        print(f"{k:<26}" + "".join(f"{1e3 * np.median([r[k] for r in rounds[n]]):>12.1f}"
+                                   for n in sizes))
+
+
+if __name__ == "__main__":
+    main()
