@@ -22,21 +22,21 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
              "PXR_WORK_THREAD_LIMIT"):
     os.environ.setdefault(_var, "1")
 
-import argparse  # noqa: E402
-import gc  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import gc
+import tempfile
+import time
+from pathlib import Path
 
-import numpy as np  # noqa: E402
-from pxr import Sdf  # noqa: E402
+import numpy as np
+from pxr import Sdf
 
-import usdhand  # noqa: E402
-from usdhand.deformers import registry  # noqa: E402
-from usdhand.usd.bake import find_rigged_mesh, parse_frames  # noqa: E402
-from usdhand.usd.pose import read_pose  # noqa: E402
-from usdhand.usd.stage import open_stage  # noqa: E402
-from usdhand.usd.validate import check_rig_prim  # noqa: E402
+import usdhand
+from usdhand.deformers import registry
+from usdhand.usd.bake import find_rigged_mesh, parse_frames
+from usdhand.usd.pose import read_pose
+from usdhand.usd.stage import open_stage
+from usdhand.usd.validate import check_rig_prim
 
 FRAMES = 120
 

@@ -130,6 +130,9 @@ def reconstruct_rest(params: np.ndarray, key_positions: np.ndarray, key_frames: 
 
     R(t) l = R_a exp(phi [n]x) l, with the axis-angle rotation applied to the offset vector
     (Rodrigues' formula on vectors, cheaper than forming R(t) per point)."""
+    curve = interpolating_spline(params, key_positions)(np.asarray(t, dtype=np.float64))
+    if not np.any(tdh[:, 1:]):  # d = h = 0: points on the curve (the volume stage's axis)
+        return curve
     seg, s = orientation_segments(params, t)
     left = key_frames[:-1]
     axis, angle = _axis_angle(np.swapaxes(left, -1, -2) @ key_frames[1:])
@@ -138,7 +141,6 @@ def reconstruct_rest(params: np.ndarray, key_positions: np.ndarray, key_frames: 
     n, offsets = np.take(axis, seg, axis=0), local_offsets(tdh)
     rotated = (offsets * cos + _cross(n, offsets) * np.sin(phi)
                + n * (np.einsum("ni,ni->n", n, offsets)[:, None] * (1.0 - cos)))
-    curve = interpolating_spline(params, key_positions)(np.asarray(t, dtype=np.float64))
     return np.einsum("nij,nj->ni", np.take(left, seg, axis=0), rotated) + curve
 
 
