@@ -1,6 +1,7 @@
 """The fixed costs of one ``usdhand bake``: everything done once before the first frame.
 
     .venv/bin/python benchmarks/bench_setup.py [--rounds 15] [--sizes 7500,30000] [--keep DIR]
+                                               [--bake]
 
 For the sample hand at each size, rigged and animated with the fist (120 frames) in a chain
 of .usdc layers (hand -> rig -> fist, each sublayering the previous), it times, interleaved
@@ -10,7 +11,8 @@ round by round, and prints the median ms of:
   between rounds, so every round probes and opens them anew),
 * ``check_rig_prim`` (validation and reading of the rig) and ``read_pose`` (120 frames),
 * the construction of each default stage (``registry.get(name)(rig)``) and their sum, which
-  is what ``DeformerStack(rig).stages`` costs.
+  is what ``DeformerStack(rig).stages`` costs;
+* with ``--bake``, the whole ``usdhand.bake`` of the 120 frames to a .usdc (for scale).
 
 Single-threaded (BLAS and USD thread limits set to 1). No assertions: run it on demand.
 """
@@ -51,8 +53,8 @@ def build_files(folder: Path, vertices: int) -> list[Path]:
     return [fist, rig, hand]
 
 
-def one_round(files: list[Path]) -> dict[str, float]:
-    """Seconds of each fixed cost, once."""
+def one_round(files: list[Path], bake_to: Path | None = None) -> dict[str, float]:
+    """Seconds of each fixed cost, once (and of a whole bake into ``bake_to``)."""
     for f in files:
         if Sdf.Layer.Find(str(f)) is not None:
             raise RuntimeError(f"{f} is still open: the probe would be skipped")
@@ -76,6 +78,11 @@ def one_round(files: list[Path]) -> dict[str, float]:
     spent["stages (all)"] = sum(v for k, v in spent.items() if k.startswith("stage "))
     del prim, stage
     gc.collect()
+    if bake_to is not None:
+        t0 = time.perf_counter()
+        usdhand.bake(str(files[0]), str(bake_to))
+        spent["bake (whole)"] = time.perf_counter() - t0
+        gc.collect()
     return spent
 
 
@@ -84,18 +91,20 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=15)
     ap.add_argument("--sizes", default="7500,30000")
     ap.add_argument("--keep", help="folder for the sample files (reused when present)")
+    ap.add_argument("--bake", action="store_true", help="also time the whole bake")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.keep or tmp)
         folder.mkdir(parents=True, exist_ok=True)
         files = {n: build_files(folder, n) for n in sizes}
+        out = {n: (Path(tmp) / f"baked{n}.usdc" if args.bake else None) for n in sizes}
         for n in sizes:  # warm-up: imports, USD's registries, numpy/scipy caches
-            one_round(files[n])
+            one_round(files[n], out[n])
         rounds: dict[int, list[dict[str, float]]] = {n: [] for n in sizes}
         for _ in range(args.rounds):
             for n in sizes:
-                rounds[n].append(one_round(files[n]))
+                rounds[n].append(one_round(files[n], out[n]))
     keys = list(rounds[sizes[0]][0])
     print(f"fixed costs of one bake, median ms of {args.rounds} rounds (interleaved), "
           f"{FRAMES} frames, single-threaded")

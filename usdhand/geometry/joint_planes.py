@@ -60,16 +60,17 @@ def joint_gate(rest: np.ndarray, t: np.ndarray, weight: np.ndarray, t_joint: flo
     ``t_prev`` < ``t_joint`` < ``t_next``, at rest position ``center``, with skin of
     cross-section ``radius``. The gate is the weight times a spatial fall-off
     (:data:`GATE_RADIUS`) times a parametric one (:data:`GATE_SPAN`)."""
-    below = t < t_joint
-    span = np.where(below, (t - t_prev) / (t_joint - t_prev), (t_next - t) / (t_next - t_joint))
-    # the gate is exactly 0 where the weight or the parametric fall-off is: the distances
-    # are needed only for the other vertices (a few of the mesh per joint)
-    live = np.nonzero((weight > 0) & (span > 0))[0]
+    # the gate is exactly 0 where the weight or the parametric fall-off is (t outside
+    # (t_prev, t_next)): the rest is evaluated only at the other vertices (a few per joint)
+    live = np.nonzero((weight > 0) & (t > t_prev) & (t < t_next))[0]
+    tl = t[live]
+    span = np.where(tl < t_joint, (tl - t_prev) / (t_joint - t_prev),
+                    (t_next - tl) / (t_next - t_joint))
     near = 1.0 - smoothstep((np.linalg.norm(rest[live] - center, axis=1)
                              - GATE_RADIUS[0] * radius)
                             / ((GATE_RADIUS[1] - GATE_RADIUS[0]) * radius))
     gate = np.zeros(len(t))
-    gate[live] = weight[live] * near * smoothstep(span[live] / GATE_SPAN)
+    gate[live] = weight[live] * near * smoothstep(span / GATE_SPAN)
     return gate
 
 
