@@ -13,7 +13,15 @@ import numpy as np
 import scipy.sparse as sp
 
 from usdhand.deformers.base import Deformer, FrameBatch
-from usdhand.geometry.sweep import BoundSweep, SweepSamples, hat_weights, reconstruct_rest
+from usdhand.geometry.bspline import interpolating_spline
+from usdhand.geometry.sweep import (
+    BoundSweep,
+    SweepSamples,
+    hat_weights,
+    key_pair_rotations,
+    orientation_segments,
+    rotated_offsets,
+)
 from usdhand.rig.pose import concatenated_keys, pose_keys
 
 SAMPLES_PER_SEGMENT = 8
@@ -21,6 +29,12 @@ SAMPLES_PER_SEGMENT = 8
 at rest; at a full fist it departs from exact eq. (1) by at most 4.2e-4 of the hand length
 (0.08 mm on the 18 cm sample hand), falling 4x per doubling of the samples (measured by
 ``tests/test_speed_paths.py``; figures in the README's Speed section)."""
+
+
+PAIR_BLOCK = 8192
+"""(point, sweep) pairs whose operator entries are computed together: the temporaries stay
+small enough to be reused by the allocator (fresh large arrays cost page faults, measured
+about half of the construction time with 100,000 pairs in one block)."""
 
 
 class SweepBlend:
@@ -52,28 +66,41 @@ class SweepBlend:
         """The blend operator (M, 4 Q): 8 entries per (point, sweep) pair with a non-zero
         weight, two hat nodes x (the offset l_u times R(u)'s 3 columns, T(u)), weighted.
 
-        Each sweep's pairs are computed together and written straight to their rows' slots
-        of the CSR arrays (pairs in row-major order: by point, then by sweep)."""
+        The pairs are taken in row-major order (by point, then by sweep: the CSR order);
+        what depends on the sweep's curve (T(t), the key segment, the hat nodes) is found
+        sweep by sweep, the rest for all pairs at once, straight into the CSR arrays."""
         bound = weights > 0
-        # where each (point, sweep) pair sits in the row-major (CSR) order
-        slot = np.cumsum(bound.reshape(-1)).reshape(bound.shape) - 1
-        data = np.empty((int(bound.sum()), 8), dtype=self.dtype)
-        cols = np.empty((len(data), 8), dtype=np.int32)
+        flat = np.flatnonzero(bound)  # row-major
+        sweep_of = flat % bound.shape[1]
+        t = np.take(bind_t.reshape(-1), flat)
+        curve = np.empty((len(flat), 3))
+        seg, node = np.empty(len(flat), np.int64), np.empty(len(flat), np.int64)
+        frac, lam = np.empty(len(flat)), np.empty(len(flat))
+        rotations, first_pair = [], 0
         for k, keys in enumerate(self.sweeps):
-            idx = np.nonzero(bound[:, k])[0]
-            t = bind_t[idx, k]
-            rest = reconstruct_rest(keys.params, keys.positions, keys.frames, t,
-                                    bind_tdh[idx, k])
-            j, lam = hat_weights(self.grid.samples[k], t)
-            w = weights[idx, k]
-            vals = np.empty((len(idx), 8))
-            for first, node, h in ((0, j, 1.0 - lam), (4, j + 1, lam)):
-                vals[:, first + 3] = w * h
-                np.multiply(vals[:, first + 3, None], self.grid.offsets(k, node, rest),
-                            out=vals[:, first:first + 3])
-            at = slot[idx, k]
-            data[at] = vals
-            cols[at] = 4 * (self.grid.sample_start[k] + j)[:, None] + np.arange(8)  # j, j + 1
+            at = np.nonzero(sweep_of == k)[0]
+            tk = t[at]
+            curve[at] = interpolating_spline(keys.params, keys.positions)(tk)
+            sk, frac[at] = orientation_segments(keys.params, tk)
+            seg[at] = sk + first_pair
+            j, lam[at] = hat_weights(self.grid.samples[k], tk)
+            node[at] = j + self.grid.sample_start[k]
+            rotations.append(key_pair_rotations(keys.frames))
+            first_pair += len(keys.params) - 1
+        tdh = np.take(bind_tdh.reshape(-1, 3), flat, axis=0)
+        w = np.take(weights.reshape(-1), flat)
+        on_curve = not np.any(tdh[:, 1:])  # d = h = 0: the volume stage's sweep axis
+        left, axis, angle = (np.concatenate(x) for x in zip(*rotations))
+        data = np.empty((len(flat), 8), dtype=self.dtype)
+        for start in range(0, len(flat), PAIR_BLOCK):
+            b = slice(start, start + PAIR_BLOCK)
+            rest = curve[b] if on_curve else \
+                rotated_offsets(left, axis, angle, seg[b], frac[b], tdh[b]) + curve[b]
+            for first, q, h in ((0, node[b], 1.0 - lam[b]), (4, node[b] + 1, lam[b])):
+                wh = w[b] * h
+                data[b, first:first + 3] = wh[:, None] * self.grid.offsets(q, rest)
+                data[b, first + 3] = wh
+        cols = (4 * node).astype(np.int32)[:, None] + np.arange(8, dtype=np.int32)  # q, q + 1
         indptr = np.zeros(self.n_points + 1, dtype=np.int64)
         np.cumsum(8 * bound.sum(axis=1), out=indptr[1:])
         return sp.csr_matrix((data.reshape(-1), cols.reshape(-1), indptr),

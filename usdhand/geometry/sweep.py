@@ -124,24 +124,44 @@ class BoundSweep:
         return world + np.einsum("nk,fkc->fnc", self.position_operator, key_positions)
 
 
+def key_pair_rotations(key_frames: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each key pair's left frame R_a (P, 3, 3), unit axis n (P, 3) and angle |w| (P,) of
+    w = log(R_a^T R_b), the slerp between them (section 2.2), for key frames (K, 3, 3)."""
+    left = key_frames[:-1]
+    axis, angle = _axis_angle(np.swapaxes(left, -1, -2) @ key_frames[1:])
+    return left, axis, angle
+
+
+def rotated_offsets(left: np.ndarray, axis: np.ndarray, angle: np.ndarray, seg: np.ndarray,
+                    s: np.ndarray, tdh: np.ndarray) -> np.ndarray:
+    """R(t) l of bindings (theta, d, h) at fractions ``s`` of key pairs ``seg``
+    (:func:`key_pair_rotations`): R_a exp(phi [n]x) l with phi = s |w|, the rotation applied
+    to the offset vector (Rodrigues' formula on vectors, cheaper than forming R(t))."""
+    # in place where it can be: fresh large temporaries cost page faults (~40% of the time)
+    phi = np.take(angle, seg)
+    phi *= s
+    cos = np.cos(phi)[:, None]
+    n, offsets = np.take(axis, seg, axis=0), local_offsets(tdh)
+    rotated = offsets * cos
+    turned = _cross(n, offsets)
+    turned *= np.sin(phi)[:, None]
+    rotated += turned
+    along = np.einsum("ni,ni->n", n, offsets)[:, None]
+    along *= 1.0 - cos
+    n *= along
+    rotated += n
+    return np.einsum("nij,nj->ni", np.take(left, seg, axis=0), rotated)
+
+
 def reconstruct_rest(params: np.ndarray, key_positions: np.ndarray, key_frames: np.ndarray,
                      t: np.ndarray, tdh: np.ndarray) -> np.ndarray:
-    """Eq. (1) on the rest keys: the rest point each (t, theta, d, h) binding stands for.
-
-    R(t) l = R_a exp(phi [n]x) l, with the axis-angle rotation applied to the offset vector
-    (Rodrigues' formula on vectors, cheaper than forming R(t) per point)."""
+    """Eq. (1) on the rest keys: the rest point R(t) l + T(t) each (t, theta, d, h) binding
+    stands for (:func:`rotated_offsets`)."""
     curve = interpolating_spline(params, key_positions)(np.asarray(t, dtype=np.float64))
     if not np.any(tdh[:, 1:]):  # d = h = 0: points on the curve (the volume stage's axis)
         return curve
     seg, s = orientation_segments(params, t)
-    left = key_frames[:-1]
-    axis, angle = _axis_angle(np.swapaxes(left, -1, -2) @ key_frames[1:])
-    phi = (angle[seg] * s)[:, None]
-    cos = np.cos(phi)
-    n, offsets = np.take(axis, seg, axis=0), local_offsets(tdh)
-    rotated = (offsets * cos + _cross(n, offsets) * np.sin(phi)
-               + n * (np.einsum("ni,ni->n", n, offsets)[:, None] * (1.0 - cos)))
-    return np.einsum("nij,nj->ni", np.take(left, seg, axis=0), rotated) + curve
+    return rotated_offsets(*key_pair_rotations(key_frames), seg, s, tdh) + curve
 
 
 def sample_params(params: np.ndarray, per_segment: int) -> np.ndarray:
@@ -210,10 +230,9 @@ class SweepSamples:
     def __len__(self) -> int:
         return len(self.fraction)
 
-    def offsets(self, sweep: int, node: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """Rest offsets l_u = R0(u)^T (V - T0(u)) of points (n, 3) at samples ``node`` of
-        ``sweep`` (indices into ``samples[sweep]``)."""
-        q = self.sample_start[sweep] + node
+    def offsets(self, q: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Rest offsets l_u = R0(u)^T (V - T0(u)) of points (n, 3) at samples ``q`` (indices
+        into all sweeps' samples: ``sample_start[k]`` + the index in ``samples[k]``)."""
         return np.einsum("nji,nj->ni", np.take(self.rest_rotation, q, axis=0),
                          points - np.take(self.rest_position, q, axis=0))
 
