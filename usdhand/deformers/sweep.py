@@ -68,7 +68,8 @@ class SweepBlend:
 
         The pairs are taken in row-major order (by point, then by sweep: the CSR order);
         what depends on the sweep's curve (T(t), the key segment, the hat nodes) is found
-        sweep by sweep, the rest for all pairs at once, straight into the CSR arrays."""
+        sweep by sweep, the rest :data:`PAIR_BLOCK` pairs at a time, straight into the CSR
+        arrays."""
         bound = weights > 0
         flat = np.flatnonzero(bound)  # row-major
         sweep_of = flat % bound.shape[1]
