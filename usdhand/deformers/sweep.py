@@ -13,7 +13,15 @@ import numpy as np
 import scipy.sparse as sp
 
 from usdhand.deformers.base import Deformer, FrameBatch
-from usdhand.geometry.sweep import BoundSweep, SweepSamples, hat_weights, reconstruct_rest
+from usdhand.geometry.bspline import interpolating_spline
+from usdhand.geometry.sweep import (
+    BoundSweep,
+    SweepSamples,
+    hat_weights,
+    key_pair_rotations,
+    orientation_segments,
+    rotated_offsets,
+)
 from usdhand.rig.pose import concatenated_keys, pose_keys
 
 SAMPLES_PER_SEGMENT = 8
@@ -21,6 +29,12 @@ SAMPLES_PER_SEGMENT = 8
 at rest; at a full fist it departs from exact eq. (1) by at most 4.2e-4 of the hand length
 (0.08 mm on the 18 cm sample hand), falling 4x per doubling of the samples (measured by
 ``tests/test_speed_paths.py``; figures in the README's Speed section)."""
+
+
+PAIR_BLOCK = 8192
+"""(point, sweep) pairs whose operator entries are computed together: the temporaries stay
+small enough to be reused by the allocator (fresh large arrays cost page faults, measured
+about half of the construction time with 100,000 pairs in one block)."""
 
 
 class SweepBlend:
@@ -48,39 +62,65 @@ class SweepBlend:
         self.grid = SweepSamples.build([(k.params, k.positions, k.frames) for k in self.sweeps],
                                        per_segment)
         self.n_samples = len(self.grid)
-        # 8 entries per (point, sweep) pair: two hat nodes x (R(u)'s 3 columns, T(u))
-        per_pair = 8 if bind_tdh is not None else 2
-        rows, cols, vals = [], [], []
-        for k, keys in enumerate(self.sweeps):
-            idx = np.nonzero(weights[:, k] > 0)[0]
-            t = bind_t[idx, k]
-            rest = None if bind_tdh is None else reconstruct_rest(
-                keys.params, keys.positions, keys.frames, t, bind_tdh[idx, k])
-            j, lam = hat_weights(self.grid.samples[k], t)
-            pair_cols, pair_vals = [], []
-            for node, h in ((j, 1.0 - lam), (j + 1, lam)):
-                q = self.grid.sample_start[k] + node
-                w = weights[idx, k] * h
-                if rest is None:  # on the axis: T(u) only
-                    pair_vals.append(w[:, None])
-                    pair_cols.append(4 * q[:, None] + 3)
-                else:
-                    pair_vals += [w[:, None] * self.grid.offsets(k, node, rest), w[:, None]]
-                    pair_cols.append(4 * q[:, None] + np.arange(4))
-            rows.append(idx)
-            cols.append(np.hstack(pair_cols))
-            vals.append(np.hstack(pair_vals))
-        rows = np.concatenate(rows)
-        order = np.argsort(rows, kind="stable")
-        indptr = np.concatenate([[0], np.cumsum(per_pair * np.bincount(rows,
-                                                                       minlength=self.n_points))])
-        self.operator = sp.csr_matrix(
-            (np.concatenate(vals)[order].reshape(-1).astype(self.dtype),
-             np.concatenate(cols)[order].reshape(-1).astype(np.int32), indptr),
-            shape=(self.n_points, 4 * self.n_samples))
+        self.operator = self._operator(bind_t, bind_tdh, weights)
         # what the motions depend on besides the pose: blends of the same sweeps share them
         self.motions_key = ("sweep motions", tuple(map(id, self.sweeps)), per_segment,
                             self.dtype.str)
+
+    def _operator(self, bind_t: np.ndarray, bind_tdh: np.ndarray | None, weights: np.ndarray
+                  ) -> sp.csr_matrix:
+        """The blend operator (M, 4 Q): 8 entries per (point, sweep) pair with a non-zero
+        weight, two hat nodes x (the offset l_u times R(u)'s 3 columns, T(u)), weighted;
+        without ``bind_tdh``, 2: the hat nodes' T(u), weighted.
+
+        The pairs are taken in row-major order (by point, then by sweep: the CSR order);
+        what depends on the sweep's curve (T(t), the key segment, the hat nodes) is found
+        sweep by sweep, the rest :data:`PAIR_BLOCK` pairs at a time, straight into the CSR
+        arrays."""
+        bound = weights > 0
+        flat = np.flatnonzero(bound)  # row-major
+        sweep_of = flat % bound.shape[1]
+        t = np.take(bind_t.reshape(-1), flat)
+        curve = np.empty((len(flat), 3))
+        seg, node = np.empty(len(flat), np.int64), np.empty(len(flat), np.int64)
+        frac, lam = np.empty(len(flat)), np.empty(len(flat))
+        rotations, first_pair = [], 0
+        for k, keys in enumerate(self.sweeps):
+            at = np.nonzero(sweep_of == k)[0]
+            tk = t[at]
+            j, lam[at] = hat_weights(self.grid.samples[k], tk)
+            node[at] = j + self.grid.sample_start[k]
+            if bind_tdh is None:
+                continue
+            curve[at] = interpolating_spline(keys.params, keys.positions)(tk)
+            sk, frac[at] = orientation_segments(keys.params, tk)
+            seg[at] = sk + first_pair
+            rotations.append(key_pair_rotations(keys.frames))
+            first_pair += len(keys.params) - 1
+        w = np.take(weights.reshape(-1), flat)
+        indptr = np.zeros(self.n_points + 1, dtype=np.int64)
+        if bind_tdh is None:  # on the sweep axes: the hat nodes' T(u) only
+            data = np.stack([w * (1.0 - lam), w * lam], axis=1).astype(self.dtype)
+            cols = (4 * node + 3).astype(np.int32)[:, None] + np.array([0, 4], np.int32)
+            np.cumsum(2 * bound.sum(axis=1), out=indptr[1:])
+            return sp.csr_matrix((data.reshape(-1), cols.reshape(-1), indptr),
+                                 shape=(self.n_points, 4 * self.n_samples))
+        tdh = np.take(bind_tdh.reshape(-1, 3), flat, axis=0)
+        on_curve = not np.any(tdh[:, 1:])  # d = h = 0: the volume stage's sweep axis
+        left, axis, angle = (np.concatenate(x) for x in zip(*rotations))
+        data = np.empty((len(flat), 8), dtype=self.dtype)
+        for start in range(0, len(flat), PAIR_BLOCK):
+            b = slice(start, start + PAIR_BLOCK)
+            rest = curve[b] if on_curve else \
+                rotated_offsets(left, axis, angle, seg[b], frac[b], tdh[b]) + curve[b]
+            for first, q, h in ((0, node[b], 1.0 - lam[b]), (4, node[b] + 1, lam[b])):
+                wh = w[b] * h
+                data[b, first:first + 3] = wh[:, None] * self.grid.offsets(q, rest)
+                data[b, first + 3] = wh
+        cols = (4 * node).astype(np.int32)[:, None] + np.arange(8, dtype=np.int32)  # q, q + 1
+        np.cumsum(8 * bound.sum(axis=1), out=indptr[1:])
+        return sp.csr_matrix((data.reshape(-1), cols.reshape(-1), indptr),
+                             shape=(self.n_points, 4 * self.n_samples))
 
     def motions(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
         """The sampled sweep frames and points, stacked for the operator: (4 Q, 3, F)."""
