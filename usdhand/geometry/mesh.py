@@ -102,8 +102,10 @@ class VertexNormals:
         return self.numpy(points)
 
     def prepared(self) -> VertexNormals:
-        """Build the sparse matrices now rather than on first use; returns self."""
-        _ = self.incidence, self.edges
+        """Build the sparse matrices now rather than on first use (unless the compiled loop,
+        which needs none, runs); returns self."""
+        if not kernels.available():
+            _ = self.incidence, self.edges
         return self
 
     @property

@@ -25,6 +25,25 @@ import numpy as np
 SLOTS = 2
 
 
+def fork_frozen() -> int:
+    """``os.fork()`` with the garbage collector's objects frozen first (:func:`gc.freeze`):
+    the child's collections then skip everything it inherited instead of writing to all of
+    it, which would copy those pages (measured: building the stages at 30,000 vertices took
+    210-220 ms in a plain forked child, 133-150 ms in a frozen one, 110-160 ms unforked).
+    The parent unfreezes at once."""
+    import gc
+
+    gc.freeze()
+    try:
+        pid = os.fork()
+    except BaseException:
+        gc.unfreeze()
+        raise
+    if pid:
+        gc.unfreeze()
+    return pid
+
+
 def parallel() -> bool:
     """Whether :func:`ahead` forks: ``fork`` exists, there are 2+ CPUs, and
     ``USDHAND_BAKE_PROCESSES`` is not ``1``."""
@@ -103,7 +122,7 @@ class Ahead:
             # child runs only this module's numpy/scipy producer and never touches pxr
             warnings.filterwarnings("ignore", message=".*multi-threaded.*fork",
                                     category=DeprecationWarning)
-            self.pid = os.fork()
+            self.pid = fork_frozen()
         if self.pid == 0:  # the child: compute and hand over, nothing else
             try:
                 self.items_in.close()

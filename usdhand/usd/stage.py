@@ -8,6 +8,8 @@ from pathlib import Path
 
 from pxr import Sdf, Tf, Usd, UsdGeom
 
+from usdhand.usd.ahead import fork_frozen
+
 USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
 
 
@@ -107,7 +109,7 @@ def _probe_forked(paths: list[str]) -> tuple[int | str | None, set[str]]:
     """Run the probe in a forked child: (the signal that killed it, "timeout" or None; the
     files it read, reported through a pipe, NUL-separated)."""
     r, w = os.pipe()
-    pid = os.fork()
+    pid = fork_frozen()
     if pid == 0:  # the child: read, say nothing, and leave without running any cleanup
         try:
             import faulthandler
