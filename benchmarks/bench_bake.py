@@ -163,7 +163,8 @@ def summarize(n_vertices: int, rounds: list[dict], peak_mib: float) -> dict:
         return 1e3 * float(np.median([r[key] for r in rounds])) / frames
 
     row = {"vertices": n_vertices, "frames": frames, "rounds": len(rounds),
-           "deform_ms_per_frame": ms("deform"), "deform_threads": deform_threads(),
+           "deform_ms_per_frame": ms("deform"),
+           "deform_threads": deform_threads(n_vertices * min(BATCH, frames)),
            "deform_one_thread_ms_per_frame": ms("deform1"), "bake_ms_per_frame": ms("bake"),
            "usdskel_bake_ms_per_frame": ms("usdskel"),
            "ratio_bake_vs_usdskel": float(np.median([r["bake"] / r["usdskel"]
@@ -192,7 +193,8 @@ def print_table(rows: list[dict]) -> None:
             f" {'sweep/sk':>8}"
             f" {'ns/v/f':>7} {'sk ns/v':>7} {'np MiB':>7}")
     print(head)
-    print(f"  (deform = the whole stack on {rows[0]['deform_threads']} threads, fps 1t = on one; "
+    threads = "/".join(str(r["deform_threads"]) for r in rows)
+    print(f"  (deform = the whole stack on {threads} threads, fps 1t = on one; "
           "ms per frame, median of rounds; ratio = usdhand bake / UsdSkel bake and "
           "1p = usdhand bake deforming in-process (USDHAND_BAKE_PROCESSES=1); "
           "sweep/sk = sweep stage / UsdSkel bake, medians of per-round ratios; "

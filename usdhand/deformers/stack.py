@@ -16,15 +16,27 @@ BATCH = 16
 """Frames evaluated together: enough to amortize numpy overhead, small enough for memory."""
 
 
-def deform_threads() -> int:
+THREAD_MIN_POINTS = 60_000
+"""Vertex-frames per batch below which :meth:`DeformerStack.batches` stays on one thread by
+default (measured: 2 threads ran the 1,500-vertex sample hand at 0.66x the speed of one, the
+7,500-vertex one at 1.2x and the 30,000- and 120,000-vertex ones at 1.7x)."""
+
+
+def deform_threads(work: int | None = None) -> int:
     """Threads :meth:`DeformerStack.batches` deforms consecutive batches on: one per CPU, at
-    most 2, or ``USDHAND_DEFORM_THREADS``. The compiled kernels, scipy's sparse products and
-    numpy's large operations release the GIL, so two batches overlap on two cores."""
+    most 2, or ``USDHAND_DEFORM_THREADS``; one for batches of fewer than
+    :data:`THREAD_MIN_POINTS` vertex-frames (``work``) unless the variable says otherwise.
+    The compiled kernels, scipy's sparse products and numpy's large operations release the
+    GIL, so two batches overlap on two cores."""
     try:
         n = int(os.environ.get("USDHAND_DEFORM_THREADS", "0"))
     except ValueError:
         n = 0
-    return n if n > 0 else min(2, os.cpu_count() or 1)
+    if n > 0:
+        return n
+    if work is not None and work < THREAD_MIN_POINTS:
+        return 1
+    return min(2, os.cpu_count() or 1)
 
 
 class DeformerStack:
@@ -53,7 +65,8 @@ class DeformerStack:
         :func:`deform_threads`; the results do not depend on it)."""
         angles = clamp_angles(self.rig.dofs, np.atleast_2d(angles), times)
         slices = [slice(s, min(s + batch, len(angles))) for s in range(0, len(angles), batch)]
-        threads = deform_threads() if threads is None else threads
+        if threads is None:
+            threads = deform_threads(self.rig.n_points * min(batch, len(angles)))
         if threads <= 1 or len(slices) <= 1:
             for sl in slices:
                 yield sl, self._step(angles, sl, ())[0].points
