@@ -50,28 +50,25 @@ def vertex_normals_kernel() -> Callable[[np.ndarray, np.ndarray, np.ndarray, int
     def kernel(points, triangles, group, n_groups):  # pragma: no cover - compiled
         n, _, frames = points.shape
         acc = np.zeros((n_groups, 3, frames), dtype=points.dtype)
+        face = np.empty((3, frames), dtype=points.dtype)  # one face, then added to 3 rows
         for t in range(triangles.shape[0]):
             a, b, c = triangles[t, 0], triangles[t, 1], triangles[t, 2]
-            ga, gb, gc = group[a], group[b], group[c]
+            pa, pb, pc = points[a], points[b], points[c]
             for f in range(frames):
-                e1x = points[b, 0, f] - points[a, 0, f]
-                e1y = points[b, 1, f] - points[a, 1, f]
-                e1z = points[b, 2, f] - points[a, 2, f]
-                e2x = points[c, 0, f] - points[a, 0, f]
-                e2y = points[c, 1, f] - points[a, 1, f]
-                e2z = points[c, 2, f] - points[a, 2, f]
-                nx = e1y * e2z - e1z * e2y
-                ny = e1z * e2x - e1x * e2z
-                nz = e1x * e2y - e1y * e2x
-                acc[ga, 0, f] += nx
-                acc[ga, 1, f] += ny
-                acc[ga, 2, f] += nz
-                acc[gb, 0, f] += nx
-                acc[gb, 1, f] += ny
-                acc[gb, 2, f] += nz
-                acc[gc, 0, f] += nx
-                acc[gc, 1, f] += ny
-                acc[gc, 2, f] += nz
+                e1x = pb[0, f] - pa[0, f]
+                e1y = pb[1, f] - pa[1, f]
+                e1z = pb[2, f] - pa[2, f]
+                e2x = pc[0, f] - pa[0, f]
+                e2y = pc[1, f] - pa[1, f]
+                e2z = pc[2, f] - pa[2, f]
+                face[0, f] = e1y * e2z - e1z * e2y
+                face[1, f] = e1z * e2x - e1x * e2z
+                face[2, f] = e1x * e2y - e1y * e2x
+            for g in (group[a], group[b], group[c]):
+                row = acc[g]
+                for k in range(3):
+                    for f in range(frames):
+                        row[k, f] += face[k, f]
         out = np.empty_like(points)
         for i in range(n):
             g = group[i]
