@@ -187,8 +187,9 @@ class VolumeDeformer(Deformer):
                                       [gates[i] for i in ids], rig.triangles,
                                       rig.rest_points, ids))
         self.moved = np.unique(np.concatenate([lv.vertex for lv in self.levels]))
-        self.slot = np.full(rig.n_points, -1)
-        self.slot[self.moved] = np.arange(len(self.moved))
+        slot = np.full(rig.n_points, -1)
+        slot[self.moved] = np.arange(len(self.moved))
+        self.axis_rows = [slot[lv.vertex] for lv in self.levels]  # each pair's axis point
         self.axis = SweepBlend(rig.sweeps, rig.parents, rig.bind_t[self.moved], None,
                                rig.weights[self.moved], dtype=np.float32)
 
@@ -197,6 +198,6 @@ class VolumeDeformer(Deformer):
         origins, frames = self.joints.posed(batch)
         axis = np.ascontiguousarray(
             self.axis(batch.rotations, batch.translations, batch).transpose(1, 2, 0))
-        for level in self.levels:
-            level.apply(out, axis, self.slot[level.vertex], origins, frames)
+        for level, rows in zip(self.levels, self.axis_rows):
+            level.apply(out, axis, rows, origins, frames)
         return out.transpose(2, 0, 1)
