@@ -41,6 +41,10 @@ widening keeps the fist within 1% of the rest volume with 15 mm less finger cont
 PALMAR_RAMP = 0.25
 """The palmar widening h(r_x) = r_x smoothstep(r_x / (PALMAR_RAMP radius)) (0 on the back)."""
 NEWTON_STEPS = 6
+TRIANGLE_BLOCK = 2048
+"""Triangles per block of the numpy cone sums: the temporaries stay in cache instead of being
+fresh pages (measured on the 30,000-vertex sample hand: 10.0 ms per frame in one block,
+6.8-8.0 in blocks of 2,048, 9-10 in blocks of 8,192)."""
 
 
 def _cross(b, c) -> tuple:
@@ -155,13 +159,17 @@ class _Level:
         dt = out.dtype
         here = out[self.vertex].transpose(1, 0, 2)  # (3, Q, F), components first
         r = here - axis.transpose(1, 0, 2)
-        f = frames[self.ids].astype(dt)[self.joint]  # (Q, 3, 3, F)
-        x, y = f[:, :, 0].transpose(1, 0, 2), f[:, :, 1].transpose(1, 0, 2)
+        axes = frames[self.ids][:, :, :2].astype(dt)  # the joints' x and y axes (J, 3, 2, F)
+        x, y = (axes[:, :, c][self.joint].transpose(1, 0, 2) for c in (0, 1))  # (3, Q, F)
         rx, ry = _dot(r, x), _dot(r, y)
         move = gate * (LATERAL * ry * y + rx * smoothstep(rx / ramp) * x)
         p = here - origins[self.ids].astype(dt)[self.joint].transpose(1, 0, 2)
-        coef = cone_volume_terms([p[:, k] for k in self.corners],
-                                 [move[:, k] for k in self.corners], sums)
+        coef = 0.0
+        for start in range(0, self.corners.shape[1], TRIANGLE_BLOCK):  # small temporaries
+            block = self.corners[:, start:start + TRIANGLE_BLOCK]
+            coef = coef + cone_volume_terms([p[:, k] for k in block],
+                                            [move[:, k] for k in block],
+                                            sums[:, start:start + TRIANGLE_BLOCK])
         beta = solve_cubic(coef.astype(np.float64), self.rest_terms, SCALE_LIMITS)
         moves = beta.astype(dt)[self.joint] * move  # (3, Q, F)
         frames_n = out.shape[2]
