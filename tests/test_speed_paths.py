@@ -91,15 +91,20 @@ def test_axis_blend_follows_the_position_curves(rig):
 
 
 def test_threaded_batches_equal_one_thread(sample_rig):
-    """Consecutive batches deformed on two threads give the same points, in order."""
+    """Consecutive batches deformed on two threads give the same points, in order (and by
+    default in batches of 32 frames instead of 16)."""
     stack = DeformerStack(sample_rig)
-    angles = clamp_angles(sample_rig.dofs, preset_angles("fist", 40))  # 3 batches
+    angles = clamp_angles(sample_rig.dofs, preset_angles("fist", 40))
     one = list(stack.batches(angles, threads=1))
-    two = list(stack.batches(angles, threads=2))
+    two = list(stack.batches(angles, batch=16, threads=2))
     assert [sl for sl, _ in one] == [sl for sl, _ in two] == [slice(0, 16), slice(16, 32),
                                                               slice(32, 40)]
     for (_, a), (_, b) in zip(one, two):
         np.testing.assert_array_equal(a, b)
+    default = list(stack.batches(angles, threads=2))
+    assert [sl for sl, _ in default] == [slice(0, 32), slice(32, 40)]
+    np.testing.assert_array_equal(np.concatenate([p for _, p in default]),
+                                  np.concatenate([p for _, p in one]))
 
 
 def test_sweep_stage_output_layout(sample_rig):

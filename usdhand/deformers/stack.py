@@ -58,15 +58,18 @@ class DeformerStack:
             self._stages = [cls(self.rig) for cls in self._classes]
         return self._stages
 
-    def batches(self, angles: np.ndarray, times=None, batch: int = BATCH,
+    def batches(self, angles: np.ndarray, times=None, batch: int | None = None,
                 threads: int | None = None) -> Iterator[tuple[slice, np.ndarray]]:
         """Yield (frame slice, points (f, N, 3)) over angles (F, 24), clamping to the limits,
         in order; consecutive batches are deformed on ``threads`` threads at once (default
-        :func:`deform_threads`; the results do not depend on it)."""
+        :func:`deform_threads`; the results do not depend on it), ``batch`` frames each
+        (default :data:`BATCH` per thread: on two threads, batches of 32 frames ran 1.2x
+        faster than batches of 16 at 7,500 and 30,000 vertices; on one, the same)."""
         angles = clamp_angles(self.rig.dofs, np.atleast_2d(angles), times)
-        slices = [slice(s, min(s + batch, len(angles))) for s in range(0, len(angles), batch)]
         if threads is None:
-            threads = deform_threads(self.rig.n_points * min(batch, len(angles)))
+            threads = deform_threads(self.rig.n_points * min(batch or BATCH, len(angles)))
+        batch = batch or BATCH * max(threads, 1)
+        slices = [slice(s, min(s + batch, len(angles))) for s in range(0, len(angles), batch)]
         if threads <= 1 or len(slices) <= 1:
             for sl in slices:
                 yield sl, self._step(angles, sl, ())[0].points
