@@ -31,6 +31,7 @@ from usdhand.deformers.joints import FoldJoints
 from usdhand.deformers.sweep import SweepBlend
 from usdhand.geometry import kernels
 from usdhand.geometry.falloff import smoothstep
+from usdhand.geometry.mesh import vertex_face_matrix
 
 SCALE_LIMITS = (-0.25, 0.6)
 """Bounds of beta: a fold region's cross-sections shrink by at most 25% or widen by 60%."""
@@ -91,15 +92,13 @@ class _Level:
     its joint, and per-joint sums are sparse products."""
 
     def __init__(self, joints: list, gates: list[np.ndarray], triangles: np.ndarray,
-                 rest: np.ndarray, ids: list[int]) -> None:
-        import scipy.sparse as sp
-
+                 incidence, rest: np.ndarray, ids: list[int]) -> None:
         self.ids = np.array(ids)
         pv, pj, pg, pr, corners, tj, tw, rest_volume = [], [], [], [], [], [], [], []
         offset = 0
         for j, (joint, gate) in enumerate(zip(joints, gates)):
-            inside = gate > 0
-            tris = triangles[inside[triangles].any(axis=1)]
+            # the triangles touching the region (``incidence``: vertices x triangles)
+            tris = triangles[np.unique(incidence[np.flatnonzero(gate > 0)].indices)]
             used = np.zeros(len(rest), dtype=bool)  # the region's vertices, in vertex order
             used[tris] = True
             verts = np.flatnonzero(used)
@@ -111,31 +110,40 @@ class _Level:
             corners.append(local + offset)
             tj.append(np.full(len(tris), j))
             tw.append(gate[tris].mean(axis=1))
-            p = (rest[tris] - joint.center).transpose(1, 2, 0)[..., None]  # corner, xyz, T, 1
-            rest_volume.append(cone_volume_terms(p, np.zeros_like(p), tw[-1])[0, 0])
+            a, b, c = (rest[tris[:, k]] - joint.center for k in range(3))
+            rest_volume.append(tw[-1] @ np.einsum("ti,ti->t", a, np.cross(b, c)))  # 6 V
             offset += len(verts)
         self.vertex, self.joint = np.concatenate(pv), np.concatenate(pj)
         self.gate, self.ramp = np.concatenate(pg), np.concatenate(pr)
         self.corners = np.concatenate(corners).T  # (3, T) into the pairs
         self.tri_joint, self.tri_weight = np.concatenate(tj), np.concatenate(tw)
-        self.sums = sp.csr_matrix((self.tri_weight, (self.tri_joint,
-                                                     np.arange(len(self.tri_joint)))),
-                                  shape=(len(joints), len(self.tri_joint)))
         self.rest_terms = np.array(rest_volume)[:, None]  # 6 V_rest per joint
-        self.moved, row = np.unique(self.vertex, return_inverse=True)
-        self.scatter = sp.csr_matrix((np.ones(len(row)), (row, np.arange(len(row)))),
-                                     shape=(len(self.moved), len(row)))
+        self.moved = np.unique(self.vertex)
         self._typed: dict = {}
 
-    def typed(self, dtype) -> tuple:
-        """The per-frame constants in the batch's dtype (cached)."""
-        if dtype not in self._typed:
-            self._typed[dtype] = (self.sums.astype(dtype), self.scatter.astype(dtype),
-                                  self.gate[:, None].astype(dtype),
-                                  self.ramp[:, None].astype(dtype),
-                                  np.ascontiguousarray(self.corners.T),
-                                  self.tri_weight.astype(dtype))
-        return self._typed[dtype]
+    def typed(self, dtype, numpy: bool = False) -> tuple:
+        """The per-frame constants in the batch's dtype (cached): for the compiled kernel
+        the gates, ramps, triangle corners and weights; with ``numpy``, the numpy path's
+        per-joint sums and per-vertex scatter (sparse) and the gate and ramp columns."""
+        key = (np.dtype(dtype), numpy)
+        if key not in self._typed:
+            if numpy:
+                import scipy.sparse as sp
+
+                n_tris, n_pairs = len(self.tri_joint), len(self.vertex)
+                sums = sp.csr_matrix((self.tri_weight, (self.tri_joint, np.arange(n_tris))),
+                                     shape=(len(self.ids), n_tris))
+                row = np.searchsorted(self.moved, self.vertex)
+                scatter = sp.csr_matrix((np.ones(n_pairs), (row, np.arange(n_pairs))),
+                                        shape=(len(self.moved), n_pairs))
+                self._typed[key] = (sums.astype(dtype), scatter.astype(dtype),
+                                    self.gate[:, None].astype(dtype),
+                                    self.ramp[:, None].astype(dtype))
+            else:
+                self._typed[key] = (self.gate.astype(dtype), self.ramp.astype(dtype),
+                                    np.ascontiguousarray(self.corners.T),
+                                    self.tri_weight.astype(dtype))
+        return self._typed[key]
 
     def apply(self, out: np.ndarray, axis: np.ndarray, axis_row: np.ndarray,
               origins: np.ndarray, frames: np.ndarray) -> None:
@@ -144,10 +152,10 @@ class _Level:
         posed ``origins`` (J, 3, F) and ``frames`` (J, 3, 3, F)."""
         if kernels.available():
             dt = out.dtype
-            _, _, gate, ramp, corners, tri_weight = self.typed(dt)
+            gate, ramp, corners, tri_weight = self.typed(dt)
             kernels.volume_level_kernel()(
                 out, axis, axis_row, self.vertex, self.joint, self.ids, origins.astype(dt),
-                frames.astype(dt), gate[:, 0], ramp[:, 0], LATERAL, corners, self.tri_joint,
+                frames.astype(dt), gate, ramp, LATERAL, corners, self.tri_joint,
                 tri_weight, self.rest_terms[:, 0], *SCALE_LIMITS, NEWTON_STEPS)
             return
         self.numpy(out, axis[axis_row], origins, frames)
@@ -155,7 +163,7 @@ class _Level:
     def numpy(self, out: np.ndarray, axis: np.ndarray, origins: np.ndarray,
               frames: np.ndarray) -> None:
         """The numpy path of :meth:`apply`, for the pairs' axis points ``axis`` (Q, 3, F)."""
-        sums, scatter, gate, ramp = self.typed(out.dtype)[:4]
+        sums, scatter, gate, ramp = self.typed(out.dtype, numpy=True)
         dt = out.dtype
         here = out[self.vertex].transpose(1, 0, 2)  # (3, Q, F), components first
         r = here - axis.transpose(1, 0, 2)
@@ -188,11 +196,12 @@ class VolumeDeformer(Deformer):
             raise ValueError("the volume stage needs the mesh's faces; this rig has none")
         self.joints = FoldJoints(rig)
         gates = [j.gate(rig) for j in self.joints.joints]
+        incidence = vertex_face_matrix(rig.triangles, rig.n_points)
         self.levels = []
         for level in sorted({j.level for j in self.joints.joints}):
             ids = [i for i, j in enumerate(self.joints.joints) if j.level == level]
             self.levels.append(_Level([self.joints.joints[i] for i in ids],
-                                      [gates[i] for i in ids], rig.triangles,
+                                      [gates[i] for i in ids], rig.triangles, incidence,
                                       rig.rest_points, ids))
         self.moved = np.unique(np.concatenate([lv.vertex for lv in self.levels]))
         slot = np.full(rig.n_points, -1)
