@@ -315,3 +315,40 @@ def test_ahead_child_starts_at_construction_and_stops_when_left(tmp_path, monkey
     assert got == [[0, 0, 0], [1, 1, 1], [2, 2, 2]]
     assert items.pid is None  # reaped
 
+
+
+@pytest.mark.skipif(not kernels.installed(), reason="numba not installed (optional extra)")
+def test_kernel_choice_env_and_long_bakes(tmp_path, sample_asset, monkeypatch):
+    """USDHAND_NUMBA=1/0 decides; without it the kernels run only in a bake of
+    kernels.AUTO_WORK vertex-frames or more (the normals, computed in the writing process,
+    show which path ran)."""
+    monkeypatch.delenv("USDHAND_NUMBA", raising=False)
+    assert not kernels.available()
+    with kernels.preferred():
+        assert kernels.available()
+        monkeypatch.setenv("USDHAND_NUMBA", "0")
+        assert not kernels.available()
+    monkeypatch.setenv("USDHAND_NUMBA", "1")
+    assert kernels.available()
+
+    src = tmp_path / "hand.usdc"
+    usdhand.write_sample(sample_asset, str(src))
+    usdhand.rig_file(str(src), str(tmp_path / "rig.usdc"))
+    usdhand.animate_file(str(tmp_path / "rig.usdc"), "fist", str(tmp_path / "fist.usdc"),
+                         frames="1:4")
+    calls = []
+    compiled = kernels.vertex_normals_kernel
+
+    def counting():
+        calls.append(1)
+        return compiled()
+
+    monkeypatch.setattr(kernels, "vertex_normals_kernel", counting)
+    monkeypatch.setattr(kernels, "AUTO_WORK", 4 * sample_asset.points.shape[0])  # this bake
+    for env, expect in (("", True), ("0", False)):
+        calls.clear()
+        monkeypatch.setenv("USDHAND_NUMBA", env)
+        out = tmp_path / f"baked{env or 'auto'}.usdc"
+        report = usdhand.bake(str(tmp_path / "fist.usdc"), str(out))
+        assert bool(calls) == expect
+        assert report.kernels == ("numba" if expect else "numpy")

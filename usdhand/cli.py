@@ -66,8 +66,9 @@ def _cmd_bake(args) -> int:
         else None
     report = bake(args.input, args.output, frames=args.frames, deformers=stack,
                   prim_path=args.prim, progress=terminal_progress("baking"))
+    kernels = "; numba kernels" if report.kernels == "numba" else ""
     print(f"wrote {report.output}: {report.frames} frames x {report.vertices} points of "
-          f"{report.prim} ({', '.join(report.deformers)})")
+          f"{report.prim} ({', '.join(report.deformers)}{kernels})")
     return EXIT_OK
 
 

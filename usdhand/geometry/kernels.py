@@ -4,20 +4,27 @@ The kernels: vertex normals (:class:`~usdhand.geometry.mesh.VertexNormals`), the
 (:meth:`~usdhand.geometry.joint_planes.JointPlanes.apply`), one level of the volume stage
 (:class:`usdhand.deformers.volume._Level`) and the sweeps' sampled orientations
 (:meth:`~usdhand.geometry.sweep.SweepSamples.motions`). numba is an optional extra
-(``pip install 'usdhand[fast]'``) and opt-in: the kernels run only with ``USDHAND_NUMBA=1`` in
-the environment. A fresh process pays ~1 s to import numba and load the cached kernels
-(measured: ``usdhand bake`` of the 7,500-vertex fist, 120 frames, 1.6-1.9 s with numpy and
-2.6-3.0 s with numba), more than they save on a bake of a few hundred frames, so numpy is
-the default. :func:`backend` says which one runs (the benchmarks print it).
+(``pip install 'usdhand[fast]'``). A fresh process pays ~1 s to import numba and load the
+cached kernels (measured: ``usdhand bake`` of the 7,500-vertex fist, 120 frames, 1.6-1.9 s
+with numpy and 2.6-3.0 s with numba), which a bake repays from about 3 million vertex-frames
+on (it saves 0.3-0.4 us per vertex-frame). So ``USDHAND_NUMBA=1`` turns the kernels on,
+``USDHAND_NUMBA=0`` off, and without the variable they run only inside :func:`preferred`
+(a bake of :data:`AUTO_WORK` vertex-frames or more). :func:`backend` says which one runs.
 """
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from functools import cache
 
 import numpy as np
+
+AUTO_WORK = 4_000_000
+"""Vertex-frames from which a bake uses the installed kernels without being asked (e.g. 533
+frames of 7,500 vertices, 133 of 30,000)."""
+_preferred = False
 
 
 @cache
@@ -27,8 +34,23 @@ def installed() -> bool:
 
 
 def available() -> bool:
-    """Whether the numba kernels run: installed, and asked for with ``USDHAND_NUMBA=1``."""
-    return os.environ.get("USDHAND_NUMBA", "") not in ("", "0") and installed()
+    """Whether the numba kernels run: installed, and ``USDHAND_NUMBA=1`` (or the variable
+    unset inside :func:`preferred`)."""
+    asked = os.environ.get("USDHAND_NUMBA", "")
+    wanted = _preferred if asked == "" else asked != "0"
+    return wanted and installed()
+
+
+@contextlib.contextmanager
+def preferred(yes: bool = True) -> Iterator[None]:
+    """Within the block, run the kernels when installed unless ``USDHAND_NUMBA`` says
+    otherwise (a forked child started inside inherits it)."""
+    global _preferred
+    before, _preferred = _preferred, bool(yes)
+    try:
+        yield
+    finally:
+        _preferred = before
 
 
 def backend() -> str:

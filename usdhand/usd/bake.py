@@ -16,6 +16,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
 from usdhand.deformers.stack import BATCH, DeformerStack
+from usdhand.geometry import kernels
 from usdhand.geometry.mesh import VertexNormals, triangulate, weld
 from usdhand.rig.pose import clamp_angles
 from usdhand.usd.ahead import Ahead
@@ -92,6 +93,8 @@ class BakeReport:
     frames: int
     vertices: int
     deformers: list[str]
+    kernels: str = "numpy"
+    """Which kernels deformed it: "numba" (compiled) or "numpy"."""
 
 
 def bake(input_path: str, output_path: str, frames: str | None = None,
@@ -130,8 +133,10 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
 
     batch_bytes = BATCH * 12 * (rig.n_points + 2) + 2**21  # + the guides
     # the deforming child starts now and builds the stages while this process prepares the
-    # output layer and the normals (ahead.parallel(); otherwise batches come as they are read)
-    with Ahead(computed, batch_bytes) as batches:
+    # output layer and the normals (ahead.parallel(); otherwise batches come as they are read);
+    # a long bake uses the compiled kernels when they are installed (kernels.AUTO_WORK)
+    long_bake = len(times) * rig.n_points >= kernels.AUTO_WORK
+    with kernels.preferred(long_bake), Ahead(computed, batch_bytes) as batches:
         mesh = UsdGeom.Mesh(prim)
         normals_attr, face_varying = _normals_target(mesh)
         face_idx = np.array(mesh.GetFaceVertexIndicesAttr().Get()) if face_varying else None
@@ -176,8 +181,9 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
         else:
             write_frames(layer, lambda: None)
             export_layer(layer, output_path)
+        backend = kernels.backend()
     return BakeReport(Path(output_path), str(prim.GetPath()), len(times), rig.n_points,
-                      stack.names)
+                      stack.names, backend)
 
 
 def _stream_to_crate(layer: Sdf.Layer, output_path: str,
