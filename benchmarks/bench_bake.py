@@ -6,19 +6,21 @@
 For the sample hand at each size and the fist animation it times, in ONE process and
 interleaved round by round: (a) the deformer alone, per stage (every stage of the default
 stack, plus the posing of the skeleton, on one thread) and for the whole stack (on
-``deform_threads()`` threads and on one); (b) ``usdhand.bake`` to a
-.usdc layer (points + normals + extent, written), as it runs by default (deforming in a forked
-child process while the main one computes normals and writes, usdhand.usd.ahead) and with
-``USDHAND_BAKE_PROCESSES=1`` (everything in one process, one thread); (c) ``UsdSkel.BakeSkinning`` of the same
-mesh, skeleton and animation (a SkelAnimation of the rig's posed joints, LBS weights = the
-rig's sweep weights given to the joint of the key nearest each bound t) into a .usdc layer,
-saved. Both read .usdc inputs, and both bakes include opening the input and writing a new
-file. It prints ms per frame
-(median of rounds), ns per vertex per frame, the peak memory a usdhand bake allocates in
-numpy (tracemalloc, in an untimed warm-up bake) and the ratio usdhand / UsdSkel (the median of the per-round ratios:
-absolute times on shared machines move by up to 40% between runs). ``--quick``: 7,500 and
-30,000 vertices, 3 rounds. ``--memory N:F`` bakes N vertices x F frames in a fresh child process
-and prints that process's peak RSS instead. Threads are pinned to 1 (printed) unless set beforehand.
+``deform_threads()`` threads and on one); (b) ``usdhand.bake`` to a .usdc layer (points +
+normals + extent, written), as it runs by default (deforming in a forked child process
+while the main one computes normals and writes, usdhand.usd.ahead) and with
+``USDHAND_BAKE_PROCESSES=1`` (everything in one process, one thread); (c)
+``UsdSkel.BakeSkinning`` of the same mesh, skeleton and animation (a SkelAnimation of the
+rig's posed joints, LBS weights = the rig's sweep weights given to the joint of the key
+nearest each bound t) into a .usdc layer, saved. Both read .usdc inputs, and both bakes
+include opening the input and writing a new file. It prints ms per frame (median of
+rounds), ns per vertex per frame, the peak memory a usdhand bake allocates in numpy
+(tracemalloc, in an untimed warm-up bake) and the ratio usdhand / UsdSkel (the median of
+the per-round ratios: absolute times on shared machines move by up to 40% between runs).
+``--quick``: 7,500 and 30,000 vertices, 3 rounds. ``--memory N:F`` bakes N vertices x F
+frames in a fresh child process and prints that process's peak RSS instead. Threads are
+pinned to 1 (printed) unless set beforehand; the kernels are numpy unless
+``USDHAND_NUMBA=1`` is set (printed).
 """
 from __future__ import annotations
 
@@ -28,6 +30,9 @@ THREAD_VARS = ("PXR_WORK_THREAD_LIMIT", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS
                "MKL_NUM_THREADS")
 for _var in THREAD_VARS:
     os.environ.setdefault(_var, "1")
+# one kernel path for every size (a bake picks numba by itself from 4 million vertex-frames
+# when the variable is unset): numpy unless USDHAND_NUMBA=1 is given
+os.environ.setdefault("USDHAND_NUMBA", "0")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -252,8 +257,8 @@ def main() -> None:
         return
     print("threads: " + ", ".join(f"{v}={os.environ[v]}" for v in THREAD_VARS)
           + f"; kernels: {kernels.backend()}; usdhand bake deforms in a forked child: "
-          f"{ahead.parallel()}; numpy {np.__version__}, usd-core {'.'.join(map(str, Usd.GetVersion()))}; "
-          f"{os.cpu_count()} CPUs")
+          f"{ahead.parallel()}; numpy {np.__version__}, "
+          f"usd-core {'.'.join(map(str, Usd.GetVersion()))}; {os.cpu_count()} CPUs")
     if args.memory:
         with tempfile.TemporaryDirectory() as d:
             for step in (f"prepare:{args.memory}:{d}", f"bake:{d}"):
