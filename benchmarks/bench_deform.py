@@ -1,6 +1,7 @@
 """Deformer speed and bake size on the sample hand (and the real glTF hand when present).
 
-    .venv/bin/python benchmarks/bench_deform.py [--frames 120] [--rounds 3] [--sizes 1500,7500,30000]
+    .venv/bin/python benchmarks/bench_deform.py [--frames 120] [--rounds 3]
+                                                [--sizes 1500,7500,30000]
 
 Prints, per mesh: vertices, rig build time, the deformer's ms per frame (median of rounds,
 batched over all frames, single-threaded BLAS), and the size of a baked .usdc of the frames;

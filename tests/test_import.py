@@ -13,8 +13,14 @@ import pytest
 
 from usdhand.io.asset import JOINT_NAMES, HandAsset, chain, joint_parents
 from usdhand.io.gltf import read_gltf
-from usdhand.io.jointmap import (DEFAULT_ALIASES, detect_side, load_joint_map, match_joints,
-                                 missing_joints, split_side)
+from usdhand.io.jointmap import (
+    DEFAULT_ALIASES,
+    detect_side,
+    load_joint_map,
+    match_joints,
+    missing_joints,
+    split_side,
+)
 from usdhand.io.loaders import load_hand, supported_extensions
 from usdhand.io.usdskel import find_hand_mesh, read_usdskel
 
@@ -33,7 +39,8 @@ WEBXR = {
     "thumb_ip": "thumb-phalanx-distal", "thumb_tip": "thumb-tip",
 }
 for _f, _w in (("index", "index"), ("middle", "middle"), ("ring", "ring"), ("little", "pinky")):
-    WEBXR.update({f"{_f}_cmc": f"{_w}-finger-metacarpal", f"{_f}_mp": f"{_w}-finger-phalanx-proximal",
+    WEBXR.update({f"{_f}_cmc": f"{_w}-finger-metacarpal",
+                  f"{_f}_mp": f"{_w}-finger-phalanx-proximal",
                   f"{_f}_pip": f"{_w}-finger-phalanx-intermediate",
                   f"{_f}_dip": f"{_w}-finger-phalanx-distal", f"{_f}_tip": f"{_w}-finger-tip"})
 
@@ -251,7 +258,8 @@ def restrict_skeleton(path: Path, drop: set[str]) -> None:
 def synthetic_asset(skin=False) -> HandAsset:
     """A small made-up hand: a straight-finger skeleton and a box per bone."""
     spread = {"thumb": -0.035, "index": -0.02, "middle": 0.0, "ring": 0.02, "little": 0.04}
-    lengths = {"thumb": [0.0, 0.03, 0.035, 0.03, 0.025], "index": [0.0, 0.02, 0.06, 0.04, 0.025, 0.02]}
+    lengths = {"thumb": [0.0, 0.03, 0.035, 0.03, 0.025],
+               "index": [0.0, 0.02, 0.06, 0.04, 0.025, 0.02]}
     pos = {"wrist": np.zeros(3)}
     for f, x in spread.items():
         steps = lengths.get(f, lengths["index"])
@@ -883,7 +891,8 @@ def test_usd_mesh_selection_errors(tmp_path):
     other.name = "second"
     write_asset(stage, other, "/Other")
     stage.GetRootLayer().Save()
-    with pytest.raises(ValueError, match=r"several skinned meshes.*/Hand/synthetic_hand.*/Other/second"):
+    with pytest.raises(ValueError,
+                       match=r"several skinned meshes.*/Hand/synthetic_hand.*/Other/second"):
         read_usdskel(two)
     assert read_usdskel(two, prim_path="/Other/second").name == "second"
     assert find_hand_mesh(Usd.Stage.Open(str(two)), "/Other/second").GetName() == "second"

@@ -189,7 +189,8 @@ def test_edge_ratios():
 
 def test_broad_phase_misses_no_pair():
     """Triangles of very different sizes: the KD-tree broad phase finds exactly the pairs a
-    brute-force sphere and box test keeps and the exact test finds the same crossings as on all pairs."""
+    brute-force sphere and box test keeps and the exact test finds the same crossings as on
+    all pairs."""
     rng = np.random.default_rng(3)
     n = 300
     centre = rng.uniform(0, 10, (n, 3))

@@ -28,7 +28,9 @@ def _half_plane(size: int, supersample: int = 1) -> np.ndarray:
 def test_fxaa_moves_an_aliased_edge_towards_its_true_coverage():
     aliased, truth = _half_plane(96), _half_plane(96, supersample=8)
     smoothed = fxaa(aliased)
-    err = lambda img: np.abs(img.astype(float) - truth).mean()
+    def err(img):
+        return np.abs(img.astype(float) - truth).mean()
+
     assert err(smoothed) < 0.5 * err(aliased)  # 0.37 measured
     # only pixels at the edge change; flat regions keep their exact colour
     changed = np.any(smoothed != aliased, axis=-1)

@@ -1,7 +1,6 @@
 """Tests of the embedded sample-hand generator (usdhand.io.sample)."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -256,14 +255,15 @@ def test_surface_fidelity():
 
 @pytest.mark.parametrize("n", [1500, 7500])
 def test_left_is_exact_mirror(n):
-    r, l = hand(n, "right"), hand(n, "left")
+    r, left = hand(n, "right"), hand(n, "left")
     flip = np.array([-1.0, 1.0, 1.0])
-    assert np.array_equal(l.points, r.points * flip)
-    assert np.array_equal(l.normals, r.normals * flip)
-    assert np.array_equal(l.joint_positions, r.joint_positions * flip)
-    assert np.array_equal(l.triangles, r.triangles[:, [0, 2, 1]])
-    assert np.array_equal(l.uvs, r.uvs)
-    assert np.isclose(signed_volume(l.points, l.triangles), signed_volume(r.points, r.triangles))
+    assert np.array_equal(left.points, r.points * flip)
+    assert np.array_equal(left.normals, r.normals * flip)
+    assert np.array_equal(left.joint_positions, r.joint_positions * flip)
+    assert np.array_equal(left.triangles, r.triangles[:, [0, 2, 1]])
+    assert np.array_equal(left.uvs, r.uvs)
+    assert np.isclose(signed_volume(left.points, left.triangles),
+                      signed_volume(r.points, r.triangles))
 
 
 def test_deterministic():

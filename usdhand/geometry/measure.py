@@ -68,8 +68,8 @@ class PartVolumes:
 
     A part (the triangles with one label: a bone's skin) is an open surface. Each loop of its
     border with one other part (edges whose other triangle has that label) is closed by a fan
-    of triangles to the loop's centroid, and the part's volume is the enclosed volume of part plus caps
-    (divergence theorem). So it needs no reference point inside the part, a rigid motion
+    of triangles to the loop's centroid, and the part's volume is the enclosed volume of part
+    plus caps (divergence theorem). So it needs no reference point inside the part, a rigid motion
     keeps it, and as two neighbouring parts close a shared border with the same cap in
     opposite orientations, the parts' volumes add up to the mesh's volume. The caps follow
     the posed border, so the figure measures what a deformation does to the part's tissue

@@ -42,8 +42,13 @@ from pathlib import Path
 import numpy as np
 
 from usdhand.io.asset import JOINT_NAMES, HandAsset
-from usdhand.io.jointmap import (detect_side, load_joint_map, match_joints, missing_joints,
-                                 resolve_name)
+from usdhand.io.jointmap import (
+    detect_side,
+    load_joint_map,
+    match_joints,
+    missing_joints,
+    resolve_name,
+)
 
 __all__ = ["GltfError", "compact_weights", "read_gltf"]
 
@@ -166,7 +171,8 @@ class _Gltf:
                 data = (base64.b64decode(payload, validate=False) if head.endswith(";base64")
                         else urllib.parse.unquote_to_bytes(payload))
             except ValueError as exc:
-                raise GltfError(f"{self.path}: buffers[{index}] has a bad data URI ({exc})") from None
+                raise GltfError(f"{self.path}: buffers[{index}] has a bad data URI "
+                                f"({exc})") from None
         else:
             file = self.path.parent / urllib.parse.unquote(uri)
             try:
@@ -486,7 +492,8 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
     if not mesh_nodes:
         raise GltfError(f"{path}: no mesh node in the scene")
     if mesh_node is not None:
-        chosen = [i for i in mesh_nodes if g.node_name(i) == str(mesh_node) or str(i) == str(mesh_node)]
+        chosen = [i for i in mesh_nodes
+                  if g.node_name(i) == str(mesh_node) or str(i) == str(mesh_node)]
         if not chosen:
             raise GltfError(f"{path}: mesh node {mesh_node!r} not found (mesh nodes: "
                             f"{[g.node_name(i) for i in mesh_nodes]})")

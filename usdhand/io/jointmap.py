@@ -8,7 +8,8 @@ How names are matched
 ---------------------
 * Only the **last path component** counts: UsdSkel joints are paths such as
   ``wrist/index_cmc/index_mp``, glTF nodes are given as ``Armature/index-finger-phalanx-proximal``;
-  Maya-style ``|`` paths and ``namespace:`` prefixes (``mixamorig:RightHandIndex1``) are stripped too.
+  Maya-style ``|`` paths and ``namespace:`` prefixes (``mixamorig:RightHandIndex1``) are
+  stripped too.
 * Matching is **case-insensitive and ignores separators** (``-``, ``_``, ``.``, spaces), so
   ``Index-Finger-Phalanx-Proximal``, ``index_finger_phalanx_proximal`` and
   ``indexFingerPhalanxProximal`` are the same name.

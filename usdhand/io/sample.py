@@ -437,10 +437,10 @@ def _case_tables() -> tuple[dict[int, list], dict[int, tuple]]:
             single[mask] = tri
         else:
             i, j = ins
-            k, l = outs
-            if (i, j, k, l) not in _EVEN:
-                k, l = l, k
-            quads[mask] = ((i, k), (i, l), (j, l), (j, k))
+            k, m = outs
+            if (i, j, k, m) not in _EVEN:
+                k, m = m, k
+            quads[mask] = ((i, k), (i, m), (j, m), (j, k))
     return single, quads
 
 

@@ -354,7 +354,8 @@ def read_usdskel(path, prim_path: str | None = None,
         np.add.at(dense, (np.repeat(np.arange(n), k), canon.reshape(-1)), jw.reshape(-1))
         heavy_unmapped = (np.isin(skel_idx, folded) | (skel_idx < 0)) & (jw > 0)
         if heavy_unmapped.any():
-            names = sorted({tokens[i].rpartition("/")[2] for i in np.unique(skel_idx[heavy_unmapped]) if i >= 0})
+            names = sorted({tokens[i].rpartition("/")[2]
+                            for i in np.unique(skel_idx[heavy_unmapped]) if i >= 0})
             warnings.warn(f"{origin}: joints {names or ['(not in the skeleton)']} are not hand "
                           "joints; their weight goes to the nearest hand ancestor or the wrist",
                           stacklevel=2)

@@ -9,8 +9,9 @@ when pyrender moves):
 - ``_configure_main_framebuffer``, ``_delete_main_framebuffer``, ``_read_main_framebuffer``:
   pyrender draws into a fixed 4x multisampled framebuffer, resolves it and reads colour and
   depth, converting depth to linear units on the CPU. On llvmpipe 4x multisampling nearly
-  doubles a view's draw time (llvmpipe offers 4x only: 2x means 4x there). ``samples`` > 0 sets up the
-  same resolve with that many samples; 0 draws straight into a single-sampled framebuffer.
+  doubles a view's draw time (llvmpipe offers 4x only: 2x means 4x there). ``samples`` > 0
+  sets up the same resolve with that many samples; 0 draws straight into a single-sampled
+  framebuffer.
   Depth comes back as window depth in [0, 1) (0 where nothing was drawn): ordered like
   distance, which is all coverage masks and the guide overlay need.
 - ``render`` and the shader program cache: pyrender's ``mesh.frag`` loops over
@@ -30,11 +31,11 @@ import numpy as np
 from usdhand.render.gl import pyrender
 
 _pr = pyrender()  # PYOPENGL_PLATFORM and the numpy shim before OpenGL is first imported
-import OpenGL.contextdata
-from OpenGL import GL
-from pyrender.constants import RenderFlags
-from pyrender.renderer import Renderer
-from pyrender.shader_program import ShaderProgram, ShaderProgramCache
+import OpenGL.contextdata  # noqa: E402 - after the platform is chosen
+from OpenGL import GL  # noqa: E402
+from pyrender.constants import RenderFlags  # noqa: E402
+from pyrender.renderer import Renderer  # noqa: E402
+from pyrender.shader_program import ShaderProgram, ShaderProgramCache  # noqa: E402
 
 LIGHT_COUNTS = ("n_directional_lights", "n_spot_lights", "n_point_lights")
 """The mesh shader's light-count uniforms, in the order of ``_compute_max_n_lights``."""

@@ -128,7 +128,8 @@ def tubes(points: np.ndarray, counts: np.ndarray, colors: np.ndarray, radius: fl
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     v = np.cross(axis, u)
     ang = 2 * np.pi * np.arange(sides) / sides
-    ring = radius * (np.cos(ang)[None, :, None] * u[:, None] + np.sin(ang)[None, :, None] * v[:, None])
+    ring = radius * (np.cos(ang)[None, :, None] * u[:, None]
+                     + np.sin(ang)[None, :, None] * v[:, None])
     verts = np.concatenate([a[:, None] + ring, b[:, None] + ring], axis=1)  # (S, 2 sides, 3)
     i = np.arange(sides)
     j = (i + 1) % sides

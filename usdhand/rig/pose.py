@@ -11,7 +11,6 @@ from usdhand.geometry.rotations import slerp_matrices
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.skeleton import DOF_NAMES, DofTable
 
-
 CLAMP_SILENT = 1e-3
 """Degrees beyond a limit that are clamped without a warning."""
 
