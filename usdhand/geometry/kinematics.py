@@ -38,14 +38,17 @@ def forward_kinematics(parents: np.ndarray, positions: np.ndarray,
     frames, joints = local.shape[:2]
     rot = np.empty_like(local)
     trans = np.empty((frames, joints, 3))
+    pivot = positions - np.einsum("fjab,jb->fja", local, positions)  # p_j - R_j p_j
+    depth = np.zeros(joints, dtype=np.int64)
     for j in range(joints):
-        p = positions[j]
-        pivot = p - local[:, j] @ p
-        if parents[j] < 0:
-            rot[:, j] = local[:, j]
-            trans[:, j] = pivot
-        else:
-            rp, tp = rot[:, parents[j]], trans[:, parents[j]]
-            rot[:, j] = rp @ local[:, j]
-            trans[:, j] = np.einsum("fij,fj->fi", rp, pivot) + tp
+        depth[j] = 0 if parents[j] < 0 else depth[parents[j]] + 1
+    for d in range(depth.max() + 1 if joints else 0):  # a level of the tree at a time
+        js = np.flatnonzero(depth == d)
+        if d == 0:
+            rot[:, js], trans[:, js] = local[:, js], pivot[:, js]
+            continue
+        ps = parents[js]
+        rp = rot[:, ps]
+        rot[:, js] = rp @ local[:, js]
+        trans[:, js] = np.einsum("fjab,fjb->fja", rp, pivot[:, js]) + trans[:, ps]
     return rot, trans
