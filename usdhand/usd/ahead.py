@@ -25,6 +25,31 @@ import numpy as np
 SLOTS = 2
 
 
+HEAP_PAD = 64 * 2**20
+"""Bytes the deforming child's C heap keeps mapped (glibc's M_TOP_PAD and M_MMAP_THRESHOLD),
+see :func:`keep_heap`."""
+
+
+def keep_heap() -> None:
+    """Let this process's C heap keep freed memory and serve large blocks itself (glibc's
+    ``mallopt``; nothing elsewhere), so each batch's arrays reuse the previous batch's pages
+    instead of faulting in fresh ones (measured in one process, alternating: the default
+    stack at 7,500 vertices 0.60 -> 0.55 ms per frame, at 30,000 1.97-2.15 -> 1.75-1.86).
+    Only for processes usdhand owns (the bake's deforming child): it is process-wide."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name) if name else None
+        mallopt = libc.mallopt if libc is not None else None
+    except (OSError, AttributeError):
+        return
+    if mallopt is not None:
+        mallopt(-2, HEAP_PAD)  # M_TOP_PAD: padding kept when the heap grows or shrinks
+        mallopt(-3, HEAP_PAD)  # M_MMAP_THRESHOLD: blocks below this come from the heap
+
+
 def fork_frozen() -> int:
     """``os.fork()`` with the garbage collector's objects frozen first (:func:`gc.freeze`):
     the child's collections then skip everything it inherited instead of writing to all of
@@ -129,6 +154,7 @@ class Ahead:
                 self.free_out.close()
                 signal.signal(signal.SIGINT, signal.SIG_DFL)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                keep_heap()
                 for n, item in enumerate(produce()):
                     if n >= SLOTS:
                         free_in.recv()  # the parent is done with slot n % SLOTS
