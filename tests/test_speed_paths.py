@@ -268,8 +268,9 @@ def test_ahead_items_and_errors(monkeypatch, processes):
     def produce():
         yield from items
 
-    got = [(i, {"a": d["a"].copy(), "b": [d["b"][0].copy()]}, None if big is None else big.copy())
-           for i, d, big in ahead.ahead(produce, slot_bytes=1024)]
+    with ahead.Ahead(produce, slot_bytes=1024) as received:
+        got = [(i, {"a": d["a"].copy(), "b": [d["b"][0].copy()]},
+                None if big is None else big.copy()) for i, d, big in received]
     assert [g[0] for g in got] == list(range(5))
     for (_, d, big), (_, e, big2) in zip(items, got):
         np.testing.assert_array_equal(d["a"], e["a"])
@@ -281,7 +282,8 @@ def test_ahead_items_and_errors(monkeypatch, processes):
         raise ValueError("/Hand/Mesh: the deformer produced non-finite points")
 
     with pytest.raises(ValueError, match="non-finite points"):
-        list(ahead.ahead(failing, slot_bytes=1024))
+        with ahead.Ahead(failing, slot_bytes=1024) as received:
+            list(received)
 
 
 def test_ahead_child_starts_at_construction_and_stops_when_left(tmp_path, monkeypatch):

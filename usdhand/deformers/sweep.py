@@ -106,13 +106,11 @@ class SweepBlend:
             return sp.csr_matrix((data.reshape(-1), cols.reshape(-1), indptr),
                                  shape=(self.n_points, 4 * self.n_samples))
         tdh = np.take(bind_tdh.reshape(-1, 3), flat, axis=0)
-        on_curve = not np.any(tdh[:, 1:])  # d = h = 0: the volume stage's sweep axis
         left, axis, angle = (np.concatenate(x) for x in zip(*rotations))
         data = np.empty((len(flat), 8), dtype=self.dtype)
         for start in range(0, len(flat), PAIR_BLOCK):
             b = slice(start, start + PAIR_BLOCK)
-            rest = curve[b] if on_curve else \
-                rotated_offsets(left, axis, angle, seg[b], frac[b], tdh[b]) + curve[b]
+            rest = rotated_offsets(left, axis, angle, seg[b], frac[b], tdh[b]) + curve[b]
             for first, q, h in ((0, node[b], 1.0 - lam[b]), (4, node[b] + 1, lam[b])):
                 wh = w[b] * h
                 data[b, first:first + 3] = wh[:, None] * self.grid.offsets(q, rest)

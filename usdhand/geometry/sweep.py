@@ -130,8 +130,6 @@ def reconstruct_rest(params: np.ndarray, key_positions: np.ndarray, key_frames: 
     """Eq. (1) on the rest keys: the rest point R(t) l + T(t) each (t, theta, d, h) binding
     stands for (:func:`rotated_offsets`)."""
     curve = interpolating_spline(params, key_positions)(np.asarray(t, dtype=np.float64))
-    if not np.any(tdh[:, 1:]):  # d = h = 0: points on the curve (the volume stage's axis)
-        return curve
     seg, s = orientation_segments(params, t)
     return rotated_offsets(*key_pair_rotations(key_frames), seg, s, tdh) + curve
 

@@ -70,7 +70,7 @@ def fork_frozen() -> int:
 
 
 def parallel() -> bool:
-    """Whether :func:`ahead` forks: ``fork`` exists, there are 2+ CPUs, and
+    """Whether :class:`Ahead` forks: ``fork`` exists, there are 2+ CPUs, and
     ``USDHAND_BAKE_PROCESSES`` is not ``1``."""
     return (hasattr(os, "fork") and (os.cpu_count() or 1) > 1
             and os.environ.get("USDHAND_BAKE_PROCESSES", "") != "1")
@@ -208,9 +208,3 @@ class Ahead:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def ahead(produce: Callable[[], Iterator[Any]], slot_bytes: int) -> Iterator[Any]:
-    """The items of ``produce()`` through :class:`Ahead`, as one generator."""
-    with Ahead(produce, slot_bytes) as items:
-        yield from items
