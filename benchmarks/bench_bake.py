@@ -13,7 +13,10 @@ while the main one computes normals and writes, usdhand.usd.ahead) and with
 ``UsdSkel.BakeSkinning`` of the same mesh, skeleton and animation (a SkelAnimation of the
 rig's posed joints, LBS weights = the rig's sweep weights given to the joint of the key
 nearest each bound t) into a .usdc layer, saved. Both read .usdc inputs, and both bakes
-include opening the input and writing a new file. It prints ms per frame (median of
+include opening the input and writing a new file; (d) the write floor: the points, normals
+and extent of usdhand's bake (the attributes UsdSkel writes), already computed, written to a
+new .usdc layer through the same pxr calls the bake makes (Vt conversion, SetTimeSample in a
+change block, a save per batch), which no deformer can undercut. It prints ms per frame (median of
 rounds), ns per vertex per frame, the peak memory a usdhand bake allocates in numpy
 (tracemalloc, in an untimed warm-up bake) and the ratio usdhand / UsdSkel (the median of
 the per-round ratios: absolute times on shared machines move by up to 40% between runs).
@@ -128,10 +131,40 @@ def prepare(n: int, frames: int, tmp: Path) -> dict:
     peak = tracemalloc.get_traced_memory()[1] / 2**20
     tracemalloc.stop()
     os.environ.pop("USDHAND_BAKE_PROCESSES")
+    written = read_back(Path(f"{base}_baked.usdc"), rigged.prim)
     stack = DeformerStack(rig)
     _ = stack.stages  # built now, not in the first timed round
     return {"rig": rig, "angles": angles, "times": times, "base": base,
-            "stack": stack, "bake_peak_mib": peak}
+            "stack": stack, "bake_peak_mib": peak, "written": written}
+
+
+def read_back(path: Path, prim_path: str) -> dict[str, tuple]:
+    """The baked mesh's points, normals and extent: {name: (type name, (F, n, 3) float32)}."""
+    stage = Usd.Stage.Open(str(path))
+    prim = stage.GetPrimAtPath(prim_path)
+    out = {}
+    for name in ("points", "normals", "extent"):
+        attr = prim.GetAttribute(name)
+        if attr and attr.GetNumTimeSamples():
+            frames = [np.asarray(attr.Get(t)) for t in attr.GetTimeSamples()]
+            out[name] = (attr.GetTypeName(), np.ascontiguousarray(frames, dtype=np.float32))
+    return out
+
+
+def write_floor(written: dict[str, tuple], times: np.ndarray, out: Path) -> None:
+    """Write precomputed samples as the bake does: one Vt conversion per array and frame,
+    SetTimeSample in a change block, a save per batch of frames."""
+    layer = Sdf.Layer.CreateNew(str(out), args={"format": "usdc"})
+    prim = Sdf.CreatePrimInLayer(layer, "/Hand/Mesh")
+    paths = {name: Sdf.AttributeSpec(prim, name, type_name).path
+             for name, (type_name, _) in written.items()}
+    for start in range(0, len(times), BATCH):
+        with Sdf.ChangeBlock():
+            for f in range(start, min(start + BATCH, len(times))):
+                for name, (_, values) in written.items():
+                    layer.SetTimeSample(paths[name], float(times[f]),
+                                        Vt.Vec3fArray.FromNumpy(values[f]))
+        layer.Save()
 
 
 def measure_round(case: dict) -> dict:
@@ -157,6 +190,11 @@ def measure_round(case: dict) -> dict:
     t0 = time.perf_counter()
     usdskel_bake(Path(f"{base}_skel.usdc"), Path(f"{base}_skelbaked.usdc"), case["times"])
     out["usdskel"] = time.perf_counter() - t0
+    floor = Path(f"{base}_floor.usdc")
+    floor.unlink(missing_ok=True)
+    t0 = time.perf_counter()
+    write_floor(case["written"], case["times"], floor)
+    out["floor"] = time.perf_counter() - t0
     out["frames"] = frames
     return out
 
@@ -178,6 +216,9 @@ def summarize(n_vertices: int, rounds: list[dict], peak_mib: float) -> dict:
            "ratio_bake_one_process_vs_usdskel": float(np.median([r["bake1"] / r["usdskel"]
                                                                  for r in rounds])),
 
+           "write_floor_ms_per_frame": ms("floor"),
+           "ratio_write_floor_vs_usdskel": float(np.median([r["floor"] / r["usdskel"]
+                                                            for r in rounds])),
            "bake_peak_numpy_mib": peak_mib,
            "stages_ms_per_frame": {k[6:]: ms(k) for k in rounds[0] if k.startswith("stage:")},
            "ratio_stage_vs_usdskel": {k[6:]: float(np.median([r[k] / r["usdskel"]
@@ -195,14 +236,16 @@ def print_table(rows: list[dict]) -> None:
     head = (f"{'vertices':>8} {'deform':>8} {'fps':>7} {'fps 1t':>7} "
             + " ".join(f"{s:>8}" for s in stages)
             + f" {'bake':>8} {'usdskel':>8} {'ratio':>6} {'bake 1p':>8} {'ratio 1p':>8}"
-            f" {'sweep/sk':>8}"
+            f" {'sweep/sk':>8} {'write':>7} {'write/sk':>8}"
             f" {'ns/v/f':>7} {'sk ns/v':>7} {'np MiB':>7}")
     print(head)
     threads = "/".join(str(r["deform_threads"]) for r in rows)
     print(f"  (deform = the whole stack on {threads} threads, fps 1t = on one; "
           "ms per frame, median of rounds; ratio = usdhand bake / UsdSkel bake and "
           "1p = usdhand bake deforming in-process (USDHAND_BAKE_PROCESSES=1); "
-          "sweep/sk = sweep stage / UsdSkel bake, medians of per-round ratios; "
+          "sweep/sk = sweep stage / UsdSkel bake, write/sk = write floor / UsdSkel bake, "
+          "medians of per-round ratios; write = the bake's points, normals and extent, "
+          "precomputed, written through pxr; "
           "ns/v/f = usdhand bake per vertex per frame; np MiB = numpy peak in the bake)")
     for r in rows:
         st = " ".join(f"{r['stages_ms_per_frame'][s]:>8.3f}" for s in stages)
@@ -212,6 +255,7 @@ def print_table(rows: list[dict]) -> None:
               f"{st} {r['bake_ms_per_frame']:>8.3f} {r['usdskel_bake_ms_per_frame']:>8.3f} "
               f"{r['ratio_bake_vs_usdskel']:>6.2f} {r['bake_one_process_ms_per_frame']:>8.3f} "
               f"{r['ratio_bake_one_process_vs_usdskel']:>8.2f} {sweep:>8.2f} "
+              f"{r['write_floor_ms_per_frame']:>7.3f} {r['ratio_write_floor_vs_usdskel']:>8.2f} "
               f"{r['ns_per_vertex_frame']['bake']:>7.1f} "
               f"{r['ns_per_vertex_frame']['usdskel_bake']:>7.1f} "
               f"{r['bake_peak_numpy_mib']:>7.1f}")

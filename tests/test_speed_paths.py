@@ -158,8 +158,8 @@ def test_batched_normals_match_reference(glb_rig, glb_asset, dtype):
     vn = VertexNormals(tris, glb_rig.n_points, seam, dtype)
     layout = np.ascontiguousarray(pts.transpose(1, 2, 0), dtype=dtype)
     tol = 1e-5 if dtype == np.float32 else 1e-10
-    np.testing.assert_allclose(vn.numpy(layout).transpose(2, 0, 1), ref, atol=tol)
-    np.testing.assert_allclose(vn(layout).transpose(2, 0, 1), ref, atol=tol)
+    np.testing.assert_allclose(vn.numpy(layout), ref, atol=tol)
+    np.testing.assert_allclose(vn(layout), ref, atol=tol)
 
 
 @pytest.mark.skipif(not kernels.installed(), reason="numba not installed (optional extra)")

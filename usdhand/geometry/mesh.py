@@ -95,7 +95,8 @@ class VertexNormals:
         return self._incidence
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        """Normals (N, 3, F) of points (N, 3, F)."""
+        """Normals (F, N, 3), C-contiguous (one frame per row, as USD stores them), of
+        points (N, 3, F)."""
         if kernels.available():
             return kernels.vertex_normals_kernel()(np.ascontiguousarray(points), self.tri_rows,
                                                    self.group, int(self.group.max()) + 1)
@@ -139,7 +140,7 @@ class VertexNormals:
         norm = np.sqrt(np.einsum("knf,knf->nf", vn, vn))
         norm[norm == 0] = 1.0
         vn /= norm
-        return vn.transpose(1, 0, 2)
+        return np.ascontiguousarray(vn.transpose(2, 1, 0))
 
 
 def vertex_normals(points: np.ndarray, triangles: np.ndarray,
@@ -154,7 +155,7 @@ def vertex_normals(points: np.ndarray, triangles: np.ndarray,
     p = np.asarray(points, dtype=np.float64)
     frames = np.moveaxis(p.reshape((-1,) + p.shape[-2:]), 0, -1)  # (N, 3, F)
     vn = VertexNormals(triangles, p.shape[-2], seam)(np.ascontiguousarray(frames))
-    return np.moveaxis(vn, -1, 0).reshape(p.shape)
+    return vn.reshape(p.shape)
 
 
 def edges(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -114,31 +114,38 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
     stack = DeformerStack(rig, deformers)
     with_guides = bool(present_guide_kinds(stage, prim.GetPath(), rig))
     where = str(prim.GetPath())
+    mesh = UsdGeom.Mesh(prim)
+    normals_attr, face_varying = _normals_target(mesh)
 
-    def computed() -> Iterator[tuple[slice, np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
-        """Per batch: the points (N, 3, F) float32, frames innermost; the extents (F, 2, 3);
-        the guides' points. Pure numpy: with 2+ CPUs it runs in a forked process
-        (:mod:`usdhand.usd.ahead`) while this one computes normals and writes."""
+    def computed() -> Iterator[tuple[slice, np.ndarray, np.ndarray | None, np.ndarray,
+                                     dict[str, np.ndarray]]]:
+        """Per batch: the points (F, N, 3), one frame per row, the layout Vt converts
+        fastest (FromNumpy measured 0.08 ms per frame of 7,500 points against 0.17 for a
+        strided one); when the mesh has normals, the points (N, 3, F) too, frames innermost,
+        for them; the extents (F, 2, 3); all float32 C-contiguous; the guides' points. Pure
+        numpy: with 2+ CPUs it runs in a forked process (:mod:`usdhand.usd.ahead`) while this
+        one computes normals and writes."""
         keep = ("sweep",) if with_guides else ()
         for sl, fb, outputs in stack.steps(angles, times, keep=keep):
-            # frames innermost (N, 3, F): free for the sweep stage's output, a copy otherwise
-            pts = np.ascontiguousarray(np.asarray(fb.points).transpose(1, 2, 0),
-                                       dtype=np.float32)
-            ext = np.stack([pts.min(axis=0), pts.max(axis=0)])  # (2, 3, F)
+            # frames innermost: free for the stages' output, a copy otherwise
+            last = np.ascontiguousarray(np.asarray(fb.points).transpose(1, 2, 0),
+                                        dtype=np.float32)
+            ext = np.stack([last.min(axis=0), last.max(axis=0)])  # (2, 3, F)
             if not np.all(np.isfinite(ext)):  # min and max propagate NaN and keep +-inf
                 raise ValueError(f"{where}: the deformer produced non-finite points "
                                  f"at time {times[sl.start]:g}; nothing written")
+            rows = np.ascontiguousarray(last.transpose(2, 0, 1))
+            ext = np.ascontiguousarray(ext.transpose(2, 0, 1))
             guide = guide_points(rig, fb.angles, fb, outputs.get("sweep")) if with_guides else {}
-            yield sl, pts, ext.transpose(2, 0, 1), guide
+            yield sl, rows, last if normals_attr else None, ext, guide
 
-    batch_bytes = BATCH * 12 * (rig.n_points + 2) + 2**21  # + the guides
+    point_arrays = 2 if normals_attr else 1
+    batch_bytes = BATCH * 12 * (point_arrays * rig.n_points + 2) + 2**21  # + the guides
     # the deforming child starts now and builds the stages while this process prepares the
     # output layer and the normals (ahead.parallel(); otherwise batches come as they are read);
     # a long bake uses the compiled kernels when they are installed (kernels.AUTO_WORK)
     long_bake = len(times) * rig.n_points >= kernels.AUTO_WORK
     with kernels.preferred(long_bake), Ahead(computed, batch_bytes) as batches:
-        mesh = UsdGeom.Mesh(prim)
-        normals_attr, face_varying = _normals_target(mesh)
         face_idx = np.array(mesh.GetFaceVertexIndicesAttr().Get()) if face_varying else None
         layer = new_layer_over(stage, input_path)
         layer.startTimeCode, layer.endTimeCode = times[0], times[-1]
@@ -159,13 +166,11 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
         del out_stage
 
         def write_frames(target: Sdf.Layer, flush: Callable[[], None]) -> None:
-            for sl, pts, ext, guide in batches:
-                # each (F, ., 3) float32; FromNumpy copies a strided frame as fast as a
-                # contiguous one
-                values = [pts.transpose(2, 0, 1), ext]
+            for sl, pts, last, ext, guide in batches:
+                values = [pts, ext]  # each (F, ., 3) float32, one C-contiguous frame per row
                 if normals is not None:
-                    nrm = normals(pts)
-                    values.append((nrm[face_idx] if face_varying else nrm).transpose(2, 0, 1))
+                    nrm = normals(last)
+                    values.append(nrm[:, face_idx] if face_varying else nrm)
                 with Sdf.ChangeBlock():
                     for i, f in enumerate(range(sl.start, sl.stop)):
                         for path, v in zip(paths, values):
