@@ -174,6 +174,29 @@ def test_numba_and_numpy_normals_agree(sample_rig, sample_asset, monkeypatch):
     np.testing.assert_allclose(vn(layout), vn.numpy(layout), atol=1e-5)
 
 
+@pytest.mark.skipif(not kernels.installed(), reason="numba not installed (optional extra)")
+def test_compiled_sparse_product_matches_scipy(sample_rig, monkeypatch):
+    """The sweep stage's own operator, with its empty rows, and a random one."""
+    import scipy.sparse as sp
+
+    op = SweepBlend(sample_rig.sweeps, sample_rig.parents, sample_rig.bind_t,
+                    sample_rig.bind_tdh, sample_rig.weights, dtype=np.float32).operator
+    rng = np.random.default_rng(3)
+    cases = [(op, rng.standard_normal((op.shape[1], 48)).astype(np.float32)),
+             (sp.random(300, 90, density=0.05, format="csr", random_state=4),
+              rng.standard_normal((90, 7)))]
+    for matrix, x in cases:
+        monkeypatch.setenv("USDHAND_NUMBA", "0")
+        ref = kernels.sparse_dense(matrix, x)
+        monkeypatch.setenv("USDHAND_NUMBA", "1")
+        got = kernels.sparse_dense(matrix, x)
+        assert got.dtype == ref.dtype and got.shape == ref.shape
+        scale = np.abs(ref).max()
+        assert scale > 0
+        tol = 1e-6 if x.dtype == np.float32 else 1e-12
+        np.testing.assert_allclose(got, ref, atol=tol * scale)
+
+
 KERNEL_TOLERANCE = 1e-6
 """Max difference between the numba and numpy stacks, in hand lengths (measured: 1e-7 at the
 fist on the 7,500-vertex sample hand; the kernels sum the cone volumes in another order)."""

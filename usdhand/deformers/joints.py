@@ -12,9 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from usdhand.deformers.base import FrameBatch
+from usdhand.deformers.sweep import posed_sweep_keys
 from usdhand.geometry.joint_planes import joint_gate
-from usdhand.rig.keys import SweepKeys
-from usdhand.rig.pose import pose_keys
 
 RADIUS_SPAN = 0.25
 """A joint's radius is the median rest distance from the joint of the vertices bound mostly
@@ -59,7 +58,7 @@ class FoldJoints:
     def __init__(self, rig) -> None:
         self.rig = rig
         self.joints: list[FoldJoint] = []
-        picked = []
+        picked, first = [], 0  # (sweep, key) and the sweep's first key in all sweeps' keys
         for s, keys in enumerate(rig.sweeps):
             # the vertices bound mostly to this sweep (the only ones joint_radius counts)
             strong = np.nonzero(rig.weights[:, s] >= 0.5)[0]
@@ -71,10 +70,10 @@ class FoldJoints:
                 radius = joint_radius(rest, t, w, tj, tp, tn, center)
                 self.joints.append(FoldJoint(s, float(tj), float(tp), float(tn), center,
                                              keys.frames[k][:, 2], radius, i - 2))
-                picked.append((s, k))
-        fields = ("positions", "frames", "joints", "blend", "params")
-        cat = [np.stack([getattr(rig.sweeps[s], f)[k] for s, k in picked]) for f in fields]
-        self.keys = SweepKeys("foldJoints", *cat, cat[-1])
+                picked.append(first + k)
+            first += len(keys.params)
+        self.key_index = np.array(picked, dtype=np.int64)
+        """Each joint's key among all sweeps' keys, concatenated (:func:`posed_sweep_keys`)."""
 
     def __len__(self) -> int:
         return len(self.joints)
@@ -83,8 +82,9 @@ class FoldJoints:
         """Origins (J, 3, F) and frames (J, 3, 3, F) of the joints in the batch (computed once
         per batch for the stages that share them)."""
         def compute() -> tuple[np.ndarray, np.ndarray]:
-            pos, frames = pose_keys(self.keys, self.rig.parents, batch.rotations,
-                                    batch.translations)
-            return pos.transpose(1, 2, 0), frames.transpose(1, 2, 3, 0)
+            pos, frames = posed_sweep_keys(self.rig.sweeps, self.rig.parents, batch.rotations,
+                                           batch.translations, batch)
+            idx = self.key_index
+            return pos[:, idx].transpose(1, 2, 0), frames[:, idx].transpose(1, 2, 3, 0)
 
         return batch.once(("fold joints", id(self.rig)), compute)

@@ -13,6 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from usdhand.deformers.base import Deformer, FrameBatch
+from usdhand.geometry import kernels
 from usdhand.geometry.bspline import interpolating_spline
 from usdhand.geometry.sweep import (
     BoundSweep,
@@ -22,6 +23,7 @@ from usdhand.geometry.sweep import (
     orientation_segments,
     rotated_offsets,
 )
+from usdhand.rig.keys import SweepKeys
 from usdhand.rig.pose import concatenated_keys, pose_keys
 
 SAMPLES_PER_SEGMENT = 8
@@ -35,6 +37,22 @@ PAIR_BLOCK = 8192
 """(point, sweep) pairs whose operator entries are computed together: the temporaries stay
 small enough to be reused by the allocator (fresh large arrays cost page faults, measured
 about half of the construction time with 100,000 pairs in one block)."""
+
+
+def posed_sweep_keys(sweeps, parents: np.ndarray, rotations: np.ndarray,
+                     translations: np.ndarray, batch: FrameBatch | None = None,
+                     keys: SweepKeys | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Every sweep's keys posed, concatenated in order: positions (F, K, 3), frames
+    (F, K, 3, 3) (:func:`pose_keys` of ``keys``, by default :func:`concatenated_keys` of the
+    sweeps). With a ``batch``, computed once per batch for every stage that needs them (the
+    sweep blends and the fold joints, :meth:`FrameBatch.once`)."""
+    def compute() -> tuple[np.ndarray, np.ndarray]:
+        cat = keys if keys is not None else concatenated_keys(sweeps)
+        return pose_keys(cat, parents, rotations, translations)
+
+    if batch is None:
+        return compute()
+    return batch.once(("posed sweep keys", tuple(map(id, sweeps))), compute)
 
 
 class SweepBlend:
@@ -120,9 +138,11 @@ class SweepBlend:
         return sp.csr_matrix((data.reshape(-1), cols.reshape(-1), indptr),
                              shape=(self.n_points, 4 * self.n_samples))
 
-    def motions(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
+    def motions(self, rotations: np.ndarray, translations: np.ndarray,
+                batch: FrameBatch | None = None) -> np.ndarray:
         """The sampled sweep frames and points, stacked for the operator: (4 Q, 3, F)."""
-        pos, key_frames = pose_keys(self.keys, self.parents, rotations, translations)
+        pos, key_frames = posed_sweep_keys(self.sweeps, self.parents, rotations, translations,
+                                           batch, self.keys)
         x = self.grid.motions(pos, key_frames, self.dtype)
         return x.reshape(4 * self.n_samples, 3, len(rotations))
 
@@ -140,9 +160,10 @@ class SweepBlend:
         if batch is None:
             x = self.motions(rotations, translations)
         else:
-            x = batch.once(self.motions_key, lambda: self.motions(rotations, translations))
+            x = batch.once(self.motions_key,
+                           lambda: self.motions(rotations, translations, batch))
         x = x.reshape(4 * self.n_samples, 3 * frames)
-        y = self.operator @ x
+        y = kernels.sparse_dense(self.operator, x)
         return y.reshape(self.n_points, 3, frames).transpose(2, 0, 1)
 
     def exact(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:

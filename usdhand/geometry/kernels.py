@@ -2,8 +2,9 @@
 
 The kernels: vertex normals (:class:`~usdhand.geometry.mesh.VertexNormals`), the fold rule
 (:meth:`~usdhand.geometry.joint_planes.JointPlanes.apply`), one level of the volume stage
-(:class:`usdhand.deformers.volume._Level`) and the sweeps' sampled orientations
-(:meth:`~usdhand.geometry.sweep.SweepSamples.motions`). numba is an optional extra
+(:class:`usdhand.deformers.volume._Level`), the sweeps' sampled orientations
+(:meth:`~usdhand.geometry.sweep.SweepSamples.motions`) and the sparse-dense product of the
+sweep blends (:func:`sparse_dense`). numba is an optional extra
 (``pip install 'usdhand[fast]'``). A fresh process pays ~1 s to import numba and load the
 cached kernels (measured: ``usdhand bake`` of the 7,500-vertex fist, 120 frames, 1.6-1.9 s
 with numpy and 2.6-3.0 s with numba), which a bake repays from about 3 million vertex-frames
@@ -56,6 +57,39 @@ def preferred(yes: bool = True) -> Iterator[None]:
 def backend() -> str:
     """``"numba"`` when the compiled kernels run, else ``"numpy"``."""
     return "numba" if available() else "numpy"
+
+
+def sparse_dense(operator, x: np.ndarray) -> np.ndarray:
+    """``operator @ x`` for a CSR matrix (M, K) and a C-contiguous dense (K, C) of its dtype:
+    the compiled loop when the kernels run (1.4x faster than scipy's at 7,500 vertices, 32
+    frames, float32: each stored entry is one multiply-add over a contiguous row of x),
+    else scipy's product."""
+    if not available():
+        return operator @ x
+    out = np.empty((operator.shape[0], x.shape[1]), dtype=np.result_type(operator.dtype, x))
+    sparse_dense_kernel()(operator.indptr, operator.indices, operator.data,
+                          np.ascontiguousarray(x), out)
+    return out
+
+
+@cache
+def sparse_dense_kernel() -> Callable[..., None]:
+    """The compiled CSR x dense product of :func:`sparse_dense`:
+    ``kernel(indptr, indices, data, x (K, C), out (M, C))``."""
+    from numba import njit
+
+    @njit(cache=True, nogil=True, fastmath=True)
+    def kernel(indptr, indices, data, x, out):  # pragma: no cover - compiled
+        cols = x.shape[1]
+        for i in range(indptr.shape[0] - 1):
+            row = out[i]
+            row[:] = 0
+            for k in range(indptr[i], indptr[i + 1]):
+                v, xr = data[k], x[indices[k]]
+                for j in range(cols):
+                    row[j] += v * xr[j]
+
+    return kernel
 
 
 @cache
