@@ -21,7 +21,7 @@ from usdhand.deformers.sweep import SweepBlend
 from usdhand.geometry import kernels
 from usdhand.geometry.mesh import VertexNormals, face_normals, vertex_face_matrix, weld
 from usdhand.geometry.sweep import orientation_at, reconstruct_rest
-from usdhand.rig.pose import clamp_angles, pose_skeleton
+from usdhand.rig.pose import clamp_angles, pose_keys, pose_skeleton
 from usdhand.rig.presets import preset_angles
 from usdhand.usd import ahead
 
@@ -195,6 +195,30 @@ def test_compiled_sparse_product_matches_scipy(sample_rig, monkeypatch):
         assert scale > 0
         tol = 1e-6 if x.dtype == np.float32 else 1e-12
         np.testing.assert_allclose(got, ref, atol=tol * scale)
+
+
+@pytest.mark.skipif(not kernels.installed(), reason="numba not installed (optional extra)")
+@pytest.mark.filterwarnings("ignore:.*outside its limits")
+@pytest.mark.parametrize("preset", ["fist", "grasp", "wave"])
+def test_compiled_posing_matches_numpy(rig, preset, monkeypatch):
+    """Skeleton, sweep keys and the sampled sweep motions: numba against numpy, in float64.
+    (The slerp basis itself may differ where a key pair does not turn: its axis is then
+    arbitrary, and multiplied by sin 0.)"""
+    blend = SweepBlend(rig.sweeps, rig.parents, rig.bind_t, rig.bind_tdh, rig.weights)
+    angles = clamp_angles(rig.dofs, preset_angles(preset, 8))
+    got = {}
+    for flag in ("0", "1"):
+        monkeypatch.setenv("USDHAND_NUMBA", flag)
+        rot, trans = pose_skeleton(rig, angles)
+        pos, frames = pose_keys(blend.keys, rig.parents, rot, trans)
+        got[flag] = (rot, trans, pos, frames, blend.motions(rot, trans))
+    for ref, fast in zip(got["0"], got["1"]):
+        assert ref.shape == fast.shape
+        np.testing.assert_allclose(fast, ref, atol=1e-12 * max(1.0, np.abs(ref).max()))
+    rot = got["1"][0]
+    np.testing.assert_allclose(np.swapaxes(rot, -1, -2) @ rot, np.broadcast_to(np.eye(3),
+                               rot.shape), atol=1e-12)
+    assert np.abs(rot - np.eye(3)).max() > 0.1  # the pose really turns the bones
 
 
 KERNEL_TOLERANCE = 1e-6

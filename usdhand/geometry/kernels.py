@@ -3,8 +3,9 @@
 The kernels: vertex normals (:class:`~usdhand.geometry.mesh.VertexNormals`), the fold rule
 (:meth:`~usdhand.geometry.joint_planes.JointPlanes.apply`), one level of the volume stage
 (:class:`usdhand.deformers.volume._Level`), the sweeps' sampled orientations
-(:meth:`~usdhand.geometry.sweep.SweepSamples.motions`) and the sparse-dense product of the
-sweep blends (:func:`sparse_dense`). numba is an optional extra
+(:meth:`~usdhand.geometry.sweep.SweepSamples.motions`), the sparse-dense product of the
+sweep blends (:func:`sparse_dense`) and the per-batch posing of the skeleton and the sweep
+keys (:func:`pose_module`). numba is an optional extra
 (``pip install 'usdhand[fast]'``). A fresh process pays ~1 s to import numba and load the
 cached kernels (measured: ``usdhand bake`` of the 7,500-vertex fist, 120 frames, 1.6-1.9 s
 with numpy and 2.6-3.0 s with numba), which a bake repays from about 3 million vertex-frames
@@ -57,6 +58,15 @@ def preferred(yes: bool = True) -> Iterator[None]:
 def backend() -> str:
     """``"numba"`` when the compiled kernels run, else ``"numpy"``."""
     return "numba" if available() else "numpy"
+
+
+@cache
+def pose_module():
+    """The compiled posing, :mod:`usdhand.geometry.pose_kernels` (imported on first use:
+    it imports numba)."""
+    from usdhand.geometry import pose_kernels
+
+    return pose_kernels
 
 
 def sparse_dense(operator, x: np.ndarray) -> np.ndarray:

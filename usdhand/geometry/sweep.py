@@ -37,6 +37,12 @@ def slerp_basis(key_frames: np.ndarray, left: np.ndarray) -> tuple[np.ndarray, .
     arc), i.e. R_a + sin(s|w|) R_a [n]x + (1 - cos(s|w|)) R_a [n]x^2. Returns R_a, R_a [n]x,
     R_a [n]x^2 (..., P, 3, 3) and |w| (..., P) for key frames (..., K, 3, 3).
     """
+    if key_frames.ndim == 4 and kernels.available():  # a batch of frames (F, K, 3, 3)
+        shape = (len(key_frames), len(left))
+        outs = [np.empty(shape + (3, 3)) for _ in range(3)] + [np.empty(shape)]
+        kernels.pose_module().slerp_basis_kernel(
+            np.ascontiguousarray(key_frames, np.float64), np.asarray(left, np.int64), *outs)
+        return tuple(outs)
     frames_a = key_frames[..., left, :, :]
     axis, angle = axis_angle(np.swapaxes(frames_a, -1, -2) @ key_frames[..., left + 1, :, :])
     k = skew(axis)

@@ -6,6 +6,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from usdhand.geometry import kernels
 from usdhand.geometry.kinematics import forward_kinematics, local_rotations
 from usdhand.geometry.rotations import slerp_matrices
 from usdhand.rig.keys import SweepKeys
@@ -68,8 +69,18 @@ def pose_skeleton(rig, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     t = rig.dofs
     np.add.at(flex, (slice(None), t.joints[t.is_flex]), angles[:, t.is_flex])
     np.add.at(abd, (slice(None), t.joints[~t.is_flex]), angles[:, ~t.is_flex])
+    if kernels.available():
+        rot, trans = np.empty((frames, nj, 3, 3)), np.empty((frames, nj, 3))
+        kernels.pose_module().skeleton_kernel(
+            np.asarray(rig.parents, np.int64), _f64(rig.joint_positions), _f64(rig.axes.flex),
+            _f64(rig.axes.abd), np.radians(flex), np.radians(abd), rot, trans)
+        return rot, trans
     local = local_rotations(rig.axes.flex, rig.axes.abd, flex, abd)
     return forward_kinematics(rig.parents, rig.joint_positions, local)
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def concatenated_keys(sweeps: Sequence[SweepKeys]) -> SweepKeys:
@@ -88,6 +99,14 @@ def pose_keys(keys: SweepKeys, parents: np.ndarray, rot: np.ndarray,
     joint's own rotation (slerp between the parent bone's and the joint's bone rotation).
     """
     frames = rot.shape[0]
+    if kernels.available():
+        n = len(keys.joints)
+        pos, out = np.empty((frames, n, 3)), np.empty((frames, n, 3, 3))
+        kernels.pose_module().keys_kernel(
+            _f64(rot), _f64(trans), np.asarray(keys.joints, np.int64),
+            np.asarray(parents, np.int64), _f64(keys.positions), _f64(keys.frames),
+            _f64(keys.blend), pos, out)
+        return pos, out
     eye = np.broadcast_to(np.eye(3), (frames, 1, 3, 3))
     rot_ext = np.concatenate([rot, eye], axis=1)  # index -1 -> identity (forearm)
     trans_ext = np.concatenate([trans, np.zeros((frames, 1, 3))], axis=1)
