@@ -182,14 +182,15 @@ def test_compiled_sparse_product_matches_scipy(sample_rig, monkeypatch):
     op = SweepBlend(sample_rig.sweeps, sample_rig.parents, sample_rig.bind_t,
                     sample_rig.bind_tdh, sample_rig.weights, dtype=np.float32).operator
     rng = np.random.default_rng(3)
-    cases = [(op, rng.standard_normal((op.shape[1], 48)).astype(np.float32)),
+    x = rng.standard_normal((op.shape[1], 48)).astype(np.float32)
+    cases = [(op, x, 1), (op, x, 8),  # its entries come in groups of 8 (one per pair)
              (sp.random(300, 90, density=0.05, format="csr", random_state=4),
-              rng.standard_normal((90, 7)))]
-    for matrix, x in cases:
+              rng.standard_normal((90, 7)), 1)]
+    for matrix, x, block in cases:
         monkeypatch.setenv("USDHAND_NUMBA", "0")
         ref = kernels.sparse_dense(matrix, x)
         monkeypatch.setenv("USDHAND_NUMBA", "1")
-        got = kernels.sparse_dense(matrix, x)
+        got = kernels.sparse_dense(matrix, x, block)
         assert got.dtype == ref.dtype and got.shape == ref.shape
         scale = np.abs(ref).max()
         assert scale > 0

@@ -81,6 +81,7 @@ class SweepBlend:
                                        per_segment)
         self.n_samples = len(self.grid)
         self.operator = self._operator(bind_t, bind_tdh, weights)
+        self.block = 8 if bind_tdh is not None else 1  # the operator's entries per pair
         # what the motions depend on besides the pose: blends of the same sweeps share them
         self.motions_key = ("sweep motions", tuple(map(id, self.sweeps)), per_segment,
                             self.dtype.str)
@@ -163,7 +164,7 @@ class SweepBlend:
             x = batch.once(self.motions_key,
                            lambda: self.motions(rotations, translations, batch))
         x = x.reshape(4 * self.n_samples, 3 * frames)
-        y = kernels.sparse_dense(self.operator, x)
+        y = kernels.sparse_dense(self.operator, x, block=self.block)
         return y.reshape(self.n_points, 3, frames).transpose(2, 0, 1)
 
     def exact(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
