@@ -27,6 +27,20 @@ TURNTABLE = 4
 VERTICES = 7500
 
 
+def thresholds():
+    """The golden comparison: idiff's per-pixel 0.004 and at most 0.1 % of the pixels over it.
+
+    Measured: the code and packages that made the goldens, on another CPU (Intel with AVX-512
+    -> AMD EPYC Zen 2), moved up to 0.04 % of the pixels over 0.004 (silhouette pixels;
+    fist_guides, whose lines are one pixel wide), more than OpenImageIO's 0.02 %. Turning the
+    index finger's bound theta by 0.05 rad moves 0.16 %, by 0.15 rad 0.57 %, and opening its
+    PIP by 1 degree 1.1 %.
+    """
+    from usdhand.render.compare import Thresholds
+
+    return Thresholds(fail=0.004, failpercent=0.1)
+
+
 def pose(name: str) -> np.ndarray:
     """(1, 24) angles: ``rest`` or the last (fully posed) frame of a preset."""
     from usdhand.rig.presets import preset_angles
@@ -71,9 +85,24 @@ def versions_text() -> str:
     from usdhand.render.gl import DEFAULT_SAMPLES, renderer_info
 
     info = renderer_info()
+    info["cpu"] = _cpu()
     info["antialiasing"] = (f"{DEFAULT_SAMPLES}x multisampling" if DEFAULT_SAMPLES
                             else "1 sample per pixel + FXAA (usdhand.render.antialias)")
     return "".join(f"{k}: {v}\n" for k, v in info.items())
+
+
+def _cpu() -> str:
+    """The CPU model and its widest vector unit (llvmpipe compiles its shaders for it)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return "unknown"
+    model = next((ln.split(":", 1)[1].strip() for ln in text.splitlines()
+                  if ln.startswith("model name")), "unknown")
+    flags = set(next((ln.split(":", 1)[1].split() for ln in text.splitlines()
+                      if ln.startswith("flags")), []))
+    simd = next((f for f in ("avx512f", "avx2", "avx", "sse4_2") if f in flags), "none")
+    return f"{model} ({simd})"
 
 
 def regenerate() -> None:

@@ -18,6 +18,7 @@ from usdhand.render.scene import Framing, up_vector
 from usdhand.rig.skeleton import DOF_NAMES
 
 GOLDEN = regen_goldens.GOLDEN
+GOLDEN_THRESHOLDS = regen_goldens.thresholds()
 CASES = ["rest", "fist", "grasp", *(f"turntable.{i:03d}" for i in range(4)), "fist_weights",
          "fist_palm", "fist_guides"]
 
@@ -46,7 +47,7 @@ def _recorded_renderer() -> str:
 @pytest.mark.parametrize("case", CASES)
 def test_render_matches_golden(case, rendered, tmp_path):
     out = write_image(tmp_path / f"{case}.png", rendered[case])
-    result = compare_images(out, GOLDEN / f"{case}.png", Thresholds())
+    result = compare_images(out, GOLDEN / f"{case}.png", GOLDEN_THRESHOLDS)
     assert result.passed, result.report() + "\n" + _recorded_renderer()
 
 
@@ -82,7 +83,8 @@ def test_a_perturbed_binding_fails_the_comparison(sample_asset, sample_rig):
     tdh = sample_rig.bind_tdh.copy()
     tdh[finger_vertex_mask(sample_rig, "index"), k, 0] += 0.15
     broken = dataclasses.replace(sample_rig, bind_tdh=tdh)
-    result = compare_arrays(_fist_with(broken, sample_asset), pixels(GOLDEN / "fist.png"))
+    result = compare_arrays(_fist_with(broken, sample_asset), pixels(GOLDEN / "fist.png"),
+                            GOLDEN_THRESHOLDS)
     assert result.status == "FAIL", result.report()
 
 
@@ -91,7 +93,7 @@ def test_perturbed_angles_fail_the_comparison(sample_asset, sample_rig):
     angles = regen_goldens.pose("fist").copy()
     angles[0, DOF_NAMES.index("index_pip_flex")] -= 8.0
     result = compare_arrays(_fist_with(sample_rig, sample_asset, angles),
-                            pixels(GOLDEN / "fist.png"))
+                            pixels(GOLDEN / "fist.png"), GOLDEN_THRESHOLDS)
     assert result.status == "FAIL", result.report()
 
 

@@ -92,7 +92,8 @@ def test_axis_blend_follows_the_position_curves(rig):
 
 def test_threaded_batches_equal_one_thread(sample_rig):
     """Consecutive batches deformed on two threads give the same points, in order (and by
-    default in batches of 32 frames instead of 16)."""
+    default in batches of 32 frames instead of 16: the same points within float32 rounding,
+    since BLAS may sum a taller product in another order, as OpenBLAS does on AMD Zen 2)."""
     stack = DeformerStack(sample_rig)
     angles = clamp_angles(sample_rig.dofs, preset_angles("fist", 40))
     one = list(stack.batches(angles, threads=1))
@@ -103,8 +104,9 @@ def test_threaded_batches_equal_one_thread(sample_rig):
         np.testing.assert_array_equal(a, b)
     default = list(stack.batches(angles, threads=2))
     assert [sl for sl, _ in default] == [slice(0, 32), slice(32, 40)]
-    np.testing.assert_array_equal(np.concatenate([p for _, p in default]),
-                                  np.concatenate([p for _, p in one]))
+    size = np.ptp(sample_rig.rest_points, axis=0).max()
+    np.testing.assert_allclose(np.concatenate([p for _, p in default]),
+                               np.concatenate([p for _, p in one]), rtol=0, atol=1e-6 * size)
 
 
 def test_sweep_stage_output_layout(sample_rig):

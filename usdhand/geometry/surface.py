@@ -161,6 +161,10 @@ def foot_points(surface: SplineSurface, grid: np.ndarray, points: np.ndarray, si
         return r, su, sv, f, interior & (np.abs(f).max(axis=1) <= tol * scale)
 
     best = distance(u, v)
+    # a step within the evaluation's rounding of the distance still counts as closer: near
+    # the foot point the gain of the last Newton step is of that order, and refusing it would
+    # leave points off by ~1e-10 in (u, v) that the relative residual test rightly rejects
+    slack = 16 * np.finfo(np.float64).eps * (np.abs(grid).max() + np.abs(v_pts).max(axis=1))
     for _ in range(iterations):
         r, su, sv, f, done = residual(u, v)
         if done.all():
@@ -180,7 +184,7 @@ def foot_points(surface: SplineSurface, grid: np.ndarray, points: np.ndarray, si
             cu = np.clip(u - scale * du, 0.0, 1.0)
             cv = np.clip(v - scale * dv, 0.0, 1.0)
             dist = distance(cu, cv)
-            better = (dist <= best) & ~done & ~moved
+            better = (dist <= best + slack) & ~done & ~moved
             u, v = np.where(better, cu, u), np.where(better, cv, v)
             best = np.where(better, dist, best)
             moved |= better
