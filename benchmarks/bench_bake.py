@@ -60,6 +60,7 @@ from usdhand.rig.weights import joint_skin_weights  # noqa: E402
 from usdhand.usd import ahead  # noqa: E402
 from usdhand.usd.assetio import bone_frames, joint_paths, new_stage_for  # noqa: E402
 from usdhand.usd.skinning import row_matrices  # noqa: E402
+from usdhand.usd.vtarray import vec3f_array  # noqa: E402
 
 
 def write_usdskel_input(asset, rig, angles: np.ndarray, times: np.ndarray, path: Path) -> None:
@@ -152,7 +153,8 @@ def read_back(path: Path, prim_path: str) -> dict[str, tuple]:
 
 
 def write_floor(written: dict[str, tuple], times: np.ndarray, out: Path) -> None:
-    """Write precomputed samples as the bake does: one Vt conversion per array and frame,
+    """Write precomputed samples as the bake does: one Vt array per array and frame
+    (:func:`~usdhand.usd.vtarray.vec3f_array`),
     SetTimeSample in a change block, a save per batch of frames."""
     layer = Sdf.Layer.CreateNew(str(out), args={"format": "usdc"})
     prim = Sdf.CreatePrimInLayer(layer, "/Hand/Mesh")
@@ -162,8 +164,7 @@ def write_floor(written: dict[str, tuple], times: np.ndarray, out: Path) -> None
         with Sdf.ChangeBlock():
             for f in range(start, min(start + BATCH, len(times))):
                 for name, (_, values) in written.items():
-                    layer.SetTimeSample(paths[name], float(times[f]),
-                                        Vt.Vec3fArray.FromNumpy(values[f]))
+                    layer.SetTimeSample(paths[name], float(times[f]), vec3f_array(values[f]))
         layer.Save()
 
 

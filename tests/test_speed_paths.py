@@ -404,3 +404,23 @@ def test_kernel_choice_env_and_long_bakes(tmp_path, sample_asset, monkeypatch):
         report = usdhand.bake(str(tmp_path / "fist.usdc"), str(out))
         assert bool(calls) == expect
         assert report.kernels == ("numba" if expect else "numpy")
+
+
+def test_vec3f_array_copies_exactly():
+    """The bake's Vt conversion gives FromNumpy's array, bit for bit, and owns its values."""
+    from pxr import Vt
+
+    from usdhand.usd.vtarray import vec3f_array
+
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(1000, 3)).astype(np.float32)
+    x[0] = [np.inf, -0.0, np.finfo(np.float32).tiny]
+    a = vec3f_array(x)
+    assert isinstance(a, Vt.Vec3fArray) and a == Vt.Vec3fArray.FromNumpy(x)
+    kept = x.copy()
+    x[:] = 0  # the source changes after the conversion: the array does not
+    np.testing.assert_array_equal(np.asarray(a), kept)
+    # other layouts and types go through FromNumpy, with the same values
+    for other in (kept[::2], kept.astype(np.float64), kept.T.copy().T, kept[:0]):
+        np.testing.assert_array_equal(np.asarray(vec3f_array(other)),
+                                      np.asarray(other, dtype=np.float32))

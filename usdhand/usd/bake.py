@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pxr import Sdf, Usd, UsdGeom, Vt
+from pxr import Sdf, Usd, UsdGeom
 
 from usdhand.deformers.stack import BATCH, DeformerStack
 from usdhand.geometry import kernels
@@ -39,6 +39,7 @@ from usdhand.usd.stage import (
     write_atomically,
 )
 from usdhand.usd.validate import check_rig_prim
+from usdhand.usd.vtarray import vec3f_array
 
 
 def find_rigged_mesh(stage: Usd.Stage, prim_path: str | None = None) -> Usd.Prim:
@@ -119,12 +120,11 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
 
     def computed() -> Iterator[tuple[slice, np.ndarray, np.ndarray | None, np.ndarray,
                                      dict[str, np.ndarray]]]:
-        """Per batch: the points (F, N, 3), one frame per row, the layout Vt converts
-        fastest (FromNumpy measured 0.08 ms per frame of 7,500 points against 0.17 for a
-        strided one); when the mesh has normals, the points (N, 3, F) too, frames innermost,
-        for them; the extents (F, 2, 3); all float32 C-contiguous; the guides' points. Pure
-        numpy: with 2+ CPUs it runs in a forked process (:mod:`usdhand.usd.ahead`) while this
-        one computes normals and writes."""
+        """Per batch: the points (F, N, 3), one frame per row (each copied whole into its
+        Vt array, :func:`~usdhand.usd.vtarray.vec3f_array`); when the mesh has normals, the
+        points (N, 3, F) too, frames innermost, for them; the extents (F, 2, 3); all float32
+        C-contiguous; the guides' points. Pure numpy: with 2+ CPUs it runs in a forked
+        process (:mod:`usdhand.usd.ahead`) while this one computes normals and writes."""
         keep = ("sweep",) if with_guides else ()
         for sl, fb, outputs in stack.steps(angles, times, keep=keep):
             # frames innermost: free for the stages' output, a copy otherwise
@@ -174,7 +174,7 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
                 with Sdf.ChangeBlock():
                     for i, f in enumerate(range(sl.start, sl.stop)):
                         for path, v in zip(paths, values):
-                            target.SetTimeSample(path, times[f], Vt.Vec3fArray.FromNumpy(v[i]))
+                            target.SetTimeSample(path, times[f], vec3f_array(v[i]))
                     if guides:
                         write_guide_samples(target, guides, rig, guide, times[sl])
                 flush()

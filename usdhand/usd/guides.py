@@ -31,6 +31,7 @@ from usdhand.geometry.bspline import interpolation_operator
 from usdhand.geometry.mesh import extent
 from usdhand.rig.model import HandRig
 from usdhand.rig.pose import concatenated_keys, pose_skeleton
+from usdhand.usd.vtarray import vec3f_array
 
 CURVE_SAMPLES = 48
 """Points per sweep on the ``sweepCurves`` guide (T(t) at evenly spaced t)."""
@@ -366,8 +367,8 @@ def write_guide_samples(layer: Sdf.Layer, targets: list[GuideTarget], rig: HandR
             ext[:, 0] -= width / 2
             ext[:, 1] += width / 2
             for f, t in enumerate(times):
-                layer.SetTimeSample(target.points, t, Vt.Vec3fArray.FromNumpy(pts[f]))
-                layer.SetTimeSample(target.extent, t, Vt.Vec3fArray.FromNumpy(ext[f]))
+                layer.SetTimeSample(target.points, t, vec3f_array(pts[f]))
+                layer.SetTimeSample(target.extent, t, vec3f_array(ext[f]))
 
 
 def animate_guides(stage: Usd.Stage, mesh_path: Sdf.Path, rig: HandRig, angles: np.ndarray,
