@@ -12,7 +12,12 @@ round by round, and prints the median ms of:
 * ``check_rig_prim`` (validation and reading of the rig) and ``read_pose`` (120 frames),
 * the construction of each default stage (``registry.get(name)(rig)``) and their sum, which
   is what ``DeformerStack(rig).stages`` costs;
-* with ``--bake``, the whole ``usdhand.bake`` of the 120 frames to a .usdc (for scale).
+* with ``--bake``, the whole ``usdhand.bake`` of the 120 frames to a .usdc, and where its
+  time goes in the writing process: up to the fork of the deforming child (opening,
+  validation, ...), from there to the first batch asked for (the output layer, the
+  normals' set-up), waiting for the first batch (the child building the stages and
+  deforming it), waiting for later batches, and writing (normals, Vt arrays, samples,
+  saves: whatever the loop does between batches).
 
 Single-threaded (BLAS and USD thread limits set to 1). No assertions: run it on demand.
 """
@@ -34,7 +39,9 @@ import numpy as np  # noqa: E402
 from pxr import Sdf  # noqa: E402
 
 import usdhand  # noqa: E402
+import usdhand.usd.bake as bake_module  # noqa: E402
 from usdhand.deformers import registry  # noqa: E402
+from usdhand.usd.ahead import Ahead  # noqa: E402
 from usdhand.usd.bake import find_rigged_mesh, parse_frames  # noqa: E402
 from usdhand.usd.pose import read_pose  # noqa: E402
 from usdhand.usd.stage import open_stage  # noqa: E402
@@ -51,6 +58,48 @@ def build_files(folder: Path, vertices: int) -> list[Path]:
         usdhand.rig_file(str(hand), str(rig))
         usdhand.animate_file(str(rig), "fist", str(fist), frames=f"1:{FRAMES}")
     return [fist, rig, hand]
+
+
+class TimedAhead(Ahead):
+    """The bake's :class:`Ahead`, recording when it forks, when the writer first asks for a
+    batch, how long it waits for each and how long it spends between them."""
+
+    log: dict[str, float] = {}
+
+    def __init__(self, *args, **kwargs) -> None:
+        self.log["fork"] = time.perf_counter()
+        super().__init__(*args, **kwargs)
+
+    def __iter__(self):
+        log = self.log
+        log.update(asked=time.perf_counter(), first=0.0, waits=0.0, writing=0.0)
+        items = super().__iter__()
+        while True:
+            t0 = time.perf_counter()
+            try:
+                item = next(items)
+            except StopIteration:
+                return
+            t1 = time.perf_counter()
+            log["waits" if log["first"] else "first"] += t1 - t0
+            yield item
+            log["writing"] += time.perf_counter() - t1
+
+
+def timed_bake(source: Path, out: Path) -> dict[str, float]:
+    """Seconds of one whole bake and of its parts in the writing process."""
+    bake_module.Ahead = TimedAhead
+    try:
+        t0 = time.perf_counter()
+        usdhand.bake(str(source), str(out))
+        whole = time.perf_counter() - t0
+    finally:
+        bake_module.Ahead = Ahead
+    log = TimedAhead.log
+    return {"bake: to the fork": log["fork"] - t0,
+            "bake: fork to first ask": log["asked"] - log["fork"],
+            "bake: first batch wait": log["first"], "bake: later waits": log["waits"],
+            "bake: writing": log["writing"], "bake (whole)": whole}
 
 
 def one_round(files: list[Path], bake_to: Path | None = None) -> dict[str, float]:
@@ -79,9 +128,7 @@ def one_round(files: list[Path], bake_to: Path | None = None) -> dict[str, float
     del prim, stage
     gc.collect()
     if bake_to is not None:
-        t0 = time.perf_counter()
-        usdhand.bake(str(files[0]), str(bake_to))
-        spent["bake (whole)"] = time.perf_counter() - t0
+        spent.update(timed_bake(files[0], bake_to))
         gc.collect()
     return spent
 
