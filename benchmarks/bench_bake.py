@@ -7,8 +7,8 @@ For the sample hand at each size and the fist animation it times, in ONE process
 interleaved round by round: (a) the deformer alone, per stage (every stage of the default
 stack, plus the posing of the skeleton, on one thread) and for the whole stack (on
 ``deform_threads()`` threads and on one); (b) ``usdhand.bake`` to a .usdc layer (points +
-normals + extent, written), as it runs by default (deforming in a forked child process
-while the main one computes normals and writes, usdhand.usd.ahead) and with
+normals + extent, written), as it runs by default (deforming in a forked child process while
+the main one computes normals and writes, usdhand.usd.ahead) and with
 ``USDHAND_BAKE_PROCESSES=1`` (everything in one process, one thread); (c)
 ``UsdSkel.BakeSkinning`` of the same mesh, skeleton and animation (a SkelAnimation of the
 rig's posed joints, LBS weights = the rig's sweep weights given to the joint of the key
@@ -16,10 +16,11 @@ nearest each bound t) into a .usdc layer, saved. Both read .usdc inputs, and bot
 include opening the input and writing a new file; (d) the write floor: the points, normals
 and extent of usdhand's bake (the attributes UsdSkel writes), already computed, written to a
 new .usdc layer through the same pxr calls the bake makes (Vt conversion, SetTimeSample in a
-change block, a save per batch), which no deformer can undercut. It prints ms per frame (median of
-rounds), ns per vertex per frame, the peak memory a usdhand bake allocates in numpy
-(tracemalloc, in an untimed warm-up bake) and the ratio usdhand / UsdSkel (the median of
-the per-round ratios: absolute times on shared machines move by up to 40% between runs).
+change block, a save per batch; also split into the three), which no deformer can undercut.
+It prints ms per frame (median of rounds), ns per vertex per frame, the peak memory a
+usdhand bake allocates in numpy (tracemalloc, in an untimed warm-up bake) and the ratio
+usdhand / UsdSkel (the median of the per-round ratios: absolute times on shared machines
+move by up to 40% between runs).
 ``--quick``: 7,500 and 30,000 vertices, 3 rounds. ``--memory N:F`` bakes N vertices x F
 frames in a fresh child process and prints that process's peak RSS instead. Threads are
 pinned to 1 (printed) unless set beforehand; the kernels are numpy unless
@@ -152,20 +153,31 @@ def read_back(path: Path, prim_path: str) -> dict[str, tuple]:
     return out
 
 
-def write_floor(written: dict[str, tuple], times: np.ndarray, out: Path) -> None:
+def write_floor(written: dict[str, tuple], times: np.ndarray, out: Path) -> dict[str, float]:
     """Write precomputed samples as the bake does: one Vt array per array and frame
-    (:func:`~usdhand.usd.vtarray.vec3f_array`),
-    SetTimeSample in a change block, a save per batch of frames."""
+    (:func:`~usdhand.usd.vtarray.vec3f_array`), SetTimeSample in a change block, a save per
+    batch of frames. Returns the seconds spent in each of the three."""
     layer = Sdf.Layer.CreateNew(str(out), args={"format": "usdc"})
     prim = Sdf.CreatePrimInLayer(layer, "/Hand/Mesh")
     paths = {name: Sdf.AttributeSpec(prim, name, type_name).path
              for name, (type_name, _) in written.items()}
+    spent = dict.fromkeys(("vt", "set", "save"), 0.0)
     for start in range(0, len(times), BATCH):
+        frames = range(start, min(start + BATCH, len(times)))
+        t0 = time.perf_counter()
+        arrays = [[(paths[name], vec3f_array(values[f])) for name, (_, values)
+                   in written.items()] for f in frames]
+        t1 = time.perf_counter()
         with Sdf.ChangeBlock():
-            for f in range(start, min(start + BATCH, len(times))):
-                for name, (_, values) in written.items():
-                    layer.SetTimeSample(paths[name], float(times[f]), vec3f_array(values[f]))
+            for f, row in zip(frames, arrays):
+                for path, array in row:
+                    layer.SetTimeSample(path, float(times[f]), array)
+        t2 = time.perf_counter()
         layer.Save()
+        t3 = time.perf_counter()
+        for key, dt in (("vt", t1 - t0), ("set", t2 - t1), ("save", t3 - t2)):
+            spent[key] += dt
+    return spent
 
 
 def measure_round(case: dict) -> dict:
@@ -194,8 +206,9 @@ def measure_round(case: dict) -> dict:
     floor = Path(f"{base}_floor.usdc")
     floor.unlink(missing_ok=True)
     t0 = time.perf_counter()
-    write_floor(case["written"], case["times"], floor)
+    parts = write_floor(case["written"], case["times"], floor)
     out["floor"] = time.perf_counter() - t0
+    out.update({f"floor:{k}": v for k, v in parts.items()})
     out["frames"] = frames
     return out
 
@@ -220,6 +233,8 @@ def summarize(n_vertices: int, rounds: list[dict], peak_mib: float) -> dict:
            "write_floor_ms_per_frame": ms("floor"),
            "ratio_write_floor_vs_usdskel": float(np.median([r["floor"] / r["usdskel"]
                                                             for r in rounds])),
+           "write_floor_parts_ms_per_frame": {k[6:]: ms(k) for k in rounds[0]
+                                              if k.startswith("floor:")},
            "bake_peak_numpy_mib": peak_mib,
            "stages_ms_per_frame": {k[6:]: ms(k) for k in rounds[0] if k.startswith("stage:")},
            "ratio_stage_vs_usdskel": {k[6:]: float(np.median([r[k] / r["usdskel"]
@@ -260,6 +275,14 @@ def print_table(rows: list[dict]) -> None:
               f"{r['ns_per_vertex_frame']['bake']:>7.1f} "
               f"{r['ns_per_vertex_frame']['usdskel_bake']:>7.1f} "
               f"{r['bake_peak_numpy_mib']:>7.1f}")
+
+
+def print_floor_parts(rows: list[dict]) -> None:
+    """Where the write floor goes: Vt arrays, SetTimeSample, saves (ms per frame)."""
+    parts = rows[0]["write_floor_parts_ms_per_frame"]
+    print("write floor, ms per frame: " + "; ".join(
+        f"{r['vertices']:,}: " + ", ".join(f"{k} {r['write_floor_parts_ms_per_frame'][k]:.3f}"
+                                          for k in parts) for r in rows))
 
 
 def memory_child(spec: str) -> None:
@@ -322,6 +345,7 @@ def main() -> None:
     print(f"{args.frames} frames of the fist, sample hand, {rounds} rounds, stack "
           f"{','.join(cases[sizes[0]]['stack'].names)}")
     print_table(rows)
+    print_floor_parts(rows)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
 
