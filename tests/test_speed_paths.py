@@ -420,7 +420,7 @@ def test_vec3f_array_copies_exactly():
     kept = x.copy()
     x[:] = 0  # the source changes after the conversion: the array does not
     np.testing.assert_array_equal(np.asarray(a), kept)
-    # other layouts and types go through FromNumpy, with the same values
+    # other layouts and types: a contiguous float32 copy first (empty: FromNumpy), same values
     for other in (kept[::2], kept.astype(np.float64), kept.T.copy().T, kept[:0]):
         np.testing.assert_array_equal(np.asarray(vec3f_array(other)),
                                       np.asarray(other, dtype=np.float32))
