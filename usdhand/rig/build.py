@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import numpy as np
 
 from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset, joint_parents
+from usdhand.resources import sample_file
 from usdhand.rig.binding import bind_sweep
 from usdhand.rig.creases import MP_DOFS, Crease, bind_creases, load_creases
 from usdhand.rig.keys import KEY_CAP, KEY_RATIO, sweep_keys
@@ -17,7 +17,7 @@ from usdhand.rig.skeleton import dof_table, hand_frame, joint_axes
 from usdhand.rig.weights import funnel_weights, skin_weights
 
 WEIGHT_METHODS = ("funnel", "skin")
-DEFAULT_CREASES = Path(__file__).resolve().parents[2] / "samples" / "creases.json"
+DEFAULT_CREASES = sample_file("creases.json")
 """The default crease set: thenar, proximal and distal transverse creases."""
 
 
