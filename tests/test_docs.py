@@ -12,7 +12,8 @@ from pxr import Sdf
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
 SCHEMA_PAGE = ROOT / "docs" / "usd-schema.md"
-PAGES = sorted([README, ROOT / "CHANGELOG.md", *(ROOT / "docs").glob("*.md")])
+PAGES = sorted([README, ROOT / "CHANGELOG.md", ROOT / "schemas" / "README.md",
+                *(ROOT / "docs").glob("*.md")])
 
 INSTALL = ("python3 -m venv .venv && .venv/bin/pip install -e '.[test]' && "
            ".venv/bin/usdhand demo -o usdhand-demo")
