@@ -101,3 +101,64 @@ def quats_to_matrices(q: np.ndarray) -> np.ndarray:
     shape = q.shape[:-1]
     return Rotation.from_quat(q.reshape(-1, 4), scalar_first=True).as_matrix().reshape(
         shape + (3, 3))
+
+
+def nearest_rotations(m: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """The rotation nearest each matrix (..., 3, 3): the orthogonal factor of its polar
+    decomposition (SVD), a proper rotation even for a reflection. Matrices already
+    orthonormal with det +1 (within ``tol``) are returned unchanged, bit for bit."""
+    m = np.array(m, dtype=np.float64)
+    gram = np.swapaxes(m, -1, -2) @ m
+    rigid = (np.abs(gram - np.eye(3)).max(axis=(-2, -1)) <= tol) & (np.linalg.det(m) > 0)
+    if not np.all(rigid):
+        u, _, vt = np.linalg.svd(m[~rigid])
+        fix = np.ones(u.shape[:-1])
+        fix[..., 2] = np.sign(np.linalg.det(u @ vt))
+        m[~rigid] = (u * fix[..., None, :]) @ vt
+    return m
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products a b of quaternions (..., 4) as (w, x, y, z), broadcast: the rotation
+    b followed by a, like the matrix product A @ B."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    """Conjugates (the inverse rotations of unit quaternions) of (..., 4) (w, x, y, z)."""
+    return np.asarray(q, dtype=np.float64) * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def euler_xy(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First two angles (radians) of the intrinsic X-Y-Z Euler decomposition of unit
+    quaternions (..., 4) (w, x, y, z): R(q) = Rx(a) Ry(b) Rz(c); c is dropped.
+
+    Expressed in a joint's frame (X its flexion axis, Y its abduction axis, Z the bone:
+    ``q = conj(q_frame) q_rot q_frame``), a is the flexion, b the abduction and c the twist
+    about the bone, which the rig has not. Closed form: the third column of Rx(a) Ry(b) Rz(c)
+    is (sin b, -sin a cos b, cos a cos b), so a = atan2(-R12, R22) and
+    b = atan2(R02, hypot(R12, R22)) (no arcsin, no clipping), with R's entries the
+    quaternion's quadratic forms; a in [-pi, pi], b in [-pi/2, pi/2], scipy's
+    ``Rotation.as_euler("XYZ")`` ranges. At gimbal lock (cos b < 1e-9) c is taken as 0, as
+    scipy does, and a = atan2(R21, R11).
+    """
+    q = np.asarray(q, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    r02 = 2.0 * (x * z + w * y)
+    r12 = 2.0 * (y * z - w * x)
+    r22 = 1.0 - 2.0 * (x * x + y * y)
+    cos_b = np.hypot(r12, r22)
+    a = np.arctan2(-r12, r22)
+    b = np.arctan2(r02, cos_b)
+    lock = cos_b < 1e-9
+    if np.any(lock):
+        a = np.where(lock, np.arctan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + z * z)), a)
+    return a, b
