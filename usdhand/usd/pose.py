@@ -94,7 +94,8 @@ def skel_animation_angles(prim: Usd.Prim, rig, times: list[float]) -> np.ndarray
     Each rig joint's rotation relative to its parent, in rest-world axes, is decomposed as
     Rot(flex axis, flex) Rot(abduction axis, abd) Rot(bone, twist); twist is dropped (the
     rig has no twist DOF). The animation's rotations are read once per time; everything
-    after that is array code over (frames, joints), :func:`euler_xy_in_frames`.
+    after that is array code over (frames, joints) (:func:`~usdhand.geometry.rotations.
+    euler_xy` for the angles).
 
     UsdSkel semantics: skeleton joints the animation does not list keep their rest local
     rotations (``restTransforms``, else the bind pose's); animation joints the skeleton does
