@@ -57,7 +57,12 @@ def _write_animation(rigged: str, out: str, rig, angles: np.ndarray, *, drop=(),
     parents = list(UsdSkel.Topology(Vt.TokenArray(joints)).GetParentIndices())
     ours = [list(rig.source_joints).index(j) for j in joints]
     rot, trans = pose_skeleton(rig, angles)
-    world = bind @ row_matrices(rot[:, ours], trans[:, ours])  # (F, S, 4, 4)
+    posed = row_matrices(rot[:, ours], trans[:, ours])  # the rig's, in the mesh's space
+    geom = UsdSkel.BindingAPI(mesh).GetGeomBindTransformAttr().Get()
+    if geom is not None:  # mesh -> skeleton space: points x geomBindTransform
+        geom = np.array(geom)
+        posed = np.linalg.inv(geom) @ posed @ geom
+    world = bind @ posed  # (F, S, 4, 4)
     local = world.copy()
     for i, p in enumerate(parents):
         if p >= 0:
@@ -259,6 +264,45 @@ def test_partial_coverage_takes_the_rest_pose(rigged, tmp_path):
     expect[:, DOF_NAMES.index("ring_pip_flex")] = 20.0
     assert np.abs(got - expect).max() <= 1e-4
     assert np.abs(got - _old_skel_animation_angles(prim, rig, times)).max() <= 3e-5
+
+
+def test_geom_bind_transform_rotates_the_mesh_away_from_the_skeleton(tmp_path):
+    """A mesh authored in another space than its skeleton (a rotated, moved, scaled
+    geomBindTransform): the rig lives in the mesh's space, the animation in the
+    skeleton's, and the angles still come back; the bake poses the mesh as the angles do."""
+    asset = usdhand.make_sample_hand(2000)
+    n = len(asset.points)  # skin weights, without which UsdSkel binds nothing (all: wrist)
+    asset.skin_indices, asset.skin_weights = np.zeros((n, 1), int), np.ones((n, 1))
+    src = str(tmp_path / "hand.usda")
+    usdhand.write_sample(asset, src)
+    stage = Usd.Stage.Open(src)
+    mesh = UsdGeom.Mesh(_mesh_prim(stage))
+    geom = Gf.Matrix4d().SetScale(1.5) * \
+        Gf.Matrix4d().SetRotate(Gf.Rotation(Gf.Vec3d(1, 2, 3), 40.0)) * \
+        Gf.Matrix4d().SetTranslate(Gf.Vec3d(3.0, -2.0, 1.0))
+    g = np.array(geom)
+    bound = np.array(mesh.GetPointsAttr().Get(), dtype=np.float64)
+    authored = (np.c_[bound, np.ones(len(bound))] @ np.linalg.inv(g))[:, :3]
+    mesh.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(authored.astype(np.float32)))
+    mesh.GetNormalsAttr().Clear()
+    UsdSkel.BindingAPI(mesh).GetGeomBindTransformAttr().Set(geom)
+    stage.GetRootLayer().Save()
+    rigged = str(tmp_path / "rigged.usda")
+    rig = usdhand.rig_file(src, rigged).rig
+    angles = _random_angles(rig, 10, seed=21)
+    out = str(tmp_path / "anim.usda")
+    _write_animation(rigged, out, rig, angles)
+    _, prim, rig = _read(out)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # rigid in the skeleton's space
+        got = read_pose(prim, pose_times(prim), rig)
+    assert np.abs(got - angles).max() <= 1e-4
+    usdhand.bake(out, str(tmp_path / "baked.usdc"))
+    baked = Usd.Stage.Open(str(tmp_path / "baked.usdc"))
+    points = UsdGeom.Mesh(_mesh_prim(baked)).GetPointsAttr()
+    expect = rig.deform(angles)
+    for f in range(len(angles)):
+        assert np.abs(np.array(points.Get(f + 1)) - expect[f]).max() <= 1e-4 * rig.frame.length
 
 
 def test_non_rigid_translations_and_scales_warn_once(rigged, tmp_path):

@@ -109,7 +109,7 @@ def skel_animation_angles(prim: Usd.Prim, rig, times: list[float]) -> np.ndarray
     anim_joints, skel_index = _animated_joints(anim, skel, setup.joints)
     quats = _read_rotations(anim, anim_joints, times)
     _warn_non_rigid(anim, anim_joints, skel_index, setup, times)
-    return _angles_from_rotations(rig, setup, skel_index, quats)
+    return _angles_from_rotations(rig, setup, skel_index, quats, _geom_bind_rotation(prim))
 
 
 @dataclass
@@ -173,6 +173,27 @@ def _skeleton_setup(prim: Usd.Prim, skel: UsdSkel.Skeleton, rig) -> _Skeleton:
                      size if size > 0 else 1.0, _rig_sources(prim, skel, rig, joints))
 
 
+def _geom_bind_rotation(prim: Usd.Prim) -> np.ndarray | None:
+    """The rotation part of the mesh's ``primvars:skel:geomBindTransform`` (mesh space ->
+    skeleton space, row vectors) as a quaternion (w, x, y, z); None when it has none.
+
+    The rig lives in the mesh's own space (``usdhand rig`` maps the joints back into it), the
+    animation in the skeleton's: a skeleton-space rotation R is Q^-1 R Q on the mesh, so
+    each DOF's frame is taken through Q (a scale does not rotate; a mirror M conjugates as
+    the rotation -M does)."""
+    attr = UsdSkel.BindingAPI(prim).GetGeomBindTransformAttr()
+    value = attr.Get() if attr and attr.HasAuthoredValue() else None
+    if value is None:
+        return None
+    lin = np.array(value, dtype=np.float64)[:3, :3].T  # column vectors
+    if not np.all(np.isfinite(lin)) or abs(np.linalg.det(lin)) < 1e-12:
+        raise PoseError(f"{prim.GetPath()}.primvars:skel:geomBindTransform: not an invertible "
+                        "finite matrix")
+    if np.array_equal(lin, np.eye(3)):
+        return None
+    return matrices_to_quats(nearest_rotations(lin if np.linalg.det(lin) > 0 else -lin))
+
+
 def _rig_sources(prim: Usd.Prim, skel: UsdSkel.Skeleton, rig, joints: list[str]
                  ) -> np.ndarray:
     """Skeleton index of each rig joint (hand:sourceJoints); -1 where the rig has none."""
@@ -229,11 +250,12 @@ def _read_rotations(anim: UsdSkel.Animation, anim_joints: list[str], times: list
     return quats / norm[..., None]
 
 
-def _angles_from_rotations(rig, setup: _Skeleton, skel_index: np.ndarray,
-                           quats: np.ndarray) -> np.ndarray:
+def _angles_from_rotations(rig, setup: _Skeleton, skel_index: np.ndarray, quats: np.ndarray,
+                           geom_bind: np.ndarray | None = None) -> np.ndarray:
     """DOF angles (F, 24) from the animation's unit quaternions (F, A, 4) (w, x, y, z), as
     UsdSkel poses the skeleton (world = parent world x local, skinning rotation = world x
-    bind^-1), in quaternions: elementwise array code over (frames, joints)."""
+    bind^-1), in quaternions: elementwise array code over (frames, joints). ``geom_bind``:
+    the mesh -> skeleton rotation (:func:`_geom_bind_rotation`)."""
     frames, t = len(quats), rig.dofs
     src = setup.rig_source
     parent = rig.parents[t.joints]
@@ -270,6 +292,8 @@ def _angles_from_rotations(rig, setup: _Skeleton, skel_index: np.ndarray,
     # rotation), in the DOF's frame: conj(q_F) rel q_F = conj(delta_p q_F) (delta_j q_F)
     bind = np.concatenate([setup.bind_world[need], [[1.0, 0.0, 0.0, 0.0]]])
     frame_q = matrices_to_quats(_dof_frames(rig))
+    if geom_bind is not None:  # the rig's axes are in the mesh's space, the skeleton's not
+        frame_q = quat_multiply(geom_bind, frame_q)
     right_j = quat_multiply(quat_conjugate(bind[at[dof_src]]), frame_q)[:, None]
     right_p = quat_multiply(quat_conjugate(bind[at[parent_src]]), frame_q)[:, None]
     q = quat_multiply(quat_conjugate(quat_multiply(world[at[parent_src]], right_p)),
