@@ -252,10 +252,22 @@ def _read_rotations(anim: UsdSkel.Animation, anim_joints: list[str], times: list
 
 def _angles_from_rotations(rig, setup: _Skeleton, skel_index: np.ndarray, quats: np.ndarray,
                            geom_bind: np.ndarray | None = None) -> np.ndarray:
-    """DOF angles (F, 24) from the animation's unit quaternions (F, A, 4) (w, x, y, z), as
-    UsdSkel poses the skeleton (world = parent world x local, skinning rotation = world x
-    bind^-1), in quaternions: elementwise array code over (frames, joints). ``geom_bind``:
-    the mesh -> skeleton rotation (:func:`_geom_bind_rotation`)."""
+    """DOF angles (F, 24) from the animation's unit quaternions (F, A, 4) (w, x, y, z)."""
+    t = rig.dofs
+    flex, abd = euler_xy(_dof_rotations(rig, setup, skel_index, quats, geom_bind))
+    out = np.zeros((len(quats), len(DOF_NAMES)))
+    out[:, [DOF_NAMES.index(n) for n in t.names]] = np.degrees(
+        np.where(t.is_flex[:, None], flex, abd)).T
+    return out
+
+
+def _dof_rotations(rig, setup: _Skeleton, skel_index: np.ndarray, quats: np.ndarray,
+                   geom_bind: np.ndarray | None = None) -> np.ndarray:
+    """(D, F, 4) each DOF joint's rotation relative to its parent, in the DOF's frame, from
+    the animation's unit quaternions (F, A, 4) (w, x, y, z), as UsdSkel poses the skeleton
+    (world = parent world x local, skinning rotation = world x bind^-1), in quaternions:
+    elementwise array code over (frames, joints). ``geom_bind``: the mesh -> skeleton
+    rotation (:func:`_geom_bind_rotation`)."""
     frames, t = len(quats), rig.dofs
     src = setup.rig_source
     parent = rig.parents[t.joints]
@@ -296,13 +308,8 @@ def _angles_from_rotations(rig, setup: _Skeleton, skel_index: np.ndarray, quats:
         frame_q = quat_multiply(geom_bind, frame_q)
     right_j = quat_multiply(quat_conjugate(bind[at[dof_src]]), frame_q)[:, None]
     right_p = quat_multiply(quat_conjugate(bind[at[parent_src]]), frame_q)[:, None]
-    q = quat_multiply(quat_conjugate(quat_multiply(world[at[parent_src]], right_p)),
-                      quat_multiply(world[at[dof_src]], right_j))
-    flex, abd = euler_xy(q)
-    out = np.zeros((frames, len(DOF_NAMES)))
-    out[:, [DOF_NAMES.index(n) for n in t.names]] = np.degrees(
-        np.where(t.is_flex[:, None], flex, abd)).T
-    return out
+    return quat_multiply(quat_conjugate(quat_multiply(world[at[parent_src]], right_p)),
+                         quat_multiply(world[at[dof_src]], right_j))
 
 
 def _dof_frames(rig) -> np.ndarray:
