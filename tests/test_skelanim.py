@@ -349,6 +349,10 @@ def test_bad_animations_are_one_line_errors(rigged, tmp_path):
                                                   "has a zero or non-finite quaternion at "
                                                   "time 2")):
         read_pose(prim, times, rig)
+    rot[4] = (0.0, np.inf, 0.0, 1.0)
+    anim.GetRotationsAttr().Set(Vt.QuatfArray.FromNumpy(rot), 2.0)
+    with pytest.raises(PoseError, match="zero or non-finite quaternion at time 2"):
+        read_pose(prim, times, rig)
     anim.GetRotationsAttr().Set(Vt.QuatfArray.FromNumpy(rot[:-1]), 2.0)
     with pytest.raises(PoseError, match=f"{len(joints) - 1} rotations at time 2, expected "
                                         f"{len(joints)}"):

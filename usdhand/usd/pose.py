@@ -242,7 +242,7 @@ def _read_rotations(anim: UsdSkel.Animation, anim_joints: list[str], times: list
         quats[f] = np.asarray(v)  # GfQuatf's memory: x, y, z, w
     quats = np.concatenate([quats[..., 3:], quats[..., :3]], axis=-1)
     norm = np.linalg.norm(quats, axis=-1)
-    bad = ~(norm > 1e-6)  # zero, NaN
+    bad = ~(np.isfinite(norm) & (norm > 1e-6))  # zero, NaN, inf
     if np.any(bad):
         f, j = (int(i[0]) for i in np.nonzero(bad))
         raise PoseError(f"{where}: joint {anim_joints[j]} has a zero or non-finite "
