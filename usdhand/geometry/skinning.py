@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import sparse
 
-from usdhand.geometry.rotations import matrices_to_quats
+from usdhand.geometry.rotations import matrices_to_quats, quat_multiply
 
 SCALE_TOL = 1e-6
 """A joint's non-rigid part counts as identity within this (UsdSkel: ``GfIsClose(.., 1e-6)``)."""
@@ -65,14 +65,6 @@ def lbs(points: np.ndarray, rotations: np.ndarray, translations: np.ndarray,
     return _apply(m, points, np.array(m[:, 9:])).transpose(2, 0, 1)
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of (..., 4) quaternions (w, x, y, z)."""
-    aw, av = a[..., :1], a[..., 1:]
-    bw, bv = b[..., :1], b[..., 1:]
-    return np.concatenate([aw * bw - np.sum(av * bv, axis=-1, keepdims=True),
-                           aw * bv + bw * av + np.cross(av, bv)], axis=-1)
-
-
 def joint_dual_quaternions(rotations: np.ndarray, translations: np.ndarray
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each joint transform as a unit dual quaternion plus its non-rigid part, as UsdSkel's
@@ -89,7 +81,7 @@ def joint_dual_quaternions(rotations: np.ndarray, translations: np.ndarray
     real = matrices_to_quats(q_mat)
     half_t = np.concatenate([np.zeros(translations.shape[:-1] + (1,)), 0.5 * translations],
                             axis=-1)
-    dual = _quat_mul(half_t, real)
+    dual = quat_multiply(half_t, real)
     scale = np.swapaxes(q_mat, -1, -2) @ rotations
     return real, dual, scale
 
