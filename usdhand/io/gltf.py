@@ -42,7 +42,9 @@ from pathlib import Path
 import numpy as np
 
 from usdhand.io.asset import JOINT_NAMES, HandAsset
+from usdhand.io.confine import ConfinementError, read_regular, resolve_inside
 from usdhand.io.jointmap import (
+    brief_list,
     detect_side,
     load_joint_map,
     match_joints,
@@ -50,7 +52,21 @@ from usdhand.io.jointmap import (
     resolve_name,
 )
 
-__all__ = ["GltfError", "compact_weights", "read_gltf"]
+__all__ = ["GltfError", "MAX_ELEMENTS", "MAX_FILE_BYTES", "MAX_NODES", "compact_weights",
+           "read_gltf"]
+
+MAX_FILE_BYTES = 1 << 31
+"""Largest .glb/.gltf file (and external buffer) read: 2 GiB (a hand is a few MB)."""
+MAX_NODES = 200_000
+"""Most nodes a glTF may hold (a hand rig has about 30; a whole scene a few thousand)."""
+MAX_ELEMENTS = 1 << 24
+"""Most elements in one accessor, and 4x this in all of a file's accessors together: bounds
+what zero-filled (sparse) accessors and accessors sharing one bufferView allocate."""
+RANGE = 1e6
+"""Transforms are refused as out of range beyond this: joint and mesh translations farther
+than RANGE x the hand's size, matrix entries larger than RANGE (a scale of a million)."""
+_LABEL_CHARS = 256
+"""Joint labels are node paths (``Armature/wrist``) up to this length, else the node name."""
 
 _GLB_MAGIC = 0x46546C67  # b"glTF"
 _CHUNK_JSON = 0x4E4F534A
@@ -81,18 +97,29 @@ def _valid_identifier(name: str, fallback: str = "Hand") -> str:
     return ident
 
 
+def _json(path: Path, text: str, what: str):
+    """``json.loads`` with every failure as one GltfError line (nesting too deep included)."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise GltfError(f"{path}: not a glTF/GLB file (bad {what}: {exc})") from None
+    except RecursionError:
+        raise GltfError(f"{path}: not a glTF/GLB file ({what} nested too deeply)") from None
+
+
 class _Gltf:
     """Parsed glTF document plus its buffers; accessors read lazily."""
 
     def __init__(self, path: Path):
         self.path = path
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no such file")
         try:
-            raw = path.read_bytes()
-        except FileNotFoundError:
-            raise FileNotFoundError(f"{path}: no such file") from None
-        except OSError as exc:
-            raise GltfError(f"{path}: cannot read ({exc})") from None
+            raw = read_regular(path, str(path), limit=MAX_FILE_BYTES)
+        except ConfinementError as exc:
+            raise GltfError(str(exc)) from None
         self.glb_bin: bytes | None = None
+        self._elements = 0  # accessor elements read so far (bounded by 4 x MAX_ELEMENTS)
         if raw[:4] == b"glTF":
             self.doc = self._parse_glb(raw)
         else:
@@ -100,9 +127,10 @@ class _Gltf:
                 raise GltfError(f"{path}: not a glTF/GLB file (bad magic {raw[:4]!r}, "
                                 "expected b'glTF')")
             try:
-                self.doc = json.loads(raw.decode("utf-8-sig"))
-            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                text = raw.decode("utf-8-sig")
+            except UnicodeDecodeError as exc:
                 raise GltfError(f"{path}: not a glTF/GLB file (bad JSON: {exc})") from None
+            self.doc = _json(path, text, "JSON")
         if not isinstance(self.doc, dict) or not isinstance(self.doc.get("asset"), dict):
             raise GltfError(f"{path}: not a glTF/GLB file (no 'asset' object in the JSON)")
         version = str(self.doc["asset"].get("version", ""))
@@ -136,9 +164,10 @@ class _Gltf:
                 if ctype != _CHUNK_JSON:
                     raise GltfError(f"{p}: not a glTF/GLB file (first chunk is not JSON)")
                 try:
-                    doc = json.loads(raw[start:end].decode("utf-8"))
-                except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                    text = raw[start:end].decode("utf-8")
+                except UnicodeDecodeError as exc:
                     raise GltfError(f"{p}: not a glTF/GLB file (bad JSON chunk: {exc})") from None
+                doc = _json(p, text, "JSON chunk")
             elif ctype == _CHUNK_BIN and self.glb_bin is None:
                 self.glb_bin = raw[start:end]
             offset = end
@@ -155,50 +184,81 @@ class _Gltf:
                             f"exist ({len(items) if isinstance(items, list) else 0} {kind})")
         return items[index]
 
+    def int_field(self, obj: dict, key: str, what: str, lo: int = 0, hi: int = MAX_FILE_BYTES,
+                  default: int | None = None) -> int:
+        """``obj[key]`` as an int in [lo, hi] (a JSON integer), or a one-line GltfError."""
+        value = obj.get(key, default)
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            shown = "missing" if value is None else repr(value)[:40]
+            raise GltfError(f"{self.path}: {what} {key} must be an integer in [{lo}, {hi}] "
+                            f"({shown})")
+        return value
+
     def buffer(self, index: int, what: str = "a bufferView") -> bytes:
+        """Buffer ``index``: the GLB binary chunk, a ``data:`` URI or a file inside the glTF's
+        folder (:func:`usdhand.io.confine.resolve_inside`), exactly ``byteLength`` bytes."""
         if index in self._buffers:
             return self._buffers[index]
         buf = self.get("buffers", index, what)
+        label = f"buffers[{index}]"
+        length = self.int_field(buf, "byteLength", f"{what}: {label}")
         uri = buf.get("uri")
         if uri is None:
             if self.glb_bin is None:
-                raise GltfError(f"{self.path}: buffers[{index}] has no uri and there is no "
+                raise GltfError(f"{self.path}: {label} has no uri and there is no "
                                 "GLB binary chunk")
             data = self.glb_bin
+        elif not isinstance(uri, str):
+            raise GltfError(f"{self.path}: {label} uri must be a string, not "
+                            f"{type(uri).__name__}")
         elif uri.startswith("data:"):
-            head, _, payload = uri.partition(",")
-            try:
-                data = (base64.b64decode(payload, validate=False) if head.endswith(";base64")
-                        else urllib.parse.unquote_to_bytes(payload))
-            except ValueError as exc:
-                raise GltfError(f"{self.path}: buffers[{index}] has a bad data URI "
-                                f"({exc})") from None
+            data = self._data_uri(uri, length, label)
         else:
-            file = self.path.parent / urllib.parse.unquote(uri)
             try:
-                data = file.read_bytes()
-            except OSError as exc:
-                raise GltfError(f"{self.path}: buffers[{index}] file {uri!r} cannot be read "
-                                f"({exc.strerror or exc})") from None
-        length = int(buf.get("byteLength", len(data)))
+                file = resolve_inside(self.path.parent, uri, f"{self.path}: {label} uri")
+                data = read_regular(file, f"{self.path}: {label} file {uri[:200]!r}",
+                                    size=length)
+            except ConfinementError as exc:
+                raise GltfError(str(exc)) from None
         if len(data) < length:
-            raise GltfError(f"{self.path}: {what}: buffers[{index}] is truncated "
+            raise GltfError(f"{self.path}: {what}: {label} is truncated "
                             f"({len(data)} bytes, byteLength says {length})")
         self._buffers[index] = data
         return data
 
+    def _data_uri(self, uri: str, length: int, label: str) -> bytes:
+        """A ``data:`` URI's bytes, refused before decoding when it would exceed ``length``
+        (plus base64 padding) bytes."""
+        head, _, payload = uri.partition(",")
+        b64 = head.endswith(";base64")
+        bound = (len(payload) * 3) // 4 if b64 else len(payload)
+        if not b64 and "%" in payload:
+            bound = len(payload) - 2 * payload.count("%")
+        if bound > length + 3:
+            raise GltfError(f"{self.path}: {label} data URI holds about {bound} bytes, more "
+                            f"than its byteLength {length}")
+        try:
+            data = (base64.b64decode(payload, validate=False) if b64
+                    else urllib.parse.unquote_to_bytes(payload))
+        except ValueError as exc:
+            raise GltfError(f"{self.path}: {label} has a bad data URI ({exc})") from None
+        return data[:length] if len(data) > length else data
+
     def view(self, index: int, what: str) -> tuple[bytes, int, int, int | None]:
         """(buffer bytes, start, length, byteStride) of a bufferView."""
         bv = self.get("bufferViews", index, what)
-        data = self.buffer(int(bv.get("buffer", -1)), what)
-        start = int(bv.get("byteOffset", 0))
-        length = int(bv["byteLength"])
-        if start < 0 or start + length > len(data):
+        label = f"{what}: bufferViews[{index}]"
+        data = self.buffer(self.int_field(bv, "buffer", label, hi=1 << 30), what)
+        start = self.int_field(bv, "byteOffset", label, default=0)
+        length = self.int_field(bv, "byteLength", label)
+        if start + length > len(data):
             raise GltfError(f"{self.path}: {what}: bufferViews[{index}] (bytes {start}.."
                             f"{start + length}) runs past the end of its buffer "
                             f"({len(data)} bytes): truncated file")
-        stride = bv.get("byteStride")
-        return data, start, length, (int(stride) if stride else None)
+        stride = self.int_field(bv, "byteStride", label, 0, 252, default=0)
+        return data, start, length, (stride or None)
 
     # -- accessors -------------------------------------------------------------------------
     def accessor(self, index: int, what: str) -> np.ndarray:
@@ -209,16 +269,24 @@ class _Gltf:
             ctype = int(acc["componentType"])
             dtype = np.dtype(_COMPONENT[ctype]).newbyteorder("<")
             cols, rows = _TYPE[acc["type"]]
-            count = int(acc["count"])
         except (KeyError, TypeError, ValueError) as exc:
             raise GltfError(f"{self.path}: {label} is malformed ({exc!r})") from None
+        count = self.int_field(acc, "count", label, hi=MAX_ELEMENTS)
+        self._elements += count
+        if self._elements > 4 * MAX_ELEMENTS:
+            raise GltfError(f"{self.path}: {label}: the accessors read hold more than "
+                            f"{4 * MAX_ELEMENTS} elements in all (too large for a hand)")
         size = dtype.itemsize
         col_bytes = rows * size if cols == 1 else -(-rows * size // 4) * 4
         elem = col_bytes * (cols - 1) + rows * size
         if "bufferView" in acc:
-            data, start, length, stride = self.view(int(acc["bufferView"]), label)
+            data, start, length, stride = self.view(
+                self.int_field(acc, "bufferView", label, hi=1 << 30), label)
+            if stride is not None and stride < elem:
+                raise GltfError(f"{self.path}: {label}: byteStride {stride} is shorter than "
+                                f"one element ({elem} bytes)")
             stride = stride or (col_bytes * cols if cols > 1 else elem)
-            offset = int(acc.get("byteOffset", 0))
+            offset = self.int_field(acc, "byteOffset", label, default=0)
             need = offset + (count - 1) * stride + elem if count else 0
             if need > length:
                 raise GltfError(f"{self.path}: {label} needs {need} bytes but its bufferView "
@@ -243,8 +311,8 @@ class _Gltf:
 
     def _apply_sparse(self, sparse: dict, out: np.ndarray, dtype, ncomp: int,
                       label: str) -> np.ndarray:
+        n = self.int_field(sparse, "count", f"{label} sparse", hi=len(out))
         try:
-            n = int(sparse["count"])
             ind, val = sparse["indices"], sparse["values"]
             ictype = int(ind["componentType"])
             idtype = np.dtype(_COMPONENT[ictype]).newbyteorder("<")
@@ -255,8 +323,10 @@ class _Gltf:
                             f"unsupported ({exc!r})") from None
 
         def read(spec, dt, width, part):
-            data, start, length, _ = self.view(int(spec["bufferView"]), f"{label} sparse {part}")
-            off = int(spec.get("byteOffset", 0))
+            where = f"{label} sparse {part}"
+            data, start, length, _ = self.view(
+                self.int_field(spec, "bufferView", where, hi=1 << 30), where)
+            off = self.int_field(spec, "byteOffset", where, default=0)
             nbytes = n * width * dt.itemsize
             if off + nbytes > length:
                 raise GltfError(f"{self.path}: {label}: sparse {part} need {nbytes} bytes, "
@@ -274,81 +344,176 @@ class _Gltf:
     # -- scene graph -----------------------------------------------------------------------
     def node_name(self, i: int) -> str:
         name = self.doc["nodes"][i].get("name")
-        return str(name) if name else f"node{i}"
+        return str(name)[:1024] if name else f"node{i}"  # no joint name is longer
+
+    def node_label(self, i: int) -> str:
+        """``nodes[i] (name)`` for messages."""
+        return f"nodes[{i}] ({self.node_name(i)[:80]})"
 
     def hierarchy(self) -> tuple[np.ndarray, list[int]]:
-        """Parent index per node (-1 for roots) and the nodes of the default scene."""
+        """Parent index per node (-1 for roots) and the nodes of the default scene.
+
+        One pass over the children lists, one walk from the scene roots: linear in the number
+        of nodes (at most :data:`MAX_NODES`). A node with two parents, a bad child index and a
+        cycle are errors naming the node."""
         nodes = self.doc.get("nodes", [])
+        if not isinstance(nodes, list) or not all(isinstance(nd, dict) for nd in nodes):
+            raise GltfError(f"{self.path}: 'nodes' must be a list of objects")
+        if len(nodes) > MAX_NODES:
+            raise GltfError(f"{self.path}: {len(nodes)} nodes, more than the {MAX_NODES} "
+                            "usdhand reads")
         parent = np.full(len(nodes), -1, dtype=np.int64)
         for i, node in enumerate(nodes):
-            for c in node.get("children", []):
-                if not isinstance(c, int) or not 0 <= c < len(nodes):
-                    raise GltfError(f"{self.path}: nodes[{i}] has a bad child {c!r}")
+            children = node.get("children", [])
+            if not isinstance(children, list):
+                raise GltfError(f"{self.path}: {self.node_label(i)} children must be a list")
+            for c in children:
+                if isinstance(c, bool) or not isinstance(c, int) or not 0 <= c < len(nodes):
+                    raise GltfError(f"{self.path}: {self.node_label(i)} has a bad child "
+                                    f"{str(c)[:40]!r}")
+                if c == i:
+                    raise GltfError(f"{self.path}: the node graph has a cycle at "
+                                    f"{self.node_label(i)} (its own child)")
                 if parent[c] != -1:
-                    raise GltfError(f"{self.path}: nodes[{c}] has two parents "
+                    raise GltfError(f"{self.path}: {self.node_label(c)} has two parents "
                                     f"(nodes {parent[c]} and {i})")
                 parent[c] = i
+        self.order = self._parents_first(parent)
         scenes = self.doc.get("scenes") or []
         scene = self.doc.get("scene", 0)
         if scenes:
             roots = self.get("scenes", scene, "the default scene").get("nodes", [])
+            if not isinstance(roots, list) or not all(
+                    isinstance(r, int) and not isinstance(r, bool) and 0 <= r < len(nodes)
+                    for r in roots):
+                raise GltfError(f"{self.path}: scenes[{scene}].nodes must list node indices")
         else:
             roots = [i for i in range(len(nodes)) if parent[i] == -1]
-        in_scene, stack, seen = [], list(roots), set()
+        in_scene, stack, seen = [], list(roots), np.zeros(len(nodes), bool)
         while stack:
             i = stack.pop()
-            if i in seen:
-                raise GltfError(f"{self.path}: the node graph has a cycle at nodes[{i}]")
-            seen.add(i)
+            if seen[i]:
+                raise GltfError(f"{self.path}: {self.node_label(i)} is in the scene twice "
+                                "(a scene root that is also a child, or listed twice)")
+            seen[i] = True
             in_scene.append(i)
             stack.extend(nodes[i].get("children", []))
         return parent, sorted(in_scene)
 
-    def local_matrix(self, i: int) -> np.ndarray:
-        """Node-local transform, glTF convention (column vectors, translation in column 3)."""
-        node = self.doc["nodes"][i]
-        if "matrix" in node:
-            m = np.asarray(node["matrix"], dtype=np.float64)
-            if m.size != 16:
-                raise GltfError(f"{self.path}: nodes[{i}].matrix must have 16 numbers")
-            return m.reshape(4, 4).T  # column-major storage
-        t = np.asarray(node.get("translation", [0, 0, 0]), dtype=np.float64)
-        x, y, z, w = np.asarray(node.get("rotation", [0, 0, 0, 1]), dtype=np.float64)
-        s = np.asarray(node.get("scale", [1, 1, 1]), dtype=np.float64)
-        n = np.sqrt(x * x + y * y + z * z + w * w) or 1.0
-        x, y, z, w = x / n, y / n, z / n, w / n
-        r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-        m = np.eye(4)
-        m[:3, :3] = r * s[None, :]
-        m[:3, 3] = t
+    def _parents_first(self, parent: np.ndarray) -> np.ndarray:
+        """All nodes, breadth first from the parentless ones (so parents come before their
+        children and depths increase); a node left out is on a cycle, refused naming it."""
+        nodes = self.doc["nodes"]
+        order = [i for i in range(len(nodes)) if parent[i] == -1]
+        k = 0
+        while k < len(order):
+            order.extend(nodes[order[k]].get("children", ()))
+            k += 1
+        if len(order) < len(nodes):
+            reached = np.zeros(len(nodes), bool)
+            reached[order] = True
+            raise GltfError(f"{self.path}: the node graph has a cycle at "
+                            f"{self.node_label(int(np.flatnonzero(~reached)[0]))}")
+        return np.asarray(order, dtype=np.int64)
+
+    def _numbers(self, i: int, key: str, size: int) -> np.ndarray:
+        try:
+            v = np.asarray(self.doc["nodes"][i][key], dtype=np.float64)
+            if v.size != size:
+                raise ValueError(f"needs {size} numbers, has {v.size}")
+            return v.reshape(size)
+        except (TypeError, ValueError) as exc:
+            raise GltfError(f"{self.path}: {self.node_label(i)}.{key} is malformed "
+                            f"({str(exc)[:80]})") from None
+
+    def local_matrices(self) -> np.ndarray:
+        """Node-local transforms (N, 4, 4), glTF convention (column vectors, translation in
+        column 3). Non-numbers, NaN, infinities and entries beyond :data:`RANGE` are refused,
+        naming the node. Vectorized: one Python step per authored field."""
+        nodes = self.doc["nodes"]
+        n = len(nodes)
+        t, s = np.zeros((n, 3)), np.ones((n, 3))
+        q = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+        given = {}
+        for i, node in enumerate(nodes):
+            if "matrix" in node:
+                given[i] = self._numbers(i, "matrix", 16).reshape(4, 4).T  # column-major
+                continue
+            if "translation" in node:
+                t[i] = self._numbers(i, "translation", 3)
+            if "rotation" in node:
+                q[i] = self._numbers(i, "rotation", 4)
+            if "scale" in node:
+                s[i] = self._numbers(i, "scale", 3)
+        m = np.tile(np.eye(4), (n, 1, 1))
+        for name, v in (("translation", t), ("rotation", q), ("scale", s)):
+            self._check_rows(v, name)
+        norm = np.linalg.norm(q, axis=1)
+        x, y, z, w = (q / np.where(norm > 0, norm, 1.0)[:, None]).T
+        r = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w),
+                                2 * (x * z + y * w)], -1),
+                      np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z),
+                                2 * (y * z - x * w)], -1),
+                      np.stack([2 * (x * z - y * w), 2 * (y * z + x * w),
+                                1 - 2 * (x * x + y * y)], -1)], -2)
+        m[:, :3, :3] = r * s[:, None, :]
+        m[:, :3, 3] = t
+        if given:
+            idx = np.fromiter(given, dtype=np.int64, count=len(given))
+            m[idx] = np.stack(list(given.values()))
+            self._check_rows(m[:, :3].reshape(n, 12), "matrix", idx)
         return m
 
+    def _check_rows(self, v: np.ndarray, what: str, idx: np.ndarray | None = None) -> None:
+        """Refuse the first node whose row of ``v`` is non-finite or beyond :data:`RANGE`."""
+        rows = v if idx is None else v[idx]
+        bad = ~np.all(np.isfinite(rows), axis=1) | (np.abs(np.nan_to_num(rows)).max(1) > RANGE)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            i = k if idx is None else int(idx[k])
+            _check_range(self, rows[k], f"{self.node_label(i)}.{what}", None)
+
     def world_matrices(self, parent: np.ndarray) -> np.ndarray:
-        """World transforms of all nodes, glTF convention (column vectors)."""
-        n = len(parent)
-        world = np.full((n, 4, 4), np.nan)
-        for i in range(n):
-            chain, j = [], i
-            while j != -1 and np.isnan(world[j, 0, 0]):
-                chain.append(j)
-                j = parent[j]
-                if len(chain) > n:
-                    raise GltfError(f"{self.path}: the node graph has a cycle at nodes[{i}]")
-            acc = np.eye(4) if j == -1 else world[j]
-            for k in reversed(chain):
-                acc = acc @ self.local_matrix(k)
-                world[k] = acc
+        """World transforms of all nodes, glTF convention (column vectors), parents first
+        (linear in the number of nodes). A product that overflows is refused, naming the
+        shallowest such node."""
+        local = self.local_matrices()
+        world = local.copy()
+        up = parent.tolist()
+        order = self.order.tolist()
+        for i in order:  # parents first: one 4x4 product per node
+            if up[i] != -1:
+                world[i] = world[up[i]] @ local[i]
+        bad = ~np.all(np.isfinite(world[self.order]), axis=(1, 2))
+        if bad.any():
+            i = order[int(np.flatnonzero(bad)[0])]
+            raise GltfError(f"{self.path}: {self.node_label(i)}: world transform out of range "
+                            "(the product of its ancestors' transforms overflows)")
         return world
 
+    def labels(self, parent: np.ndarray) -> list[str]:
+        """Each node's path (``Armature/wrist``) for joint matching and joint maps, or its
+        name where the path would be longer than :data:`_LABEL_CHARS` (deep chains): built
+        parents first, so linear in the number of nodes."""
+        out: list[str | None] = [None] * len(parent)
+        for i in self.order.tolist():
+            name = self.node_name(i)
+            j = int(parent[i])
+            up = None if j == -1 else out[j]
+            out[i] = name if j == -1 else (
+                f"{up}/{name}" if up is not None and len(up) + len(name) < _LABEL_CHARS
+                else None)
+        return [p if p is not None else self.node_name(i) for i, p in enumerate(out)]
 
-def _node_path(g: _Gltf, parent: np.ndarray, i: int) -> str:
-    names, j = [], i
-    while j != -1:
-        names.append(g.node_name(j))
-        j = parent[j]
-    return "/".join(reversed(names))
+
+def _check_range(g: _Gltf, values: np.ndarray, what: str, limit: float | None) -> None:
+    """Refuse non-finite values and values beyond ``limit`` (default :data:`RANGE`)."""
+    limit = RANGE if limit is None else limit
+    if not np.all(np.isfinite(values)):
+        raise GltfError(f"{g.path}: {what} holds NaN or infinite values")
+    big = float(np.abs(values).max(initial=0.0))
+    if big > limit:
+        raise GltfError(f"{g.path}: {what} out of range ({big:.3g} > {limit:.3g})")
 
 
 def _read_primitives(g: _Gltf, mesh_index: int, node_label: str):
@@ -496,13 +661,14 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
                   if g.node_name(i) == str(mesh_node) or str(i) == str(mesh_node)]
         if not chosen:
             raise GltfError(f"{path}: mesh node {mesh_node!r} not found (mesh nodes: "
-                            f"{[g.node_name(i) for i in mesh_nodes]})")
+                            f"{brief_list(g.node_name(i) for i in mesh_nodes)})")
         node_i = chosen[0]
     else:
         skinned = [i for i in mesh_nodes if "skin" in nodes[i]]
         if len(skinned) > 1:
             raise GltfError(f"{path}: several skinned meshes "
-                            f"{[g.node_name(i) for i in skinned]}; exactly one is supported "
+                            f"{brief_list(g.node_name(i) for i in skinned)}; exactly one is "
+                            "supported "
                             "(choose one with --prim, or mesh_node= in Python)")
         if skinned:
             node_i = skinned[0]
@@ -510,7 +676,7 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
             node_i = mesh_nodes[0]
         else:
             raise GltfError(f"{path}: no skinned mesh and several mesh nodes "
-                            f"{[g.node_name(i) for i in mesh_nodes]}; choose one with "
+                            f"{brief_list(g.node_name(i) for i in mesh_nodes)}; choose one with "
                             "--prim NAME (mesh_node= in Python)")
     node = nodes[node_i]
     node_name = g.node_name(node_i)
@@ -529,6 +695,8 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
         for j in skin_joints:
             if not 0 <= j < len(nodes):
                 raise GltfError(f"{path}: skins[{node['skin']}] names a missing node {j}")
+        if len(set(skin_joints)) < len(skin_joints):
+            raise GltfError(f"{path}: skins[{node['skin']}] lists a joint node twice")
         if "inverseBindMatrices" in skin:
             ibm = g.accessor(skin["inverseBindMatrices"], "skin inverseBindMatrices")
             if ibm.shape != (len(skin_joints), 16):
@@ -545,8 +713,10 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
             warnings.warn(f"{path}: skin has no inverseBindMatrices; using the node "
                           "hierarchy's world transforms as the bind pose", stacklevel=3)
 
+    labels = g.labels(parent)
+
     def names_of(idx):
-        return [_node_path(g, parent, i) for i in idx]
+        return [labels[i] for i in idx]
 
     if side is None:
         side = (detect_side([g.node_name(i) for i in skin_joints])
@@ -555,14 +725,15 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
     mapping = match_joints(names_of(skin_joints), side=side, overrides=None,
                            origin=str(path)) if skin_joints else {}
     canon_node = {c: skin_joints[i] for c, i in mapping.items()}
-    others = [i for i in in_scene if i not in set(skin_joints) and "mesh" not in nodes[i]]
+    skin_set = set(skin_joints)
+    others = [i for i in in_scene if i not in skin_set and "mesh" not in nodes[i]]
     missing = missing_joints(mapping)
     if missing and others:
         extra = match_joints(names_of(others), side=side, origin=str(path), only=missing)
         for c, k in extra.items():
             canon_node[c] = others[k]
     if overrides:
-        pool = sorted(set(skin_joints) | set(others))
+        pool = sorted(skin_set | set(others))
         pool_names = names_of(pool)
         chosen = {}
         for c, value in overrides.items():
@@ -578,7 +749,8 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
     missing = [c for c in JOINT_NAMES if c not in canon_node]
     if missing:
         raise GltfError(f"{path}: the skeleton misses canonical joint(s) {', '.join(missing)} "
-                        f"(joint nodes: {[g.node_name(i) for i in (skin_joints or others)]}); "
+                        f"(joint nodes: "
+                        f"{brief_list(g.node_name(i) for i in (skin_joints or others))}); "
                         "pass a joint map to name them")
 
     skin_pos = {j: k for k, j in enumerate(skin_joints)}
@@ -589,9 +761,16 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
             raise GltfError(f"{path}: joint node {g.node_name(ni)!r} is not in the scene")
         joint_m[ci] = (bind_usd[skin_pos[ni]] if bind_usd is not None and ni in skin_pos
                        else world_usd[ni])
+    size = float(np.linalg.norm(points.max(0) - points.min(0))) or 1.0
+    for ci, c in enumerate(JOINT_NAMES):
+        ni = canon_node[c]
+        source = ("the inverse of its inverse bind matrix" if bind_usd is not None
+                  and ni in skin_pos else "its world transform")
+        where = f"joint {c}, {g.node_label(ni)}: rest transform ({source})"
+        _check_range(g, joint_m[ci, :3, :3], where, None)
+        _check_range(g, joint_m[ci, 3, :3], f"{where} translation", RANGE * size)
     joint_pos = joint_m[:, 3, :3].copy()
     trs_pos = np.array([world_usd[canon_node[c], 3, :3] for c in JOINT_NAMES])
-    size = float(np.linalg.norm(points.max(0) - points.min(0))) or 1.0
     dev = np.linalg.norm(joint_pos - trs_pos, axis=1)
     if dev.max() > 1e-4 * size:
         worst = int(dev.argmax())
@@ -603,6 +782,8 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
     # ---- geometry space ------------------------------------------------------------------
     if skin is None:
         m = world_gl[node_i]
+        _check_range(g, m[:3, :3], f"{g.node_label(node_i)}: mesh transform", None)
+        _check_range(g, m[:3, 3], f"{g.node_label(node_i)}: mesh position", RANGE * size)
         points = points @ m[:3, :3].T + m[:3, 3]
         if normals is not None:
             nmat = np.linalg.inv(m[:3, :3]).T
@@ -622,17 +803,13 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
             raise GltfError(f"{path}: JOINTS_n reach joint {jidx.max()} but the skin has "
                             f"{len(skin_joints)} joints")
         node_canon = {n: ci for ci, n in enumerate(canon_node[c] for c in JOINT_NAMES)}
-        target = np.zeros(len(skin_joints), dtype=np.int64)
-        folded = []
-        for k, n in enumerate(skin_joints):
-            if n in node_canon:
-                target[k] = node_canon[n]
-                continue
-            a = parent[n]
-            while a != -1 and a not in node_canon:
-                a = parent[a]
-            target[k] = node_canon[a] if a != -1 else 0
-            folded.append(k)
+        # nearest mapped ancestor-or-self of every node (0 = wrist when none), parents first
+        nearest = np.zeros(len(nodes), dtype=np.int64)
+        for n in g.order.tolist():
+            nearest[n] = node_canon[n] if n in node_canon else (
+                nearest[parent[n]] if parent[n] != -1 else 0)
+        target = nearest[np.asarray(skin_joints, dtype=np.int64)]
+        folded = [k for k, n in enumerate(skin_joints) if n not in node_canon]
         wts = np.where(wts > 0, wts, 0.0)
         dense = np.zeros((len(points), len(JOINT_NAMES)))
         rows = np.repeat(np.arange(len(points)), jidx.shape[1])

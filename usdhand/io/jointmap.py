@@ -81,6 +81,7 @@ from usdhand.io.asset import FINGERS, JOINT_NAMES
 
 __all__ = [
     "DEFAULT_ALIASES",
+    "brief_list",
     "detect_side",
     "load_joint_map",
     "match_joints",
@@ -142,13 +143,26 @@ _SIDE_WORDS = {"left": "left", "l": "left", "lt": "left", "lft": "left",
 _SEP = r"[_\-. ]"
 _PREFIX_RE = re.compile(rf"^(left|right|lft|rgt|lt|rt|l|r){_SEP}+(?=.)", re.IGNORECASE)
 _CAMEL_PREFIX_RE = re.compile(r"^(Left|Right|LEFT|RIGHT)(?=[A-Z0-9_])")
-_SUFFIX_RE = re.compile(rf"(?<=.){_SEP}+(left|right|lft|rgt|lt|rt|l|r)$", re.IGNORECASE)
+# at most 8 separators before a suffix tag: an unbounded run would make the search quadratic
+# in the name's length (a name of 10,000 underscores took 30 s)
+_SUFFIX_RE = re.compile(rf"(?<=.){_SEP}{{1,8}}(left|right|lft|rgt|lt|rt|l|r)$", re.IGNORECASE)
 _CAMEL_SUFFIX_RE = re.compile(r"(?<=[a-z0-9])(Left|Right)$")
+_PATH_SEP = re.compile(r"[/|]")
+_MAX_NAME = 256
+_NON_KEY = re.compile(r"[^a-z0-9]")
+
+
+def brief_list(items, k: int = 12) -> str:
+    """A list for a one-line message: the first ``k`` items (each cut to 80 characters) and,
+    when there are more, how many there are in all (a hostile file may hold thousands)."""
+    items = list(items)
+    head = ", ".join(repr(str(x)[:80]) for x in items[:k])
+    return f"[{head}{f', ... ({len(items)} in all)' if len(items) > k else ''}]"
 
 
 def _last_component(name: str) -> str:
     """The joint's own name: last component of ``/`` or ``|`` paths, without a ``ns:`` prefix."""
-    last = re.split(r"[/|]", str(name).rstrip("/|"))[-1]
+    last = _PATH_SEP.split(str(name).rstrip("/|"))[-1]
     return last.rsplit(":", 1)[-1]
 
 
@@ -161,6 +175,8 @@ def split_side(name: str) -> tuple[str, str | None]:
     ('f_index.01', 'left')
     """
     core = _last_component(name)
+    if len(core) > _MAX_NAME:  # no joint spelling is this long: not worth the regexes
+        return core, None
     sides: set[str] = set()
     for rx in (_PREFIX_RE, _CAMEL_PREFIX_RE, _SUFFIX_RE, _CAMEL_SUFFIX_RE):
         m = rx.search(core)
@@ -173,7 +189,7 @@ def split_side(name: str) -> tuple[str, str | None]:
 
 
 def _key(name: str) -> str:
-    return re.sub(r"[^a-z0-9]", "", name.lower())
+    return _NON_KEY.sub("", name.lower())
 
 
 def _alias_index(aliases: dict[str, list[str]]) -> dict[str, str]:
@@ -232,10 +248,10 @@ def resolve_name(value: str, source_names: list[str], canon: str = "joint",
             return hits[0]
         if len(hits) > 1:
             raise ValueError(f"{origin}: joint map value {value!r} for {canon!r} matches "
-                             f"several joints: {[source_names[i] for i in hits]}; "
+                             f"several joints: {brief_list(source_names[i] for i in hits)}; "
                              "give the full joint path")
     raise ValueError(f"{origin}: joint map value {value!r} for {canon!r} matches no joint "
-                     f"of the skeleton (joints: {source_names})")
+                     f"of the skeleton (joints: {brief_list(source_names)})")
 
 
 def match_joints(source_names, side: str | None = None, overrides: dict | None = None,
@@ -279,7 +295,8 @@ def match_joints(source_names, side: str | None = None, overrides: dict | None =
             hint = (" (both hands are present: pass side='left' or 'right')"
                     if {"left", "right"} <= tags else "")
             raise ValueError(f"{origin}: canonical joint {canon!r} matches several joints: "
-                             f"{[names[i] for i in hits]}{hint}; use a joint map to choose")
+                             f"{brief_list(names[i] for i in hits)}{hint}; use a joint map "
+                             "to choose")
         result[canon] = hits[0]
     if overrides:
         taken: dict[int, str] = {}
