@@ -54,51 +54,57 @@ def _kind(mode: int) -> str:
     return "not a regular file"
 
 
-def resolve_inside(base_dir: str | os.PathLike, reference: str, what: str,
-                   decode: bool = True, allow_absolute: bool = False) -> Path:
+_PSEUDO = ("/proc", "/sys", "/dev")
+
+
+def resolve_inside(base_dir: str | os.PathLike, reference: str, what: str, *,
+                   decode: bool = True, allow_absolute: bool = False,
+                   root: str | os.PathLike | None = None, confine: bool = True) -> Path:
     """The real path of the regular file ``reference`` names, relative to ``base_dir``.
 
     ``reference`` is a relative URI (``decode``: percent-decoded first, as glTF URIs are) or a
-    relative file path. Refused with a :class:`ConfinementError` starting with ``what`` (which
-    names the input and the field, e.g. ``"hand.gltf: buffers[0] uri"``): a URI scheme
-    (``file:``, ``http:``, ...; ``data:`` URIs are the caller's business), a drive letter, a
-    NUL byte or a backslash, an absolute path (unless ``allow_absolute``: USD anchors paths
-    itself), a path whose real path (symlinks resolved) leaves ``base_dir``'s real folder tree
-    (or a folder of :func:`trusted_roots`), a missing file and anything that is not a regular
+    file path. ``what`` names the input, the field and the reference (e.g.
+    ``"hand.gltf: buffers[0] uri 'a.bin'"``) and starts every message. Refused with a
+    :class:`ConfinementError`: a URI scheme (``file:``, ``http:``, ...; ``data:`` URIs are the
+    caller's business), a drive letter, a NUL byte or a backslash, an absolute path (unless
+    ``allow_absolute``), with ``confine`` a real path (symlinks resolved) outside ``root``'s
+    real folder tree (default ``base_dir``) and the folders of :func:`trusted_roots`, a path
+    in ``/proc``, ``/sys`` or ``/dev``, a missing file and anything that is not a regular
     file (folders, FIFOs, devices, sockets). Nothing is opened: only ``lstat``/``stat``.
     """
     ref = str(reference)
-    shown = ref if len(ref) <= 200 else ref[:200] + "..."
     if not ref.strip():
         raise ConfinementError(f"{what} is empty")
     if _SCHEME.match(ref) and not _DRIVE.match(ref):
         scheme = ref.split(":", 1)[0]
-        raise ConfinementError(f"{what} {shown!r}: {scheme}: URIs are not read (only files "
-                               "inside the input's folder)")
+        raise ConfinementError(f"{what}: {scheme}: URIs are not read (only files)")
     try:
         name = urllib.parse.unquote(ref, errors="strict") if decode else ref
     except UnicodeDecodeError:
-        raise ConfinementError(f"{what} {shown!r} is not valid percent-encoded UTF-8") from None
+        raise ConfinementError(f"{what} is not valid percent-encoded UTF-8") from None
     if "\0" in name:
-        raise ConfinementError(f"{what} {shown!r} holds a NUL byte")
-    if "\\" in name or _DRIVE.match(name):
-        raise ConfinementError(f"{what} {shown!r} is not a relative path with '/' separators")
-    root = os.path.realpath(base_dir)
+        raise ConfinementError(f"{what} holds a NUL byte")
+    if decode and ("\\" in name or _DRIVE.match(name)):
+        raise ConfinementError(f"{what} is not a relative path with '/' separators")
+    base = os.path.realpath(base_dir)
+    top = base if root is None else os.path.realpath(root)
     if os.path.isabs(name) and not allow_absolute:
-        raise ConfinementError(f"{what} {shown!r} is an absolute path; only files inside the "
-                               f"input's folder {root} are read")
-    real = os.path.realpath(os.path.join(root, name))
-    if not any(_inside(real, r) for r in [root, *trusted_roots()]):
-        raise ConfinementError(f"{what} {shown!r} resolves to {real}, outside the input's "
-                               f"folder {root}; only files inside it are read")
+        raise ConfinementError(f"{what} is an absolute path; only files inside the input's "
+                               f"folder {top} are read")
+    real = os.path.realpath(os.path.join(base, name))
+    if confine and not any(_inside(real, r) for r in [top, *trusted_roots()]):
+        raise ConfinementError(f"{what} resolves to {real}, outside the input's folder "
+                               f"{top}; only files inside it are read")
+    if any(_inside(real, r) for r in _PSEUDO):
+        raise ConfinementError(f"{what} resolves to {real}, a system file, not a data file")
     try:
         mode = os.stat(real).st_mode
     except FileNotFoundError:
-        raise ConfinementError(f"{what} {shown!r}: no such file ({real})") from None
+        raise ConfinementError(f"{what} not found ({real})") from None
     except OSError as exc:
-        raise ConfinementError(f"{what} {shown!r}: cannot read ({exc.strerror or exc})") from None
+        raise ConfinementError(f"{what} cannot be read ({exc.strerror or exc})") from None
     if not stat.S_ISREG(mode):
-        raise ConfinementError(f"{what} {shown!r} is {_kind(mode)}, not a regular file")
+        raise ConfinementError(f"{what} is {_kind(mode)}, not a regular file")
     return Path(real)
 
 

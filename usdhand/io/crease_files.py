@@ -15,10 +15,29 @@ from pathlib import Path
 
 import numpy as np
 
+from usdhand.io.confine import ConfinementError, resolve_inside
 from usdhand.rig.creases import DEFAULT_MASK_DEPTH_MM, Crease, CreaseError, load_creases
 
 JSON_SUFFIXES = (".json",)
 TEMPLATE_SIZE = 1024
+MAX_CREASE_FILE = 64 << 20
+"""Largest crease file or mask read (64 MiB; a 4096 x 4096 16-bit RGBA PNG is ~30 MB)."""
+
+
+def _regular(p: Path) -> Path:
+    """``p`` once it is a regular file of at most :data:`MAX_CREASE_FILE` bytes (a FIFO or a
+    device would block or never end; a named file, not confined to any folder)."""
+    if not p.exists():
+        raise CreaseError(f"{p}: no such file (crease file or mask)")
+    try:
+        real = resolve_inside(".", str(p), str(p), decode=False, allow_absolute=True,
+                              confine=False)
+    except ConfinementError as exc:
+        raise CreaseError(str(exc)) from None
+    if real.stat().st_size > MAX_CREASE_FILE:
+        raise CreaseError(f"{p}: {real.stat().st_size} bytes, more than the "
+                          f"{MAX_CREASE_FILE} a crease file or mask may have")
+    return p
 
 
 @dataclass
@@ -35,9 +54,7 @@ def read_mask(path: str | Path) -> np.ndarray:
     """A painted mask as (H, W) floats in [0, 1]: min(R, G, B) (or the single channel)."""
     import OpenImageIO as oiio
 
-    p = Path(path)
-    if not p.is_file():
-        raise CreaseError(f"{p}: no such crease mask")
+    p = _regular(Path(path))
     buf = oiio.ImageBuf(str(p))
     if buf.has_error:
         raise CreaseError(f"{p}: cannot read as an image ({buf.geterror().strip()})")
@@ -54,9 +71,12 @@ def read_mask(path: str | Path) -> np.ndarray:
 def load_crease_source(path: str | Path, meters_per_unit: float,
                        mask_depth_mm: float = DEFAULT_MASK_DEPTH_MM) -> CreaseSource:
     """A JSON crease file (by suffix) or a painted mask image of the (u, v) square."""
-    p = Path(path)
+    p = _regular(Path(path))
     if p.suffix.lower() in JSON_SUFFIXES:
-        return CreaseSource(load_creases(p, meters_per_unit), None, 0.0, str(p))
+        try:
+            return CreaseSource(load_creases(p, meters_per_unit), None, 0.0, str(p))
+        except RecursionError:
+            raise CreaseError(f"{p}: not valid JSON (nested too deeply)") from None
     if not (np.isfinite(mask_depth_mm) and 0 < mask_depth_mm <= 20):
         raise CreaseError(f"--crease-depth {mask_depth_mm}: must be in (0, 20] millimetres")
     return CreaseSource([], read_mask(p), mask_depth_mm * 1e-3 / meters_per_unit, str(p))

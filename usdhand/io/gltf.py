@@ -217,8 +217,8 @@ class _Gltf:
             data = self._data_uri(uri, length, label)
         else:
             try:
-                file = resolve_inside(self.path.parent, uri, f"{self.path}: {label} uri")
-                data = read_regular(file, f"{self.path}: {label} file {uri[:200]!r}",
+                what = f"{self.path}: {label} uri {uri[:200]!r}"
+                data = read_regular(resolve_inside(self.path.parent, uri, what), what,
                                     size=length)
             except ConfinementError as exc:
                 raise GltfError(str(exc)) from None

@@ -149,6 +149,8 @@ _SUFFIX_RE = re.compile(rf"(?<=.){_SEP}{{1,8}}(left|right|lft|rgt|lt|rt|l|r)$", 
 _CAMEL_SUFFIX_RE = re.compile(r"(?<=[a-z0-9])(Left|Right)$")
 _PATH_SEP = re.compile(r"[/|]")
 _MAX_NAME = 256
+MAX_JOINT_MAP_BYTES = 1 << 20
+"""Largest joint-map file read (1 MiB; one has 25 entries)."""
 _NON_KEY = re.compile(r"[^a-z0-9]")
 
 
@@ -323,15 +325,20 @@ def missing_joints(mapping: dict[str, int]) -> list[str]:
 
 def load_joint_map(path) -> dict[str, str]:
     """Read a joint-map JSON file (format in the module doc) into ``{canonical: source}``."""
+    from usdhand.io.confine import read_regular
+
     p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such file")
     try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{p}: no such file") from None
-    try:
+        text = read_regular(p, str(p), limit=MAX_JOINT_MAP_BYTES).decode("utf-8")
         data = json.loads(text)
+    except UnicodeDecodeError:
+        raise ValueError(f"{p}: not a JSON joint map (not UTF-8 text)") from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"{p}: not a JSON joint map ({exc})") from None
+    except RecursionError:
+        raise ValueError(f"{p}: not a JSON joint map (nested too deeply)") from None
     if not isinstance(data, dict):
         raise ValueError(f"{p}: a joint map must be a JSON object "
                          f"{{canonical joint: source joint}}, not {type(data).__name__}")

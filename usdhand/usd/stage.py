@@ -6,8 +6,9 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from pxr import Sdf, Tf, Usd, UsdGeom
+from pxr import Ar, Sdf, Tf, Usd, UsdGeom
 
+from usdhand.io.confine import ConfinementError, resolve_inside, trusted_roots
 from usdhand.usd.ahead import fork_frozen
 
 USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
@@ -52,13 +53,22 @@ def _read_everything(paths: list[str]) -> Iterator[str]:
     """What the probe does: read each stage of ``paths`` (:func:`_read_stage`) and, as a
     stage of its own, every crate layer of its layer stack (what opening that sublayer alone
     reads), yielding each crate file's real path once it has been read. A file that does not
-    open is passed over (the parent then reports it)."""
+    open, or whose layers name a file :func:`check_layer_assets` refuses, is passed over
+    without composing it (the parent then reports it)."""
     pending, done = [os.path.realpath(p) for p in paths], set()
     while pending:
         path = pending.pop(0)
         if path in done:
             continue
         done.add(path)
+        try:  # what composing would open, checked before anything composes
+            layer = Sdf.Layer.FindOrOpen(path)
+            if layer is None:
+                continue
+            check_layer_assets(Path(path), layer, os.environ.get(_INPUT_DIR_ENV) or
+                               os.path.dirname(path), Sdf.Layer.FindOrOpen)
+        except (Tf.ErrorException, UsdInputError):
+            continue
         stage = _read_stage(path)
         if stage is None:
             continue
@@ -189,7 +199,7 @@ def _probe_spawned(paths: list[str]) -> tuple[int | str | None, set[str]]:
            f"for p in _read_everything(sys.argv[1:]):\n    print({mark!r} + p)\n"
     try:
         proc = subprocess.run([sys.executable, "-c", code, *paths], capture_output=True,
-                              timeout=PROBE_TIMEOUT, check=False)
+                              timeout=PROBE_TIMEOUT, check=False, env=dict(os.environ))
     except subprocess.TimeoutExpired:
         return "timeout", set()
     read = {line[len(mark):] for line in os.fsdecode(proc.stdout).splitlines()
@@ -210,47 +220,131 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
     if p.suffix.lower() in (".glb", ".gltf"):
         raise UsdInputError(f"{p}: a glTF file, not USD; run `usdhand rig` on it first")
     read = set()  # crate files a probe has read
-    if is_crate(p) and Sdf.Layer.Find(str(p)) is None:
-        read = probe_crate_files(p, [str(p)])  # it and every crate layer below it
+    # the probe child checks the asset paths against the input's folder (strict mode) too
+    previous = os.environ.get(_INPUT_DIR_ENV)
+    os.environ[_INPUT_DIR_ENV] = os.path.realpath(p.parent)
     try:
+        if is_crate(p) and Sdf.Layer.Find(str(p)) is None:
+            read = probe_crate_files(p, [str(p)])  # it and every crate layer below it
         root = Sdf.Layer.FindOrOpen(str(p))
         if root is None:
             raise UsdInputError(f"{p}: cannot open as USD (not a USD file?)")
-        _check_sublayers(p, root, read)
+        layers = _check_sublayers(p, root, read)
         stage = Usd.Stage.Open(root)
+        del layers  # held open until the stage holds them
     except Tf.ErrorException as exc:
         raise UsdInputError(f"{p}: cannot open as USD: {usd_reason(exc)}") from None
+    finally:
+        if previous is None:
+            os.environ.pop(_INPUT_DIR_ENV, None)
+        else:
+            os.environ[_INPUT_DIR_ENV] = previous
     if stage is None:
         raise UsdInputError(f"{p}: cannot open as USD")
     return stage
 
 
-def _check_sublayers(path: Path, root: Sdf.Layer, read: set[str]) -> None:
-    """Every sublayer of ``root`` (recursively) opens, or a UsdInputError names it.
+_INPUT_DIR_ENV = "_USDHAND_INPUT_DIR"
+"""Set while :func:`open_stage` runs: the input's folder, for the probe child's checks."""
 
-    Layers are opened depth by depth; crate files neither in memory nor already ``read`` by
-    a probe are probed before they are opened, all of one depth in one child (a crate root's
-    probe has read every crate layer below it, so a crate root needs none)."""
+
+def layer_assets(layer: Sdf.Layer) -> list[tuple[str, str]]:
+    """(kind, asset path) of every file composing ``layer`` makes USD open: its sublayers,
+    the references and payloads of its prims (in variants too) and its value clips (their
+    asset paths and manifests). Read from the layer's specs, without composing anything."""
+    refs = [("sublayer", str(sub)) for sub in layer.subLayerPaths]
+
+    def visit(path: Sdf.Path) -> None:
+        if not (path.IsPrimPath() or path.IsPrimVariantSelectionPath()):
+            return
+        spec = layer.GetPrimAtPath(path)
+        if spec is None:
+            return
+        for kind, items in (("reference", spec.referenceList.GetAddedOrExplicitItems()),
+                            ("payload", spec.payloadList.GetAddedOrExplicitItems())):
+            refs.extend((f"{kind} of {path}", item.assetPath) for item in items
+                        if item.assetPath)
+        clips = spec.GetInfo("clips") if spec.HasInfo("clips") else {}
+        for name, clip_set in (clips.items() if isinstance(clips, dict) else ()):
+            if not isinstance(clip_set, dict):
+                continue
+            for asset in clip_set.get("assetPaths", ()):
+                refs.append((f"value clip {name} of {path}", asset.path))
+            manifest = clip_set.get("manifestAssetPath")
+            if manifest is not None and manifest.path:
+                refs.append((f"clip manifest {name} of {path}", manifest.path))
+
+    layer.Traverse(layer.pseudoRoot.path, visit)
+    return [(k, a) for k, a in refs if a]
+
+
+def check_asset(shown: Path, layer: Sdf.Layer, kind: str, asset: str, input_dir: str,
+                is_root: bool) -> str:
+    """The absolute path of the file ``asset`` (found in ``layer``) names, once
+    :func:`usdhand.io.confine.resolve_inside` accepts it: a regular file (never a FIFO, a
+    device or a folder, which could block or never end), no URI scheme, nothing in /proc,
+    /sys or /dev; and, when ``USDHAND_ASSET_ROOTS`` is set (strict mode), inside the input's
+    folder tree ``input_dir`` or one of those folders. Raises UsdInputError naming ``shown``."""
+    anchored = layer.ComputeAbsolutePath(asset)
+    outer = Ar.SplitPackageRelativePathOuter(anchored)[0] \
+        if Ar.IsPackageRelativePath(anchored) else anchored
+    where = "" if is_root else f" (in {layer.identifier})"
+    try:
+        resolve_inside("/", outer, f"{shown}: {kind} {asset}{where}", decode=False,
+                       allow_absolute=True, root=input_dir, confine=bool(trusted_roots()))
+    except ConfinementError as exc:
+        raise UsdInputError(str(exc)) from None
+    return anchored
+
+
+def check_layer_assets(shown: Path, root: Sdf.Layer, input_dir: str,
+                       open_layer: Callable[[str], Sdf.Layer | None],
+                       before_open: Callable[[list[str]], None] | None = None
+                       ) -> list[Sdf.Layer]:
+    """Check every file composing ``root`` would open (:func:`layer_assets`,
+    :func:`check_asset`), layer by layer, opening each layer only once the path naming it
+    passed; ``before_open(paths)`` runs on each depth's new paths first (the crate probe).
+    Returns the layers opened (keep them alive until the stage holds them)."""
     seen = {root.identifier}
-    depth = [root]
+    depth, opened = [root], []
     while depth:
-        subs = [(layer, sub) for layer in depth for sub in layer.subLayerPaths]
-        resolved = [layer.ComputeAbsolutePath(sub) for layer, sub in subs]
-        unread = [r for r in dict.fromkeys(resolved) if r and is_crate(r)
-                  and Sdf.Layer.Find(r) is None and os.path.realpath(r) not in read]
-        read |= probe_crate_files(path, unread)
+        found = [(layer, kind, asset, check_asset(shown, layer, kind, asset, input_dir,
+                                                  layer is root))
+                 for layer in depth for kind, asset in layer_assets(layer)]
+        if before_open is not None:
+            before_open(list(dict.fromkeys(a for *_, a in found)))
         depth = []
-        for layer, sub in subs:
+        for layer, kind, asset, anchored in found:
             try:
-                child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
+                child = open_layer(anchored)
             except Tf.ErrorException as exc:
-                raise UsdInputError(f"{path}: sublayer {sub} cannot be opened: "
+                raise UsdInputError(f"{shown}: {kind} {asset} cannot be opened: "
                                     f"{usd_reason(exc)}") from None
             if child is None:
-                raise UsdInputError(f"{path}: sublayer {sub} (of {layer.identifier}) not found")
+                raise UsdInputError(f"{shown}: {kind} {asset} (of {layer.identifier}) "
+                                    "not found")
             if child.identifier not in seen:
                 seen.add(child.identifier)
                 depth.append(child)
+                opened.append(child)
+    return opened
+
+
+def _check_sublayers(path: Path, root: Sdf.Layer, read: set[str]) -> list[Sdf.Layer]:
+    """Every file ``root`` composes (sublayers, references, payloads, clips; recursively)
+    passes :func:`check_asset` and opens, or a UsdInputError names it.
+
+    Layers are opened depth by depth; crate files neither in memory nor already ``read`` by
+    a probe are probed before they are opened, all of one depth in one child (a crate root's
+    probe has read every crate layer of its layer stack)."""
+
+    def probe(paths: list[str]) -> None:
+        unread = [r for r in paths if is_crate(r) and Sdf.Layer.Find(r) is None
+                  and os.path.realpath(r) not in read]
+        read.update(probe_crate_files(path, unread))
+
+    return check_layer_assets(path, root, os.path.realpath(path.parent),
+                              Sdf.Layer.FindOrOpen, probe)
 
 
 def copy_stage_metadata(src: Usd.Stage, layer: Sdf.Layer) -> None:
