@@ -52,16 +52,18 @@ from usdhand.io.jointmap import (
     resolve_name,
 )
 
-__all__ = ["GltfError", "MAX_ELEMENTS", "MAX_FILE_BYTES", "MAX_NODES", "compact_weights",
-           "read_gltf"]
+__all__ = ["GltfError", "MAX_ELEMENTS", "MAX_FILE_BYTES", "MAX_NODES", "MAX_VALUES",
+           "compact_weights", "read_gltf"]
 
 MAX_FILE_BYTES = 1 << 31
 """Largest .glb/.gltf file (and external buffer) read: 2 GiB (a hand is a few MB)."""
 MAX_NODES = 200_000
 """Most nodes a glTF may hold (a hand rig has about 30; a whole scene a few thousand)."""
-MAX_ELEMENTS = 1 << 24
-"""Most elements in one accessor, and 4x this in all of a file's accessors together: bounds
-what zero-filled (sparse) accessors and accessors sharing one bufferView allocate."""
+MAX_ELEMENTS = 1 << 22
+"""Most elements in one accessor (4M; the largest sample hand has 200k vertices)."""
+MAX_VALUES = 1 << 25
+"""Most numbers all of a file's accessors may hold together (32M: 256 MB as float64), what
+bounds zero-filled (sparse) accessors and accessors sharing one bufferView."""
 RANGE = 1e6
 """Transforms are refused as out of range beyond this: joint and mesh translations farther
 than RANGE x the hand's size, matrix entries larger than RANGE (a scale of a million)."""
@@ -119,7 +121,7 @@ class _Gltf:
         except ConfinementError as exc:
             raise GltfError(str(exc)) from None
         self.glb_bin: bytes | None = None
-        self._elements = 0  # accessor elements read so far (bounded by 4 x MAX_ELEMENTS)
+        self._values = 0  # numbers read by accessors so far (bounded by MAX_VALUES)
         if raw[:4] == b"glTF":
             self.doc = self._parse_glb(raw)
         else:
@@ -272,10 +274,10 @@ class _Gltf:
         except (KeyError, TypeError, ValueError) as exc:
             raise GltfError(f"{self.path}: {label} is malformed ({exc!r})") from None
         count = self.int_field(acc, "count", label, hi=MAX_ELEMENTS)
-        self._elements += count
-        if self._elements > 4 * MAX_ELEMENTS:
+        self._values += count * cols * rows
+        if self._values > MAX_VALUES:
             raise GltfError(f"{self.path}: {label}: the accessors read hold more than "
-                            f"{4 * MAX_ELEMENTS} elements in all (too large for a hand)")
+                            f"{MAX_VALUES} numbers in all (too large for a hand)")
         size = dtype.itemsize
         col_bytes = rows * size if cols == 1 else -(-rows * size // 4) * 4
         elem = col_bytes * (cols - 1) + rows * size
