@@ -6,9 +6,9 @@ from __future__ import annotations
 import copy
 
 import numpy as np
+from test_import import doc_for, pack  # noqa: F401  (pack is re-exported for the users)
 
 import usdhand
-from test_import import doc_for, pack  # noqa: F401  (pack is re-exported for the users)
 
 HOSTILE_URIS = {
     "dotdot": "../../../../../../../../etc/passwd",
