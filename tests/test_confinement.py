@@ -375,11 +375,19 @@ def test_strace_strict_usd_opens_nothing_outside(tree, monkeypatch):
 
 # --- USD asset paths ------------------------------------------------------------------------
 
+@pytest.fixture(scope="module")
+def rigged_files(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("rigged")
+    usdhand.write_sample(usdhand.make_sample_hand(1000, "right"), str(d / "hand.usda"))
+    usdhand.rig_file(str(d / "hand.usda"), str(d / "rigged.usda"))
+    return d
+
+
 @pytest.fixture
-def usd_hand(tree) -> Path:
-    src = tree["in"] / "hand.usda"
-    usdhand.write_sample(usdhand.make_sample_hand(1000, "right"), str(src))
-    usdhand.rig_file(str(src), str(tree["in"] / "rigged.usda"))
+def usd_hand(tree, rigged_files) -> Path:
+    """``in/rigged.usda`` (sublayering ``./hand.usda`` beside it)."""
+    for name in ("hand.usda", "rigged.usda"):
+        (tree["in"] / name).write_bytes((rigged_files / name).read_bytes())
     return tree["in"] / "rigged.usda"
 
 
@@ -405,21 +413,25 @@ def _user_layer(folder: Path, name: str, sub: str | None = None, ref: str | None
     ("folder", "is a folder, not a regular file"),
 ])
 @pytest.mark.parametrize("where", ["sub", "ref"])
-def test_usd_asset_paths_to_special_files_are_refused(usd_hand, tree, case, words, where):
-    """Sublayers and references: run in a child with a timeout (a FIFO opened would
-    block); exit 2 and one line naming the input and the asset path."""
+def test_usd_asset_paths_to_special_files_are_refused(usd_hand, tree, capsys, case, words,
+                                                      where):
+    """Sublayers and references: exit 2 and one line naming the input and the asset path.
+    The FIFO runs in a child with a timeout (an open() of it would block)."""
     target = {"fifo": "./pipe", "zero": "/dev/zero", "environ": "/proc/self/environ",
               "http": "http://127.0.0.1:9/a.usda", "folder": "./sub"}[case]
     if case == "fifo":
         os.mkfifo(tree["in"] / "pipe")
     (tree["in"] / "sub").mkdir()
     src = _user_layer(tree["in"], "user.usda", **{where: target})
-    r = subprocess.run([sys.executable, "-m", "usdhand.cli", "bake", str(src), "-o",
-                        str(tree["out"] / "b.usdc"), "--frames", "1:2"], capture_output=True,
-                       text=True, timeout=300, check=False, stdin=subprocess.DEVNULL)
-    lines = r.stderr.strip().splitlines()
-    assert r.returncode == 2 and len(lines) == 1, r.stderr
-    assert str(src) in lines[0] and target in lines[0] and words in lines[0], lines[0]
+    args = ["bake", str(src), "-o", str(tree["out"] / "b.usdc"), "--frames", "1:2"]
+    if case != "fifo":
+        one_line(capsys, args, str(src), target, words)
+    else:
+        r = subprocess.run([sys.executable, "-m", "usdhand.cli", *args], capture_output=True,
+                           text=True, timeout=300, check=False, stdin=subprocess.DEVNULL)
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1, r.stderr
+        assert str(src) in lines[0] and target in lines[0] and words in lines[0], lines[0]
     assert list(tree["out"].iterdir()) == []
 
 
@@ -447,24 +459,28 @@ def test_strict_mode_confines_usd_to_the_folder_tree(usd_hand, tree, capsys, mon
 
 # --- crease files, masks and joint maps named on the command line --------------------------
 
-@pytest.mark.parametrize("option,name", [("--creases", "mask.png"),
-                                         ("--creases", "creases.json"),
-                                         ("--joint-map", "map.json")])
-def test_fifo_or_deep_json_for_a_named_file(tree, option, name):
-    src = tree["in"] / "hand.usda"
-    usdhand.write_sample(usdhand.make_sample_hand(1000, "right"), str(src))
+LOADERS = {"mask.png": "from usdhand.io.crease_files import load_crease_source as f; "
+                        "f(sys.argv[1], 1.0)",
+           "creases.json": "from usdhand.io.crease_files import load_crease_source as f; "
+                           "f(sys.argv[1], 1.0)",
+           "map.json": "from usdhand.io.jointmap import load_joint_map as f; f(sys.argv[1])"}
+
+
+@pytest.mark.parametrize("name", sorted(LOADERS))
+def test_a_named_fifo_is_refused_without_blocking(tree, name):
+    """A crease file, mask or joint map that is a FIFO (the reader runs in a child with a
+    timeout: an open() of it would block)."""
     fifo = tree["in"] / name
     os.mkfifo(fifo)
-    args = [sys.executable, "-m", "usdhand.cli", "rig", str(src), "-o",
-            str(tree["out"] / "r.usda"), option]
-    r = subprocess.run([*args, str(fifo)], capture_output=True, text=True, timeout=300,
-                       check=False, stdin=subprocess.DEVNULL)
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
-    assert str(fifo) in r.stderr and "FIFO" in r.stderr
-    if name.endswith(".json"):
-        deep = tree["in"] / f"deep_{name}"
-        deep.write_bytes(b"[" * 100_000 + b"]" * 100_000)
-        r = subprocess.run([*args, str(deep)], capture_output=True, text=True, timeout=300,
-                           check=False)
-        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
-        assert str(deep) in r.stderr and "nested too deeply" in r.stderr
+    r = subprocess.run([sys.executable, "-c", f"import sys; {LOADERS[name]}", str(fifo)],
+                       capture_output=True, text=True, timeout=120, check=False,
+                       stdin=subprocess.DEVNULL)
+    assert r.returncode == 1 and f"{fifo} is a FIFO, not a regular file" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("option", ["--creases", "--joint-map"])
+def test_deep_json_in_a_named_file_is_one_line(usd_hand, tree, capsys, option):
+    deep = tree["in"] / "deep.json"
+    deep.write_bytes(b"[" * 100_000 + b"]" * 100_000)
+    one_line(capsys, ["rig", str(tree["in"] / "hand.usda"), "-o", str(tree["out"] / "r.usda"),
+                      option, str(deep)], str(deep), "nested too deeply")
