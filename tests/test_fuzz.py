@@ -1,5 +1,6 @@
 """Property and fuzz tests (hypothesis): poses within the limits, continuity in the angles,
-and random corruption of rig arrays and of whole USD files.
+random corruption of rig arrays and of whole USD files, and hostile glTF files (buffer URIs,
+the node graph, transforms, accessors).
 
 The suite runs a modest, derandomized number of examples per test (conftest profile
 ``usdhand``). The fuzz run, >= 5,000 cases in all, is::
@@ -13,6 +14,8 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
+import os
 import warnings
 from pathlib import Path
 
@@ -335,3 +338,128 @@ def test_corrupted_usd_files_never_crash_the_cli(anim_files, fmt, data):
         assert rc == 2, err.getvalue()
         assert len(lines) == 1 and lines[0].startswith("usdhand bake: error: ")
         assert f"broken.{fmt}" in lines[0] or MESH in lines[0], lines[0]
+
+
+# --- hostile glTF files: URIs, the node graph, accessors -------------------------------------
+
+GLTF_URIS = ["inside.bin", "./inside.bin", "sub/../inside.bin", "inside%2Ebin",
+             "../outside/secret.bin", "%2e%2e/outside/secret.bin", "link.bin", "/etc/passwd",
+             "/proc/self/environ", "/dev/zero", "/dev/stdin", "file:inside.bin",
+             "http://127.0.0.1:9/x", "data:application/octet-stream;base64,AAAA", "", "pipe",
+             "sub", "inside.bin%00", "%ff%fe", "C:inside.bin", "..\\inside.bin"]
+"""Buffer URIs the fuzzer picks from (plus random text); only the first four name the
+in-folder buffer."""
+LEAK = b"LEAK" + bytes(range(255, -1, -1)) * 8
+
+
+@pytest.fixture(scope="module")
+def gltf_base(tmp_path_factory):
+    """A sample-hand glTF whose TEXCOORD_0 reads ``buffers[1]`` (tests/gltf_hostile.py), its
+    in-folder buffer, a canary outside the folder, a symlink to it, a FIFO and a folder."""
+    from gltf_hostile import leak_doc, sample_doc
+
+    root = tmp_path_factory.mktemp("gltf_fuzz")
+    (root / "in" / "sub").mkdir(parents=True)
+    (root / "outside").mkdir()
+    (root / "outside" / "secret.bin").write_bytes(LEAK)
+    inside = bytes(reversed(LEAK))
+    (root / "in" / "inside.bin").write_bytes(inside)
+    (root / "in" / "link.bin").symlink_to(root / "outside" / "secret.bin")
+    os.mkfifo(root / "in" / "pipe")
+    doc, blob = leak_doc(*sample_doc(), "inside.bin", len(LEAK))
+    return {"root": root, "doc": doc, "blob": blob}
+
+
+def _mutate_gltf(doc: dict, draw) -> list[str]:
+    """Apply 1-4 random mutations to ``doc`` in place; return what was done (for events)."""
+    done = []
+    nodes = doc["nodes"]
+    for _ in range(draw(st.integers(1, 4))):
+        kind = draw(st.sampled_from(["uri", "uri_text", "byte_length", "edge", "cut",
+                                     "chain", "matrix", "trs", "name", "accessor", "scene"]))
+        done.append(kind)
+        if kind == "uri":
+            doc["buffers"][1]["uri"] = draw(st.sampled_from(GLTF_URIS))
+        elif kind == "uri_text":
+            doc["buffers"][1]["uri"] = draw(st.text(max_size=30))
+        elif kind == "byte_length":
+            doc["buffers"][draw(st.integers(0, 1))]["byteLength"] = draw(st.one_of(
+                st.integers(-5, 1 << 40), st.floats(allow_nan=False), st.none()))
+        elif kind == "edge":  # a child edge anywhere: cycles, two parents, self loops
+            a, b = draw(st.integers(0, len(nodes) - 1)), draw(st.integers(-2, len(nodes) + 2))
+            nodes[a].setdefault("children", []).append(b)
+        elif kind == "cut":  # a node loses its children (joints leave the scene)
+            nodes[draw(st.integers(0, len(nodes) - 1))].pop("children", None)
+        elif kind == "chain":  # a long parent chain above a node
+            below = draw(st.integers(0, len(nodes) - 1))
+            parent = next((i for i, nd in enumerate(nodes) if below in nd.get("children", [])),
+                          None)
+            n, first = draw(st.sampled_from([1, 10, 300, 3000])), len(nodes)
+            for i in range(n):
+                nodes.append({"name": draw(st.sampled_from([f"l{i}", "wrist", "index_tip"])),
+                              "children": [first + i + 1] if i + 1 < n else [below]})
+            if parent is not None:
+                kids = nodes[parent]["children"]
+                kids[kids.index(below)] = first
+        elif kind == "matrix":
+            node = nodes[draw(st.integers(0, len(nodes) - 1))]
+            m = list(node.get("matrix", [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]))
+            m[draw(st.integers(0, 15))] = draw(st.sampled_from(
+                [1e30, -1e30, 1e300, 1e400, float("nan"), 0.0, 1e6, "x", None]))
+            node["matrix"] = m if draw(st.booleans()) else m[:draw(st.integers(0, 15))]
+        elif kind == "trs":
+            node = nodes[draw(st.integers(0, len(nodes) - 1))]
+            node.pop("matrix", None)
+            field, size = draw(st.sampled_from([("translation", 3), ("rotation", 4),
+                                                ("scale", 3)]))
+            node[field] = draw(st.lists(st.sampled_from([0.0, 1.0, -1.0, 1e5, 1e30, 1e400,
+                                                         float("nan")]),
+                                        min_size=size - 1, max_size=size + 1))
+        elif kind == "name":
+            nodes[draw(st.integers(0, len(nodes) - 1))]["name"] = draw(st.sampled_from(
+                ["wrist", "index_tip", "", "_" * 5000, "Left_wrist", 7, None]))
+        elif kind == "accessor":
+            acc = doc["accessors"][draw(st.integers(0, len(doc["accessors"]) - 1))]
+            field = draw(st.sampled_from(["count", "byteOffset", "bufferView",
+                                          "componentType"]))
+            acc[field] = draw(st.one_of(st.integers(-3, 1 << 41), st.sampled_from(
+                [None, "7", 1.5, 5121, 5126])))
+        else:
+            doc["scenes"][0]["nodes"] = draw(st.lists(st.integers(-1, len(nodes)),
+                                                      max_size=3))
+    return done
+
+
+@given(data=st.data())
+def test_mutated_gltf_files_are_read_or_refused_in_one_line(gltf_base, data):
+    """A sample-hand glTF mutated at random (buffer URIs, byte lengths, the node graph:
+    extra edges, cycles, cut subtrees, parent chains up to 3,000 nodes; matrices and TRS with
+    huge, infinite or NaN values; names; accessor fields; the scene's roots): the reader
+    either returns a hand with finite points and rest joints within range, whose uvs never
+    carry the canary outside the folder, or refuses it with one GltfError line naming the
+    file. Never another exception, never a hang on the FIFO, never a read outside."""
+    from gltf_hostile import pack
+
+    from usdhand.io.gltf import RANGE, GltfError, read_gltf
+
+    doc = json.loads(json.dumps(gltf_base["doc"]))
+    done = _mutate_gltf(doc, data.draw)
+    kind = data.draw(st.sampled_from(["glb", "embedded"]))
+    src = gltf_base["root"] / "in" / f"fuzz.{'glb' if kind == 'glb' else 'gltf'}"
+    pack(src, doc, gltf_base["blob"], kind)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            asset = read_gltf(src)
+    except GltfError as exc:
+        event("refused")
+        assert str(exc).startswith(f"{src}: ") and "\n" not in str(exc), str(exc)
+        return
+    event(f"read ({', '.join(sorted(set(done)))})")
+    assert np.all(np.isfinite(asset.points)) and np.all(np.isfinite(asset.joint_matrices))
+    size = float(np.linalg.norm(np.ptp(asset.points, axis=0))) or 1.0
+    assert np.abs(asset.joint_matrices[:, 3, :3]).max() <= RANGE * size
+    if asset.uvs is not None:
+        gl = np.stack([asset.uvs[:, 0], 1.0 - asset.uvs[:, 1]], axis=1)
+        got = np.round(gl * 255).astype(np.uint8).tobytes()
+        assert LEAK[:64] not in got, "a buffer outside the folder was read"

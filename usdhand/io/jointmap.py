@@ -164,7 +164,10 @@ def brief_list(items, k: int = 12) -> str:
 
 def _last_component(name: str) -> str:
     """The joint's own name: last component of ``/`` or ``|`` paths, without a ``ns:`` prefix."""
-    last = _PATH_SEP.split(str(name).rstrip("/|"))[-1]
+    name = str(name)
+    if "/" not in name and "|" not in name and ":" not in name:  # the common case, fast
+        return name
+    last = _PATH_SEP.split(name.rstrip("/|"))[-1]
     return last.rsplit(":", 1)[-1]
 
 
@@ -176,7 +179,11 @@ def split_side(name: str) -> tuple[str, str | None]:
     >>> split_side("f_index.01.L")
     ('f_index.01', 'left')
     """
-    core = _last_component(name)
+    return _split_core(_last_component(name))
+
+
+def _split_core(core: str) -> tuple[str, str | None]:
+    """:func:`split_side` of a last path component."""
     if len(core) > _MAX_NAME:  # no joint spelling is this long: not worth the regexes
         return core, None
     sides: set[str] = set()
@@ -284,10 +291,11 @@ def match_joints(source_names, side: str | None = None, overrides: dict | None =
     index = _DEFAULT_INDEX if aliases is None else _alias_index(aliases)
     candidates: dict[str, list[int]] = {}
     for i, n in enumerate(names):
-        core, tag = split_side(n)
+        last = _last_component(n)
+        core, tag = _split_core(last)
         if side is not None and tag is not None and tag != side:
             continue
-        canon = index.get(_key(core)) or index.get(_key(_last_component(n)))
+        canon = index.get(_key(core)) or index.get(_key(last))
         if canon is not None and (only is None or canon in only):
             candidates.setdefault(canon, []).append(i)
     result: dict[str, int] = {}
