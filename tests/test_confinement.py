@@ -484,3 +484,21 @@ def test_deep_json_in_a_named_file_is_one_line(usd_hand, tree, capsys, option):
     deep.write_bytes(b"[" * 100_000 + b"]" * 100_000)
     one_line(capsys, ["rig", str(tree["in"] / "hand.usda"), "-o", str(tree["out"] / "r.usda"),
                       option, str(deep)], str(deep), "nested too deeply")
+
+
+def test_usdskel_bind_transform_out_of_range_names_the_joint(hand, tree, capsys):
+    from pxr import UsdSkel, Vt
+
+    from usdhand.usd.assetio import new_stage_for
+
+    asset = read_gltf(pack(tree["in"] / "ok.glb", *hand))
+    src = tree["in"] / "skel.usda"
+    stage = new_stage_for(asset, src)
+    skel = next(UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
+    m = np.array(skel.GetBindTransformsAttr().Get())
+    m[6, 3, :3] = 1e30
+    skel.GetBindTransformsAttr().Set(Vt.Matrix4dArray.FromNumpy(m))
+    stage.GetRootLayer().Save()
+    token = str(skel.GetJointsAttr().Get()[6])
+    one_line(capsys, ["rig", str(src), "-o", str(tree["out"] / "r.usda")], str(src),
+             f"joint {token} (index_mp) rest transform translation out of range")

@@ -26,6 +26,26 @@ JOINT_NAMES: tuple[str, ...] = ("wrist",) + tuple(j for f in FINGERS for j in ch
 """The 25 canonical joints (paper Fig. 2 plus the fingertip ends), parents before children."""
 
 
+TRANSFORM_RANGE = 1e6
+"""Importers refuse rest transforms as out of range beyond this: a translation farther than
+TRANSFORM_RANGE x the hand's size, or a 3x3 entry larger than TRANSFORM_RANGE (a scale of a
+million), before such values reach the rig's rotation maths."""
+
+
+def check_transform(m: np.ndarray, what: str, size: float) -> None:
+    """Refuse a 4x4 row-vector transform (translation in the last row) that holds NaN or
+    infinities or is out of range (:data:`TRANSFORM_RANGE`); ``what`` starts the message."""
+    if not np.all(np.isfinite(m)):
+        raise ValueError(f"{what} holds NaN or infinite values")
+    rot, move = float(np.abs(m[:3, :3]).max()), float(np.abs(m[3, :3]).max())
+    if rot > TRANSFORM_RANGE:
+        raise ValueError(f"{what} out of range ({rot:.3g} > {TRANSFORM_RANGE:.3g})")
+    if move > TRANSFORM_RANGE * size:
+        raise ValueError(f"{what} translation out of range ({move:.3g} > "
+                         f"{TRANSFORM_RANGE * size:.3g}, {TRANSFORM_RANGE:g} x the hand's "
+                         "size)")
+
+
 def joint_parents() -> np.ndarray:
     """Parent index of each canonical joint (-1 for the wrist)."""
     index = {n: i for i, n in enumerate(JOINT_NAMES)}

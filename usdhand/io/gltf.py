@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from usdhand.io.asset import JOINT_NAMES, HandAsset
+from usdhand.io.asset import JOINT_NAMES, TRANSFORM_RANGE, HandAsset
 from usdhand.io.confine import ConfinementError, read_regular, resolve_inside
 from usdhand.io.jointmap import (
     brief_list,
@@ -64,7 +64,7 @@ MAX_ELEMENTS = 1 << 22
 MAX_VALUES = 1 << 25
 """Most numbers all of a file's accessors may hold together (32M: 256 MB as float64), what
 bounds zero-filled (sparse) accessors and accessors sharing one bufferView."""
-RANGE = 1e6
+RANGE = TRANSFORM_RANGE
 """Transforms are refused as out of range beyond this: joint and mesh translations farther
 than RANGE x the hand's size, matrix entries larger than RANGE (a scale of a million)."""
 _LABEL_CHARS = 256
@@ -642,9 +642,9 @@ def read_gltf(path, joint_map: dict | str | Path | None = None,
         return _build_asset(g, overrides, mesh_node, side)
     except GltfError:
         raise
-    except ValueError as exc:
+    except ValueError as exc:  # joint matching, joint maps: already naming the file
         if str(path) in str(exc):
-            raise
+            raise GltfError(str(exc)) from None
         raise GltfError(f"{path}: malformed glTF ({exc})") from None
     except (KeyError, IndexError, TypeError, AttributeError, OverflowError) as exc:
         raise GltfError(f"{path}: malformed glTF ({type(exc).__name__}: {exc})") from None

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset, chain
+from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset, chain, check_transform
 from usdhand.io.gltf import compact_weights
 from usdhand.io.jointmap import detect_side, load_joint_map, match_joints, missing_joints
 
@@ -266,14 +266,16 @@ def read_usdskel(path, prim_path: str | None = None,
                       stacklevel=2)
         rest = np.array(rest, dtype=np.float64).reshape(-1, 4, 4)
         bind = np.full_like(rest, np.nan)
-
-        def world(i):
-            if np.isnan(bind[i, 3, 3]):
-                bind[i] = rest[i] if sparents[i] < 0 else rest[i] @ world(sparents[i])
-            return bind[i]
-
-        for i in range(len(tokens)):
-            world(i)
+        done = np.zeros(len(tokens), bool)
+        for i in range(len(tokens)):  # iteratively, parents first: linear, no recursion
+            up, j = [], i
+            while j >= 0 and not done[j]:
+                up.append(j)
+                j = int(sparents[j])
+            for k in reversed(up):
+                p = int(sparents[k])
+                bind[k] = rest[k] if p < 0 else rest[k] @ bind[p]
+                done[k] = True
 
     if side is None:
         declared = mesh_prim.GetCustomDataByKey("usdhand:side")
@@ -386,10 +388,13 @@ def read_usdskel(path, prim_path: str | None = None,
 
     joint_m = np.zeros((len(JOINT_NAMES), 4, 4))
     source_names = [""] * len(JOINT_NAMES)
+    size = float(np.linalg.norm(np.ptp(points, axis=0))) if len(points) else 1.0
     for c, i in mapping.items():
         ci = JOINT_NAMES.index(c)
         joint_m[ci] = bind[i]
         source_names[ci] = tokens[i]
+        check_transform(bind[i], f"{origin}: joint {tokens[i]} ({c}) rest transform",
+                        size or 1.0)
     for tip in fixable:
         ci, di = JOINT_NAMES.index(tip), JOINT_NAMES.index(_TIPS[tip])
         pi = JOINT_NAMES.index(chain(tip.split("_")[0])[-3])
