@@ -24,7 +24,8 @@ import stat
 import urllib.parse
 from pathlib import Path
 
-__all__ = ["ConfinementError", "ROOTS_ENV", "read_regular", "resolve_inside", "trusted_roots"]
+__all__ = ["ConfinementError", "ROOTS_ENV", "file_kind", "read_regular", "resolve_inside",
+           "trusted_roots"]
 
 ROOTS_ENV = "USDHAND_ASSET_ROOTS"
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.\-]*:")
@@ -45,7 +46,8 @@ def _inside(path: str, root: str) -> bool:
     return path == root or path.startswith(root.rstrip(os.sep) + os.sep)
 
 
-def _kind(mode: int) -> str:
+def file_kind(mode: int) -> str:
+    """The kind of a non-regular file from its ``st_mode``, for messages ("a FIFO", ...)."""
     for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"),
                        (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
                        (stat.S_ISSOCK, "a socket")):
@@ -104,7 +106,7 @@ def resolve_inside(base_dir: str | os.PathLike, reference: str, what: str, *,
     except OSError as exc:
         raise ConfinementError(f"{what} cannot be read ({exc.strerror or exc})") from None
     if not stat.S_ISREG(mode):
-        raise ConfinementError(f"{what} is {_kind(mode)}, not a regular file")
+        raise ConfinementError(f"{what} is {file_kind(mode)}, not a regular file")
     return Path(real)
 
 
@@ -120,14 +122,14 @@ def read_regular(path: str | os.PathLike, what: str, size: int | None = None,
     """
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0) \
         | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
-    try:
-        fd = os.open(path, flags)
+    try:  # symlinks resolved first: O_NOFOLLOW then only refuses one swapped in meanwhile
+        fd = os.open(os.path.realpath(path), flags)
     except OSError as exc:
         raise ConfinementError(f"{what}: cannot read ({exc.strerror or exc})") from None
     try:
         info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode):
-            raise ConfinementError(f"{what} is {_kind(info.st_mode)}, not a regular file")
+            raise ConfinementError(f"{what} is {file_kind(info.st_mode)}, not a regular file")
         expected = size if size is not None else info.st_size
         if size is not None and info.st_size != size:
             raise ConfinementError(f"{what} has {info.st_size} bytes, but {size} are "

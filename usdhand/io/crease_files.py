@@ -10,12 +10,14 @@ Images are read and written with OpenImageIO.
 from __future__ import annotations
 
 import itertools
+import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from usdhand.io.confine import ConfinementError, resolve_inside
+from usdhand.io.confine import file_kind
 from usdhand.rig.creases import DEFAULT_MASK_DEPTH_MM, Crease, CreaseError, load_creases
 
 JSON_SUFFIXES = (".json",)
@@ -26,17 +28,18 @@ MAX_CREASE_FILE = 64 << 20
 
 def _regular(p: Path) -> Path:
     """``p`` once it is a regular file of at most :data:`MAX_CREASE_FILE` bytes (a FIFO or a
-    device would block or never end; a named file, not confined to any folder)."""
-    if not p.exists():
-        raise CreaseError(f"{p}: no such file (crease file or mask)")
+    device would block or never end; a file named on the command line, not confined)."""
     try:
-        real = resolve_inside(".", str(p), str(p), decode=False, allow_absolute=True,
-                              confine=False)
-    except ConfinementError as exc:
-        raise CreaseError(str(exc)) from None
-    if real.stat().st_size > MAX_CREASE_FILE:
-        raise CreaseError(f"{p}: {real.stat().st_size} bytes, more than the "
-                          f"{MAX_CREASE_FILE} a crease file or mask may have")
+        info = os.stat(p)
+    except FileNotFoundError:
+        raise CreaseError(f"{p}: no such file (crease file or mask)") from None
+    except OSError as exc:
+        raise CreaseError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise CreaseError(f"{p} is {file_kind(info.st_mode)}, not a regular file")
+    if info.st_size > MAX_CREASE_FILE:
+        raise CreaseError(f"{p}: {info.st_size} bytes, more than the {MAX_CREASE_FILE} a "
+                          "crease file or mask may have")
     return p
 
 
