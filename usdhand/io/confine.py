@@ -42,6 +42,11 @@ def trusted_roots() -> list[str]:
     return [os.path.realpath(p) for p in value.split(os.pathsep) if p and os.path.isabs(p)]
 
 
+def _shown(path: str) -> str:
+    """A path for a one-line message: as it is when printable, else its repr."""
+    return path if path.isprintable() else repr(path)
+
+
 def _inside(path: str, root: str) -> bool:
     return path == root or path.startswith(root.rstrip(os.sep) + os.sep)
 
@@ -92,17 +97,18 @@ def resolve_inside(base_dir: str | os.PathLike, reference: str, what: str, *,
     top = base if root is None else os.path.realpath(root)
     if os.path.isabs(name) and not allow_absolute:
         raise ConfinementError(f"{what} is an absolute path; only files inside the input's "
-                               f"folder {top} are read")
+                               f"folder {_shown(top)} are read")
     real = os.path.realpath(os.path.join(base, name))
     if confine and not any(_inside(real, r) for r in [top, *trusted_roots()]):
-        raise ConfinementError(f"{what} resolves to {real}, outside the input's folder "
-                               f"{top}; only files inside it are read")
+        raise ConfinementError(f"{what} resolves to {_shown(real)}, outside the input's "
+                               f"folder {_shown(top)}; only files inside it are read")
     if any(_inside(real, r) for r in _PSEUDO):
-        raise ConfinementError(f"{what} resolves to {real}, a system file, not a data file")
+        raise ConfinementError(f"{what} resolves to {_shown(real)}, a system file, not a "
+                               "data file")
     try:
         mode = os.stat(real).st_mode
     except FileNotFoundError:
-        raise ConfinementError(f"{what} not found ({real})") from None
+        raise ConfinementError(f"{what} not found ({_shown(real)})") from None
     except OSError as exc:
         raise ConfinementError(f"{what} cannot be read ({exc.strerror or exc})") from None
     if not stat.S_ISREG(mode):
