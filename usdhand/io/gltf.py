@@ -483,9 +483,10 @@ class _Gltf:
         world = local.copy()
         up = parent.tolist()
         order = self.order.tolist()
-        for i in order:  # parents first: one 4x4 product per node
-            if up[i] != -1:
-                world[i] = world[up[i]] @ local[i]
+        with np.errstate(over="ignore", invalid="ignore"):  # refused just below
+            for i in order:  # parents first: one 4x4 product per node
+                if up[i] != -1:
+                    world[i] = world[up[i]] @ local[i]
         bad = ~np.all(np.isfinite(world[self.order]), axis=(1, 2))
         if bad.any():
             i = order[int(np.flatnonzero(bad)[0])]
