@@ -10,15 +10,37 @@ Images are read and written with OpenImageIO.
 from __future__ import annotations
 
 import itertools
+import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from usdhand.io.confine import file_kind
 from usdhand.rig.creases import DEFAULT_MASK_DEPTH_MM, Crease, CreaseError, load_creases
 
 JSON_SUFFIXES = (".json",)
 TEMPLATE_SIZE = 1024
+MAX_CREASE_FILE = 64 << 20
+"""Largest crease file or mask read (64 MiB; a 4096 x 4096 16-bit RGBA PNG is ~30 MB)."""
+
+
+def _regular(p: Path) -> Path:
+    """``p`` once it is a regular file of at most :data:`MAX_CREASE_FILE` bytes (a FIFO or a
+    device would block or never end; a file named on the command line, not confined)."""
+    try:
+        info = os.stat(p)
+    except FileNotFoundError:
+        raise CreaseError(f"{p}: no such file (crease file or mask)") from None
+    except OSError as exc:
+        raise CreaseError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise CreaseError(f"{p} is {file_kind(info.st_mode)}, not a regular file")
+    if info.st_size > MAX_CREASE_FILE:
+        raise CreaseError(f"{p}: {info.st_size} bytes, more than the {MAX_CREASE_FILE} a "
+                          "crease file or mask may have")
+    return p
 
 
 @dataclass
@@ -35,9 +57,7 @@ def read_mask(path: str | Path) -> np.ndarray:
     """A painted mask as (H, W) floats in [0, 1]: min(R, G, B) (or the single channel)."""
     import OpenImageIO as oiio
 
-    p = Path(path)
-    if not p.is_file():
-        raise CreaseError(f"{p}: no such crease mask")
+    p = _regular(Path(path))
     buf = oiio.ImageBuf(str(p))
     if buf.has_error:
         raise CreaseError(f"{p}: cannot read as an image ({buf.geterror().strip()})")
@@ -54,9 +74,12 @@ def read_mask(path: str | Path) -> np.ndarray:
 def load_crease_source(path: str | Path, meters_per_unit: float,
                        mask_depth_mm: float = DEFAULT_MASK_DEPTH_MM) -> CreaseSource:
     """A JSON crease file (by suffix) or a painted mask image of the (u, v) square."""
-    p = Path(path)
+    p = _regular(Path(path))
     if p.suffix.lower() in JSON_SUFFIXES:
-        return CreaseSource(load_creases(p, meters_per_unit), None, 0.0, str(p))
+        try:
+            return CreaseSource(load_creases(p, meters_per_unit), None, 0.0, str(p))
+        except RecursionError:
+            raise CreaseError(f"{p}: not valid JSON (nested too deeply)") from None
     if not (np.isfinite(mask_depth_mm) and 0 < mask_depth_mm <= 20):
         raise CreaseError(f"--crease-depth {mask_depth_mm}: must be in (0, 20] millimetres")
     return CreaseSource([], read_mask(p), mask_depth_mm * 1e-3 / meters_per_unit, str(p))

@@ -81,6 +81,7 @@ from usdhand.io.asset import FINGERS, JOINT_NAMES
 
 __all__ = [
     "DEFAULT_ALIASES",
+    "brief_list",
     "detect_side",
     "load_joint_map",
     "match_joints",
@@ -142,13 +143,31 @@ _SIDE_WORDS = {"left": "left", "l": "left", "lt": "left", "lft": "left",
 _SEP = r"[_\-. ]"
 _PREFIX_RE = re.compile(rf"^(left|right|lft|rgt|lt|rt|l|r){_SEP}+(?=.)", re.IGNORECASE)
 _CAMEL_PREFIX_RE = re.compile(r"^(Left|Right|LEFT|RIGHT)(?=[A-Z0-9_])")
-_SUFFIX_RE = re.compile(rf"(?<=.){_SEP}+(left|right|lft|rgt|lt|rt|l|r)$", re.IGNORECASE)
+# at most 8 separators before a suffix tag: an unbounded run would make the search quadratic
+# in the name's length (a name of 10,000 underscores took 30 s)
+_SUFFIX_RE = re.compile(rf"(?<=.){_SEP}{{1,8}}(left|right|lft|rgt|lt|rt|l|r)$", re.IGNORECASE)
 _CAMEL_SUFFIX_RE = re.compile(r"(?<=[a-z0-9])(Left|Right)$")
+_PATH_SEP = re.compile(r"[/|]")
+_MAX_NAME = 256
+MAX_JOINT_MAP_BYTES = 1 << 20
+"""Largest joint-map file read (1 MiB; one has 25 entries)."""
+_NON_KEY = re.compile(r"[^a-z0-9]")
+
+
+def brief_list(items, k: int = 12) -> str:
+    """A list for a one-line message: the first ``k`` items (each cut to 80 characters) and,
+    when there are more, how many there are in all (a hostile file may hold thousands)."""
+    items = list(items)
+    head = ", ".join(repr(str(x)[:80]) for x in items[:k])
+    return f"[{head}{f', ... ({len(items)} in all)' if len(items) > k else ''}]"
 
 
 def _last_component(name: str) -> str:
     """The joint's own name: last component of ``/`` or ``|`` paths, without a ``ns:`` prefix."""
-    last = re.split(r"[/|]", str(name).rstrip("/|"))[-1]
+    name = str(name)
+    if "/" not in name and "|" not in name and ":" not in name:  # the common case, fast
+        return name
+    last = _PATH_SEP.split(name.rstrip("/|"))[-1]
     return last.rsplit(":", 1)[-1]
 
 
@@ -160,7 +179,13 @@ def split_side(name: str) -> tuple[str, str | None]:
     >>> split_side("f_index.01.L")
     ('f_index.01', 'left')
     """
-    core = _last_component(name)
+    return _split_core(_last_component(name))
+
+
+def _split_core(core: str) -> tuple[str, str | None]:
+    """:func:`split_side` of a last path component."""
+    if len(core) > _MAX_NAME:  # no joint spelling is this long: not worth the regexes
+        return core, None
     sides: set[str] = set()
     for rx in (_PREFIX_RE, _CAMEL_PREFIX_RE, _SUFFIX_RE, _CAMEL_SUFFIX_RE):
         m = rx.search(core)
@@ -173,7 +198,7 @@ def split_side(name: str) -> tuple[str, str | None]:
 
 
 def _key(name: str) -> str:
-    return re.sub(r"[^a-z0-9]", "", name.lower())
+    return _NON_KEY.sub("", name.lower())
 
 
 def _alias_index(aliases: dict[str, list[str]]) -> dict[str, str]:
@@ -232,10 +257,10 @@ def resolve_name(value: str, source_names: list[str], canon: str = "joint",
             return hits[0]
         if len(hits) > 1:
             raise ValueError(f"{origin}: joint map value {value!r} for {canon!r} matches "
-                             f"several joints: {[source_names[i] for i in hits]}; "
+                             f"several joints: {brief_list(source_names[i] for i in hits)}; "
                              "give the full joint path")
     raise ValueError(f"{origin}: joint map value {value!r} for {canon!r} matches no joint "
-                     f"of the skeleton (joints: {source_names})")
+                     f"of the skeleton (joints: {brief_list(source_names)})")
 
 
 def match_joints(source_names, side: str | None = None, overrides: dict | None = None,
@@ -266,10 +291,11 @@ def match_joints(source_names, side: str | None = None, overrides: dict | None =
     index = _DEFAULT_INDEX if aliases is None else _alias_index(aliases)
     candidates: dict[str, list[int]] = {}
     for i, n in enumerate(names):
-        core, tag = split_side(n)
+        last = _last_component(n)
+        core, tag = _split_core(last)
         if side is not None and tag is not None and tag != side:
             continue
-        canon = index.get(_key(core)) or index.get(_key(_last_component(n)))
+        canon = index.get(_key(core)) or index.get(_key(last))
         if canon is not None and (only is None or canon in only):
             candidates.setdefault(canon, []).append(i)
     result: dict[str, int] = {}
@@ -279,7 +305,8 @@ def match_joints(source_names, side: str | None = None, overrides: dict | None =
             hint = (" (both hands are present: pass side='left' or 'right')"
                     if {"left", "right"} <= tags else "")
             raise ValueError(f"{origin}: canonical joint {canon!r} matches several joints: "
-                             f"{[names[i] for i in hits]}{hint}; use a joint map to choose")
+                             f"{brief_list(names[i] for i in hits)}{hint}; use a joint map "
+                             "to choose")
         result[canon] = hits[0]
     if overrides:
         taken: dict[int, str] = {}
@@ -306,15 +333,20 @@ def missing_joints(mapping: dict[str, int]) -> list[str]:
 
 def load_joint_map(path) -> dict[str, str]:
     """Read a joint-map JSON file (format in the module doc) into ``{canonical: source}``."""
+    from usdhand.io.confine import read_regular
+
     p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such file")
     try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{p}: no such file") from None
-    try:
+        text = read_regular(p, str(p), limit=MAX_JOINT_MAP_BYTES).decode("utf-8")
         data = json.loads(text)
+    except UnicodeDecodeError:
+        raise ValueError(f"{p}: not a JSON joint map (not UTF-8 text)") from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"{p}: not a JSON joint map ({exc})") from None
+    except RecursionError:
+        raise ValueError(f"{p}: not a JSON joint map (nested too deeply)") from None
     if not isinstance(data, dict):
         raise ValueError(f"{p}: a joint map must be a JSON object "
                          f"{{canonical joint: source joint}}, not {type(data).__name__}")
