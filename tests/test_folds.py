@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import GLB_RIGS
 from scipy.spatial.transform import Rotation
 
 from usdhand.deformers.stack import DeformerStack
@@ -131,7 +132,7 @@ def welded_volume(rig, points):
     return float(welded_mesh(rig.rest_points, rig.triangles).volume(points))
 
 
-@pytest.fixture(params=["sample_rig", "glb_rig"])
+@pytest.fixture(params=["sample_rig", *GLB_RIGS])
 def hand_rig(request):
     return request.getfixturevalue(request.param)
 

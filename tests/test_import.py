@@ -1,7 +1,6 @@
 """Importers: glTF/GLB, UsdSkel (write + read back), joint-name mapping, the loader registry."""
 from __future__ import annotations
 
-import base64
 import copy
 import json
 import struct
@@ -10,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from gltf_writer import GENERATED_VERTICES, WEBXR, doc_for, gltf_doc, pack, trs_world_positions
 
 from usdhand.io.asset import JOINT_NAMES, HandAsset, chain, joint_parents
 from usdhand.io.gltf import read_gltf
@@ -29,24 +29,11 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, UsdValidation, Vt  # noqa: E402
 
 from usdhand.usd.assetio import joint_paths, new_stage_for, write_asset  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
-GLB = DATA / "webxr-generic-hand-right.glb"
-needs_glb = pytest.mark.skipif(not GLB.is_file(), reason=f"{GLB} not available")
-
 IDX = {n: i for i, n in enumerate(JOINT_NAMES)}
-WEBXR = {
-    "wrist": "wrist", "thumb_cmc": "thumb-metacarpal", "thumb_mp": "thumb-phalanx-proximal",
-    "thumb_ip": "thumb-phalanx-distal", "thumb_tip": "thumb-tip",
-}
-for _f, _w in (("index", "index"), ("middle", "middle"), ("ring", "ring"), ("little", "pinky")):
-    WEBXR.update({f"{_f}_cmc": f"{_w}-finger-metacarpal",
-                  f"{_f}_mp": f"{_w}-finger-phalanx-proximal",
-                  f"{_f}_pip": f"{_w}-finger-phalanx-intermediate",
-                  f"{_f}_dip": f"{_w}-finger-phalanx-distal", f"{_f}_tip": f"{_w}-finger-tip"})
 
 
 # ---------------------------------------------------------------------------------------------
-# helpers: a minimal glTF writer, dense skin, stage editing
+# helpers: dense skin, stage editing (the glTF writer is tests/gltf_writer.py)
 # ---------------------------------------------------------------------------------------------
 def dense_skin(asset: HandAsset) -> np.ndarray:
     d = np.zeros((len(asset.points), len(JOINT_NAMES)))
@@ -54,168 +41,6 @@ def dense_skin(asset: HandAsset) -> np.ndarray:
     np.add.at(d, (np.repeat(np.arange(len(asset.points)), k), asset.skin_indices.ravel()),
               asset.skin_weights.ravel())
     return d
-
-
-class _Bin:
-    """Accumulates a binary buffer with 4-byte aligned bufferViews and accessors."""
-
-    def __init__(self):
-        self.data = bytearray()
-        self.views: list[dict] = []
-        self.accessors: list[dict] = []
-
-    def view(self, raw: bytes, stride: int | None = None) -> int:
-        self.data += b"\0" * (-len(self.data) % 4)
-        v = {"buffer": 0, "byteOffset": len(self.data), "byteLength": len(raw)}
-        if stride:
-            v["byteStride"] = stride
-        self.data += raw
-        self.views.append(v)
-        return len(self.views) - 1
-
-    def accessor(self, array, ctype: int, type_: str, normalized=False, view=None,
-                 offset=0, count=None) -> int:
-        dt = {5121: "<u1", 5123: "<u2", 5125: "<u4", 5126: "<f4"}[ctype]
-        if view is None:
-            view = self.view(np.ascontiguousarray(array, dtype=dt).tobytes())
-        acc = {"bufferView": view, "componentType": ctype, "type": type_,
-               "count": int(len(array) if count is None else count)}
-        if offset:
-            acc["byteOffset"] = offset
-        if normalized:
-            acc["normalized"] = True
-        if type_ == "VEC3" and ctype == 5126 and array is not None:
-            a = np.asarray(array, dtype=np.float32)
-            acc["min"], acc["max"] = a.min(0).tolist(), a.max(0).tolist()
-        self.accessors.append(acc)
-        return len(self.accessors) - 1
-
-
-def gltf_doc(points, triangles, joint_names, joint_world, skin_indices=None, skin_weights=None,
-             normals=None, gl_uvs=None, mesh_node="handMeshNode", interleave=False,
-             weights_u8=False, primitives=1, skinned=True, mesh_matrix=None):
-    """A glTF document (dict) + binary blob for one hand mesh and a flat list of joint nodes.
-
-    ``joint_world`` are USD row-vector world matrices; joints become ``matrix`` nodes under an
-    identity ``Armature`` node; the IBMs are their inverses. Skin indices index joint_names.
-    """
-    b = _Bin()
-    n = len(points)
-    attrs: dict[str, int] = {}
-    if interleave and normals is not None:
-        inter = np.concatenate([np.asarray(points, "<f4"), np.asarray(normals, "<f4")], axis=1)
-        view = b.view(inter.tobytes(), stride=24)
-        attrs["POSITION"] = b.accessor(points, 5126, "VEC3", view=view)
-        attrs["NORMAL"] = b.accessor(None, 5126, "VEC3", view=view, offset=12, count=n)
-    else:
-        attrs["POSITION"] = b.accessor(points, 5126, "VEC3")
-        if normals is not None:
-            attrs["NORMAL"] = b.accessor(normals, 5126, "VEC3")
-    if gl_uvs is not None:
-        attrs["TEXCOORD_0"] = b.accessor(gl_uvs, 5126, "VEC2")
-    if skinned and skin_indices is not None:
-        k = skin_indices.shape[1]
-        width = -(-k // 4) * 4
-        ji = np.zeros((n, width), np.int64)
-        jw = np.zeros((n, width))
-        ji[:, :k], jw[:, :k] = skin_indices, skin_weights
-        for s in range(width // 4):
-            attrs[f"JOINTS_{s}"] = b.accessor(ji[:, 4 * s:4 * s + 4], 5123, "VEC4")
-            if weights_u8:
-                q = np.round(jw[:, 4 * s:4 * s + 4] * 255)
-                attrs[f"WEIGHTS_{s}"] = b.accessor(q, 5121, "VEC4", normalized=True)
-            else:
-                attrs[f"WEIGHTS_{s}"] = b.accessor(jw[:, 4 * s:4 * s + 4], 5126, "VEC4")
-    tris = np.asarray(triangles)
-    prims = []
-    for part in np.array_split(np.arange(len(tris)), primitives):
-        ind = b.accessor(tris[part].reshape(-1), 5125, "SCALAR")
-        prims.append({"attributes": dict(attrs), "indices": ind, "mode": 4})
-    nj = len(joint_names)
-    nodes = [{"name": nm, "matrix": np.asarray(w, float).reshape(-1).tolist()}
-             for nm, w in zip(joint_names, joint_world)]
-    mesh_n = {"name": mesh_node, "mesh": 0}
-    if mesh_matrix is not None:
-        mesh_n["matrix"] = np.asarray(mesh_matrix, float).reshape(-1).tolist()
-    doc = {"asset": {"version": "2.0", "generator": "usdhand tests"}, "scene": 0,
-           "scenes": [{"nodes": [nj + 1]}],
-           "nodes": nodes + [mesh_n, {"name": "Armature", "children": [nj] + list(range(nj))}],
-           "meshes": [{"name": "HandMesh", "primitives": prims}]}
-    if skinned:
-        ibm = np.linalg.inv(np.asarray(joint_world, float)).reshape(-1, 16)
-        doc["skins"] = [{"name": "Armature", "joints": list(range(nj)),
-                         "inverseBindMatrices": b.accessor(ibm, 5126, "MAT4")}]
-        mesh_n["skin"] = 0
-    doc["accessors"], doc["bufferViews"] = b.accessors, b.views
-    doc["buffers"] = [{"byteLength": len(b.data)}]
-    return doc, bytes(b.data)
-
-
-def pack(path: Path, doc: dict, blob: bytes, kind: str = "glb") -> Path:
-    """Write ``doc`` + ``blob`` as .glb, .gltf with a data: URI, or .gltf + external .bin."""
-    doc = copy.deepcopy(doc)
-    if kind == "glb":
-        js = json.dumps(doc).encode()
-        js += b" " * (-len(js) % 4)
-        bn = blob + b"\0" * (-len(blob) % 4)
-        total = 12 + 8 + len(js) + 8 + len(bn)
-        out = struct.pack("<III", 0x46546C67, 2, total)
-        out += struct.pack("<II", len(js), 0x4E4F534A) + js
-        out += struct.pack("<II", len(bn), 0x004E4942) + bn
-        path.write_bytes(out)
-    elif kind == "embedded":
-        doc["buffers"][0]["uri"] = ("data:application/octet-stream;base64,"
-                                    + base64.b64encode(blob).decode())
-        path.write_text(json.dumps(doc))
-    elif kind == "external":
-        bin_path = path.with_suffix(".bin")
-        bin_path.write_bytes(blob)
-        doc["buffers"][0]["uri"] = bin_path.name
-        path.write_text(json.dumps(doc))
-    else:  # pragma: no cover
-        raise AssertionError(kind)
-    return path
-
-
-def doc_for(asset: HandAsset, mirror=False, names=None, **kw):
-    """glTF document of an imported asset (canonical joint order), optionally mirrored in x."""
-    pts, nrm = asset.points.copy(), None if asset.normals is None else asset.normals.copy()
-    tris = asset.triangles.copy()
-    world = asset.joint_matrices.copy()
-    if mirror:
-        s = np.diag([-1.0, 1.0, 1.0, 1.0])
-        pts[:, 0] *= -1
-        if nrm is not None:
-            nrm[:, 0] *= -1
-        tris = tris[:, [0, 2, 1]]
-        world = s @ world @ s
-    gl_uvs = None if asset.uvs is None else np.stack([asset.uvs[:, 0], 1 - asset.uvs[:, 1]], 1)
-    return gltf_doc(pts, tris, names or asset.source_joint_names, world, asset.skin_indices,
-                    asset.skin_weights, nrm, gl_uvs, **kw)
-
-
-def trs_world_positions(path: Path) -> dict[str, np.ndarray]:
-    """World positions of all nodes of a GLB from their TRS (independent of the importer)."""
-    from scipy.spatial.transform import Rotation
-
-    raw = path.read_bytes()
-    n = struct.unpack_from("<I", raw, 12)[0]
-    doc = json.loads(raw[20:20 + n])
-    nodes = doc["nodes"]
-    parent = {c: i for i, nd in enumerate(nodes) for c in nd.get("children", [])}
-
-    def local(i):
-        nd = nodes[i]
-        m = np.eye(4)
-        m[:3, :3] = Rotation.from_quat(nd.get("rotation", [0, 0, 0, 1])).as_matrix() \
-            * np.asarray(nd.get("scale", [1, 1, 1]))
-        m[:3, 3] = nd.get("translation", [0, 0, 0])
-        return m
-
-    def world(i):
-        return local(i) if i not in parent else world(parent[i]) @ local(i)
-
-    return {nd.get("name"): world(i)[:3, 3] for i, nd in enumerate(nodes)}
 
 
 def validation_errors(stage) -> list[str]:
@@ -291,54 +116,82 @@ def synthetic_asset(skin=False) -> HandAsset:
 
 
 @pytest.fixture(scope="module")
-def right():
-    if not GLB.is_file():
-        pytest.skip(f"{GLB} not available")
+def right(glb_path):
+    """Each skinned glTF hand (the generated one, and the real one when present)."""
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # the real asset must import without any warning
-        return read_gltf(GLB)
+        warnings.simplefilter("error")  # a real asset must import without any warning
+        return read_gltf(glb_path)
+
+
+def welded_edge_uses(asset: HandAsset) -> tuple[int, np.ndarray]:
+    """(distinct positions, how many triangles use each edge of the mesh welded by position)."""
+    from usdhand.geometry.mesh import weld
+
+    welded, rep = weld(asset.points)
+    t = welded[asset.triangles]
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    return len(rep), np.unique(e, axis=0, return_counts=True)[1]
 
 
 # ---------------------------------------------------------------------------------------------
-# the real GLB
+# the skinned GLB hands
 # ---------------------------------------------------------------------------------------------
-@needs_glb
-def test_real_glb_geometry(right):
-    assert right.points.shape == (1360, 3)
-    assert len(right.face_counts) == 2314 and np.all(right.face_counts == 3)
-    assert right.triangles.shape == (2314, 3)
-    assert right.face_indices.min() >= 0 and right.face_indices.max() < 1360
-    assert right.normals.shape == (1360, 3)
+def test_real_glb_geometry(right, glb_path):
+    n, t = len(right.points), len(right.face_counts)
+    assert right.points.shape == (n, 3) and n >= 1000
+    assert np.all(right.face_counts == 3)
+    assert right.triangles.shape == (t, 3)
+    assert right.face_indices.min() >= 0 and right.face_indices.max() < n
+    assert right.normals.shape == (n, 3)
     np.testing.assert_allclose(np.linalg.norm(right.normals, axis=1), 1.0, atol=1e-6)
-    assert right.uvs.shape == (1360, 2) and right.uvs.min() >= 0 and right.uvs.max() <= 1
+    assert right.uvs.shape == (n, 2) and right.uvs.min() >= 0 and right.uvs.max() <= 1
     assert right.meters_per_unit == 1.0 and right.up_axis == "Y"
     assert right.side == "right"
     assert right.name == "r_handMeshNode"
-    assert right.source == str(GLB)
+    assert right.source == str(glb_path)
     from usdhand.geometry.mesh import signed_volume
 
     assert signed_volume(right.points, right.triangles) > 0  # outward-facing winding
+    # split along UV seams, and closed and manifold once welded by position
+    distinct, uses = welded_edge_uses(right)
+    assert distinct < n
+    assert np.all(uses == 2)
 
 
-@needs_glb
-def test_real_glb_joints(right):
+def test_generated_glb_is_the_sample_hand_split_at_seams(generated_glb_asset):
+    distinct, _ = welded_edge_uses(generated_glb_asset)
+    assert distinct == GENERATED_VERTICES
+    assert len(generated_glb_asset.points) > 1.1 * GENERATED_VERTICES  # a real seam, not a few
+    assert len(generated_glb_asset.face_counts) == 2 * GENERATED_VERTICES - 4  # genus 0
+
+
+def test_real_glb_counts(shared_glb_asset):
+    """Facts of the WebXR file (../shared/data/README.md)."""
+    a = shared_glb_asset
+    assert a.points.shape == (1360, 3) and len(a.face_counts) == 2314
+    distinct, uses = welded_edge_uses(a)
+    assert distinct == 1159 and np.all(uses == 2)
+    span = np.linalg.norm(a.joint_positions[IDX["middle_tip"]] - a.joint_positions[0])
+    assert span == pytest.approx(0.178, abs=0.002)
+
+
+def test_real_glb_joints(right, glb_path):
     assert right.source_joint_names == [WEBXR[c] for c in JOINT_NAMES]
     assert right.joint_positions.shape == (25, 3) and right.joint_matrices.shape == (25, 4, 4)
     np.testing.assert_allclose(right.joint_matrices[:, 3, :3], right.joint_positions)
     np.testing.assert_allclose(right.joint_matrices[:, :3, 3], 0, atol=1e-9)
-    trs = trs_world_positions(GLB)
+    trs = trs_world_positions(glb_path)
     expect = np.array([trs[WEBXR[c]] for c in JOINT_NAMES])
     np.testing.assert_allclose(right.joint_positions, expect, atol=1e-5)
     span = np.linalg.norm(right.joint_positions[IDX["middle_tip"]] - right.joint_positions[0])
-    assert span == pytest.approx(0.178, abs=0.002)
+    assert 0.15 < span < 0.22  # an adult hand, in metres
     lo, hi = right.points.min(0), right.points.max(0)
     assert np.all(right.joint_positions >= lo - 0.01) and np.all(right.joint_positions <= hi + 0.01)
 
 
-@needs_glb
 def test_real_glb_skin(right):
-    k = right.skin_indices.shape[1]
-    assert right.skin_weights.shape == (1360, k) and 1 <= k <= 8
+    n, k = len(right.points), right.skin_indices.shape[1]
+    assert right.skin_weights.shape == (n, k) and 1 <= k <= 8
     assert right.skin_indices.min() >= 0 and right.skin_indices.max() < 25
     np.testing.assert_allclose(right.skin_weights.sum(axis=1), 1.0, atol=1e-9)
     assert right.skin_weights.min() >= 0
@@ -347,7 +200,6 @@ def test_real_glb_skin(right):
     assert per_joint[IDX["index_mp"]] > 10 and per_joint[IDX["wrist"]] > 10
 
 
-@needs_glb
 def test_left_hand_mirrored_glb(right, tmp_path):
     names = [n for n in right.source_joint_names]
     doc, blob = doc_for(right, mirror=True, names=names, mesh_node="l_handMeshNode")
@@ -379,7 +231,6 @@ def test_left_hand_mirrored_glb(right, tmp_path):
     assert read_gltf(pack(tmp_path / "x4.glb", doc4, blob4)).side is None
 
 
-@needs_glb
 @pytest.mark.parametrize("kind", ["embedded", "external"])
 def test_gltf_text_variants(right, tmp_path, kind):
     doc, blob = doc_for(right, mesh_node="r hand.001")
@@ -392,7 +243,6 @@ def test_gltf_text_variants(right, tmp_path, kind):
     assert a.side == "right"
 
 
-@needs_glb
 def test_gltf_stride_normalized_weights_sets_and_primitives(right, tmp_path):
     ji = np.concatenate([right.skin_indices, np.zeros_like(right.skin_indices)], axis=1)
     jw = np.concatenate([right.skin_weights, np.zeros_like(right.skin_weights)], axis=1)
@@ -402,19 +252,18 @@ def test_gltf_stride_normalized_weights_sets_and_primitives(right, tmp_path):
     assert "JOINTS_1" in doc["meshes"][0]["primitives"][0]["attributes"]
     assert doc["bufferViews"][0]["byteStride"] == 24
     a = read_gltf(pack(tmp_path / "h.glb", doc, blob))
-    n = 1360
+    n = len(right.points)
     assert a.points.shape == (2 * n, 3)  # two primitives, each with its own copy of the vertices
     np.testing.assert_allclose(a.points[n:], right.points, atol=1e-7)
     np.testing.assert_allclose(a.normals[:n], right.normals, atol=1e-6)
     tris = a.triangles
-    half = len(np.array_split(np.arange(2314), 2)[0])
+    half = len(np.array_split(np.arange(len(right.triangles)), 2)[0])
     np.testing.assert_array_equal(tris[:half], right.triangles[:half])
     np.testing.assert_array_equal(tris[half:], right.triangles[half:] + n)
     np.testing.assert_allclose(a.skin_weights.sum(1), 1.0, atol=1e-9)
     np.testing.assert_allclose(dense_skin(a)[:n], dense_skin(right), atol=3 / 255)
 
 
-@needs_glb
 def test_gltf_sparse_accessor(right, tmp_path):
     doc, blob = doc_for(right)
     blob = bytearray(blob) + b"\0" * (-len(blob) % 4)
@@ -435,12 +284,12 @@ def test_gltf_sparse_accessor(right, tmp_path):
     np.testing.assert_allclose(a.points[1:5], right.points[1:5], atol=1e-7)
 
 
-@needs_glb
 def test_gltf_extra_root_joint_folds_into_wrist(right, tmp_path):
     names = right.source_joint_names + ["forearm"]
     world = np.concatenate([right.joint_matrices, np.eye(4)[None]], axis=0)
-    ji = np.concatenate([right.skin_indices, np.zeros((1360, 1), np.int32)], axis=1)
-    jw = np.concatenate([right.skin_weights, np.zeros((1360, 1))], axis=1)
+    n = len(right.points)
+    ji = np.concatenate([right.skin_indices, np.zeros((n, 1), np.int32)], axis=1)
+    jw = np.concatenate([right.skin_weights, np.zeros((n, 1))], axis=1)
     ji[:100, -1] = 25
     jw[:100, -1] = 0.5  # unnormalized on purpose: the importer renormalizes
     doc, blob = gltf_doc(right.points, right.triangles, names, world, ji, jw, right.normals)
@@ -452,7 +301,6 @@ def test_gltf_extra_root_joint_folds_into_wrist(right, tmp_path):
     np.testing.assert_allclose(dense_skin(a), expect, atol=1e-6)
 
 
-@needs_glb
 def test_gltf_joint_errors_and_overrides(right, tmp_path):
     names = list(right.source_joint_names)
     names[IDX["ring_tip"]] = "foo"
@@ -471,7 +319,6 @@ def test_gltf_joint_errors_and_overrides(right, tmp_path):
     assert b.source_joint_names[IDX["ring_tip"]] == "foo"
 
 
-@needs_glb
 def test_gltf_several_skinned_meshes(right, tmp_path):
     doc, blob = doc_for(right, mesh_node="handA")
     doc["nodes"].append({"name": "handB", "mesh": 0, "skin": 0})
@@ -483,12 +330,11 @@ def test_gltf_several_skinned_meshes(right, tmp_path):
     assert load_hand(path, prim_path="handA").name == "handA"
 
 
-@needs_glb
 def test_gltf_unskinned_mesh_uses_node_transform(right, tmp_path):
     t = np.eye(4)
     t[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]])  # row-vector: rotate about z
     t[3, :3] = [0.1, 0.2, 0.3]
-    local = np.c_[right.points, np.ones(1360)] @ np.linalg.inv(t)
+    local = np.c_[right.points, np.ones(len(right.points))] @ np.linalg.inv(t)
     doc, blob = gltf_doc(local[:, :3], right.triangles, right.source_joint_names,
                          right.joint_matrices, normals=right.normals @ t[:3, :3].T,
                          skinned=False, mesh_matrix=t)
@@ -527,17 +373,17 @@ def test_text_file_renamed_glb(tmp_path):
         read_gltf(r)
 
 
-@needs_glb
-@pytest.mark.parametrize("cut", [10, 1000, 50_000, 93_000])
-def test_truncated_glb(tmp_path, cut):
+@pytest.mark.parametrize("cut", [10, 1000, 0.53, 0.99])
+def test_truncated_glb(glb_path, tmp_path, cut):
+    """Cut in the header, the JSON chunk, the binary chunk, near the end."""
+    raw = glb_path.read_bytes()
     p = tmp_path / "cut.glb"
-    p.write_bytes(GLB.read_bytes()[:cut])
+    p.write_bytes(raw[:cut if cut >= 1 else int(cut * len(raw))])
     with pytest.raises(ValueError) as err:
         load_hand(p)
     assert str(p) in str(err.value)
 
 
-@needs_glb
 def test_truncated_buffer_names_accessor(right, tmp_path):
     doc, blob = doc_for(right)
     raw = bytearray(pack(tmp_path / "ok.glb", doc, blob).read_bytes())
@@ -669,7 +515,6 @@ def assert_same_asset(a: HandAsset, b: HandAsset, skin=True):
     assert b.side == a.side
 
 
-@needs_glb
 def test_usd_round_trip_real(right, tmp_path):
     path = save(right, tmp_path / "hand.usda")
     with warnings.catch_warnings():
@@ -682,7 +527,7 @@ def test_usd_round_trip_real(right, tmp_path):
     assert back.name == right.name and back.source == str(path)
     assert find_hand_mesh(Usd.Stage.Open(str(path))).GetPath() == Sdf.Path("/Hand/r_handMeshNode")
     assert back.source_joint_names == joint_paths()
-    assert load_hand(path).points.shape == (1360, 3)
+    assert load_hand(path).points.shape == right.points.shape
     # the written layout
     stage = Usd.Stage.Open(str(path))
     assert stage.GetDefaultPrim().GetPath() == Sdf.Path("/Hand")
@@ -706,7 +551,6 @@ def test_usd_round_trip_real(right, tmp_path):
     assert validation_errors(stage) == []
 
 
-@needs_glb
 def test_usdskel_rest_pose_reproduces_points(right, tmp_path):
     path = save(right, tmp_path / "hand.usdc")
     stage = Usd.Stage.Open(str(path))
@@ -767,7 +611,6 @@ def test_new_stage_for_in_memory():
     assert stage.GetDefaultPrim().GetPath() == Sdf.Path("/Hand")
 
 
-@needs_glb
 def test_usd_joint_map_override(right, tmp_path):
     path = save(right, tmp_path / "renamed.usda")
     stage = Usd.Stage.Open(str(path))
@@ -796,7 +639,6 @@ def test_skeleton_missing_ring_is_rejected(tmp_path):
     assert "ring_cmc, ring_mp, ring_pip, ring_dip, ring_tip" in msg
 
 
-@needs_glb
 def test_missing_fingertip_is_extrapolated(right, tmp_path):
     path = save(right, tmp_path / "no_tip.usda")
     restrict_skeleton(path, {"index_tip", "thumb_tip"})
@@ -806,14 +648,21 @@ def test_missing_fingertip_is_extrapolated(right, tmp_path):
     assert "no index_tip joint" in messages and "no thumb_tip joint" in messages
     # The extrapolated tip sits where the skin ends along the distal bone. WebXR's tip joints
     # are the centres of fingertip spheres, about 1 cm inside the skin, so the guess is farther
-    # out than the true joint, but on the finger's axis and at the mesh surface.
-    for tip, dip in (("index_tip", "index_dip"), ("thumb_tip", "thumb_ip")):
+    # out than the true joint, but on the finger's axis and at the mesh surface. On the axis:
+    # along the parent bone, so off the true tip by the rest bend of the DIP/IP joint (the real
+    # hand's thumb IP: 10.0 degrees; the generated hand's: 14.1, its sample thumb is flexed).
+    def angle(a, b):
+        return np.degrees(np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
+
+    for tip, dip, pip in (("index_tip", "index_dip", "index_pip"),
+                          ("thumb_tip", "thumb_ip", "thumb_mp")):
         guess, true = back.joint_positions[IDX[tip]], right.joint_positions[IDX[tip]]
         base = right.joint_positions[IDX[dip]]
         reach, true_reach = np.linalg.norm(guess - base), np.linalg.norm(true - base)
         assert true_reach < reach < 2.5 * true_reach
-        cos = (guess - base) @ (true - base) / (reach * true_reach)
-        assert cos > np.cos(np.radians(12))
+        bend = angle(base - right.joint_positions[IDX[pip]], true - base)
+        assert bend < 15.0  # a rest pose: the digit nearly straight
+        assert angle(guess - base, true - base) < bend + 0.5
         assert np.linalg.norm(right.points - guess, axis=1).min() < 0.004
         assert back.source_joint_names[IDX[tip]] == ""
     np.testing.assert_allclose(dense_skin(back), dense_skin(right), atol=1e-6)
@@ -829,7 +678,6 @@ def test_missing_fingertip_is_extrapolated(right, tmp_path):
                                p[IDX["middle_dip"]] + 0.8 * bone, atol=1e-9)
 
 
-@needs_glb
 def test_mesh_transform_and_geom_bind(right, tmp_path):
     """A mesh with its own xform: points come back in the bind (world) space."""
     path = save(right, tmp_path / "xf.usda")
@@ -839,7 +687,7 @@ def test_mesh_transform_and_geom_bind(right, tmp_path):
         Gf.Matrix4d().SetTranslate(Gf.Vec3d(0.1, -0.2, 0.05))
     t = np.array(xf)
     UsdGeom.Xformable(mesh).AddTransformOp().Set(xf)
-    local = (np.c_[right.points, np.ones(1360)] @ np.linalg.inv(t))[:, :3]
+    local = (np.c_[right.points, np.ones(len(right.points))] @ np.linalg.inv(t))[:, :3]
     mesh.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(local.astype(np.float32)))
     mesh.GetNormalsAttr().Set(Vt.Vec3fArray.FromNumpy(
         (right.normals @ np.linalg.inv(t[:3, :3])).astype(np.float32)))
@@ -918,7 +766,6 @@ def test_usd_mesh_selection_errors(tmp_path):
         load_hand(robot)
 
 
-@needs_glb
 def test_left_hand_through_usd(right, tmp_path):
     doc, blob = doc_for(right, mirror=True, mesh_node="l_handMeshNode")
     left = read_gltf(pack(tmp_path / "left.glb", doc, blob))
@@ -927,7 +774,6 @@ def test_left_hand_through_usd(right, tmp_path):
     assert_same_asset(left, back)
 
 
-@needs_glb
 def test_ibm_and_node_trs_disagreement_warns(right, tmp_path):
     doc, blob = doc_for(right)
     wrist = doc["nodes"][0]
@@ -938,7 +784,6 @@ def test_ibm_and_node_trs_disagreement_warns(right, tmp_path):
     np.testing.assert_allclose(a.joint_positions, right.joint_positions, atol=1e-6)
 
 
-@needs_glb
 def test_gltf_unskinned_several_meshes(right, tmp_path):
     doc, blob = doc_for(right, mesh_node="handA", skinned=False)
     doc["nodes"].append({"name": "handB", "mesh": 0})
@@ -947,9 +792,8 @@ def test_gltf_unskinned_several_meshes(right, tmp_path):
         read_gltf(pack(tmp_path / "two_static.glb", doc, blob))
 
 
-@needs_glb
-def test_truncated_bin_chunk_names_accessor(right, tmp_path):
-    raw = GLB.read_bytes()[:-3000]
+def test_truncated_bin_chunk_names_accessor(glb_path, tmp_path):
+    raw = glb_path.read_bytes()[:-3000]
     raw = raw[:8] + struct.pack("<I", len(raw)) + raw[12:]
     js_len = struct.unpack_from("<I", raw, 12)[0]
     bin_at = 20 + js_len
@@ -960,7 +804,6 @@ def test_truncated_bin_chunk_names_accessor(right, tmp_path):
         read_gltf(p)
 
 
-@needs_glb
 def test_usd_extra_joints_and_joint_order(right, tmp_path):
     """Non-hand joints (a root above the wrist, a helper under index_mp) and skel:joints."""
     path = save(right, tmp_path / "extra.usda")
@@ -981,8 +824,9 @@ def test_usd_extra_joints_and_joint_order(right, tmp_path):
     local_of = np.argsort(order)
     ji = right.skin_indices.astype(np.int64) + 1  # canonical -> new skeleton index
     jw = right.skin_weights.copy()
-    ji = np.concatenate([ji, np.zeros((1360, 2), np.int64)], axis=1)
-    jw = np.concatenate([jw, np.zeros((1360, 2))], axis=1)
+    n = len(right.points)
+    ji = np.concatenate([ji, np.zeros((n, 2), np.int64)], axis=1)
+    jw = np.concatenate([jw, np.zeros((n, 2))], axis=1)
     ji[:50, -2], jw[:50, -2] = 0, 0.25  # root
     ji[50:90, -1], jw[50:90, -1] = len(new_tokens) - 1, 0.5  # helper
     jw /= jw.sum(1, keepdims=True)
@@ -996,9 +840,9 @@ def test_usd_extra_joints_and_joint_order(right, tmp_path):
     stage.GetRootLayer().Save()
     with pytest.warns(UserWarning, match=r"root.*helper|helper.*root"):
         back = read_usdskel(path)
-    expect = np.zeros((1360, 25))
+    expect = np.zeros((n, 25))
     canon = np.where(ji == 0, 0, np.where(ji == len(new_tokens) - 1, IDX["index_mp"], ji - 1))
-    np.add.at(expect, (np.repeat(np.arange(1360), 6), canon.ravel()), jw.ravel())
+    np.add.at(expect, (np.repeat(np.arange(n), 6), canon.ravel()), jw.ravel())
     np.testing.assert_allclose(dense_skin(back), expect, atol=1e-6)
     np.testing.assert_allclose(back.joint_positions, right.joint_positions, atol=1e-9)
     assert back.source_joint_names[0] == "root/wrist"

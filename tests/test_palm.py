@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import GLB_PREFIXES
 
 from usdhand.geometry.surface import SplineSurface, foot_points
 from usdhand.rig.creases import (
@@ -23,7 +24,7 @@ PALM_STACK = ["sweep", "palm", "crease"]
 """The stages these tests measure (the fold stages after them are tested in test_folds)."""
 
 
-@pytest.fixture(params=["sample", "glb"])
+@pytest.fixture(params=["sample", *GLB_PREFIXES])
 def hand(request):
     """(rig, triangles) of the sample hand and of the real glTF hand."""
     asset = request.getfixturevalue(f"{request.param}_asset")

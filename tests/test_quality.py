@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import GLB_PREFIXES
 from test_measure import cube, uv_sphere
 
 from usdhand.cli import main
@@ -104,7 +105,7 @@ def test_triangle_bone_is_the_majority_else_the_first_corner():
     assert is_fold(tb, pairs[:0]).shape == (0,)
 
 
-@pytest.mark.parametrize("which", ["sample", "glb"])
+@pytest.mark.parametrize("which", ["sample", *GLB_PREFIXES])
 def test_vertices_near_joints_get_their_bones(which, request):
     rig = request.getfixturevalue(f"{which}_rig")
     vb = vertex_bones(rig)

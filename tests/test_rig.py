@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import finger_vertex_mask
+from conftest import GLB_RIGS, finger_vertex_mask
 
 from usdhand.geometry.rotations import axis_angle_matrices
 from usdhand.io.asset import FINGERS, JOINT_NAMES, joint_parents
@@ -12,7 +12,7 @@ from usdhand.rig.pose import pose_keys, pose_skeleton
 from usdhand.rig.presets import FIST
 from usdhand.rig.skeleton import DOF_NAMES, JOINT_INDEX
 
-RIGS = ["sample_rig", "glb_rig", "left_rig"]
+RIGS = ["sample_rig", *GLB_RIGS, "left_rig"]
 
 
 @pytest.fixture(scope="module")

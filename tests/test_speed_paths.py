@@ -13,6 +13,7 @@ import os
 
 import numpy as np
 import pytest
+from conftest import GLB_RIGS
 from pxr import Usd, UsdGeom
 
 import usdhand
@@ -30,7 +31,7 @@ POSED_TOLERANCE = 1e-3
 (measured: 4.2e-4 at the fist on the sample and glTF hands with 8 samples per segment)."""
 
 
-@pytest.fixture(params=["sample_rig", "glb_rig"])
+@pytest.fixture(params=["sample_rig", *GLB_RIGS])
 def rig(request):
     return request.getfixturevalue(request.param)
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import GLB_RIGS
 
 from usdhand.deformers.joints import RADIUS_SPAN, FoldJoints
 from usdhand.deformers.sweep import SweepBlend
@@ -17,7 +18,7 @@ from usdhand.geometry.joint_planes import GATE_RADIUS, GATE_SPAN, joint_gate
 from usdhand.geometry.sweep import hat_weights, local_offsets, orientation_at
 
 
-@pytest.fixture(params=["sample_rig", "glb_rig"])
+@pytest.fixture(params=["sample_rig", *GLB_RIGS])
 def rig(request):
     return request.getfixturevalue(request.param)
 
