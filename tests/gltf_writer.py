@@ -32,7 +32,7 @@ for _f, _w in zip(FINGERS[1:], ("index", "middle", "ring", "pinky")):
                   f"{_f}_dip": f"{_w}-finger-phalanx-distal", f"{_f}_tip": f"{_w}-finger-tip"})
 """Canonical joint name -> WebXR XRHand joint name (the real hand's glTF node names)."""
 
-GENERATED_VERTICES = 2400
+GENERATED_VERTICES = 2000
 """Vertex count of the sample hand the generated GLB is made from (before seam splits)."""
 
 
@@ -234,30 +234,6 @@ def _placement() -> np.ndarray:
     return m
 
 
-def _smooth_skin(indices: np.ndarray, weights: np.ndarray, triangles: np.ndarray,
-                 n_joints: int, rounds: int = 3, keep: int = 4):
-    """Blend a skin over the mesh graph (``rounds`` neighbour averages), like an artist's
-    smooth weights across the joints, then keep the ``keep`` largest per vertex, heaviest
-    first, normalized."""
-    import scipy.sparse as sp
-
-    n = len(indices)
-    dense = np.zeros((n, n_joints))
-    np.add.at(dense, (np.arange(n)[:, None], indices), weights)
-    e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-    adj = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
-                        shape=(n, n)).tocsr()
-    adj.data[:] = 1.0
-    adj = adj + sp.identity(n, format="csr")
-    avg = sp.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj
-    for _ in range(rounds):
-        dense = avg @ dense
-    order = np.argsort(-dense, axis=1, kind="stable")[:, :keep]
-    w = np.take_along_axis(dense, order, axis=1)
-    w = np.where(w < 1e-3, 0.0, w)
-    return order.astype(np.int64), w / w.sum(axis=1, keepdims=True)
-
-
 def _split_seams(asset: HandAsset, palm_side: np.ndarray):
     """Duplicate the vertices where the sample's UV layout is discontinuous (palm half and
     back half of the atlas). ``palm_side`` says per vertex which half its own UV is in; a
@@ -307,7 +283,6 @@ def generated_hand(vertices: int = GENERATED_VERTICES) -> tuple[dict, bytes]:
                       normals=sample.normals @ (m[:3, :3] / 0.01), uvs=sample.uvs,
                       side="right", meters_per_unit=1.0, name="r_handMeshNode")
     idx, wts = joint_skin_weights(build_rig(asset, weights="funnel"))
-    idx, wts = _smooth_skin(idx, wts, asset.triangles, len(JOINT_NAMES))
     source, tris, uvs = _split_seams(asset, palm_side)
     frames = bone_frames(asset.joint_positions, "right")
     # joint spaces as WebXR's: -Z along the bone (usdhand's own frames have +Y along it)

@@ -1,5 +1,5 @@
 """The palm surface, palm bulge and palm creases (paper sections 3 and 4), on the sample hand
-and on the real glTF hand."""
+and on the skinned glTF hands."""
 from __future__ import annotations
 
 import numpy as np
@@ -26,7 +26,7 @@ PALM_STACK = ["sweep", "palm", "crease"]
 
 @pytest.fixture(params=["sample", *GLB_PREFIXES])
 def hand(request):
-    """(rig, triangles) of the sample hand and of the real glTF hand."""
+    """(rig, triangles) of the sample hand and of each skinned glTF hand."""
     asset = request.getfixturevalue(f"{request.param}_asset")
     rig = request.getfixturevalue(f"{request.param}_rig")
     return rig, asset.triangles

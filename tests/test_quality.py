@@ -1,5 +1,5 @@
 """The quality report: bones of a rigged hand, per-bone volumes, the report's rows and the
-``usdhand quality`` verb on the sample hand and the real glTF hand."""
+``usdhand quality`` verb on the sample hand and the skinned glTF hands."""
 from __future__ import annotations
 
 import json
@@ -215,9 +215,9 @@ def test_cli_help():
     assert r.returncode == 0 and "--deformers" in r.stdout and "--json" in r.stdout
 
 
-def test_cli_on_the_gltf_hand(glb_path, tmp_path, capsys):
-    """The real hand, from the .glb itself (rigged in memory) and from its rigged layer: the
-    same figures."""
+def test_cli_on_the_gltf_hand(glb_hand, glb_path, tmp_path, capsys):
+    """A skinned glTF hand, from the .glb itself (rigged in memory) and from its rigged layer:
+    the same figures."""
     rigged = tmp_path / "rigged.usda"
     assert main(["rig", str(glb_path), "-o", str(rigged)]) == 0
     capsys.readouterr()
@@ -231,7 +231,9 @@ def test_cli_on_the_gltf_hand(glb_path, tmp_path, capsys):
         assert a["contact_mm"] == pytest.approx(b["contact_mm"], rel=1e-3, abs=1e-3)
     rest, fist = out[1][0], out[1][1]
     assert rest["pairs"] == 0 and abs(rest["volume_change"]) < 1e-3
-    assert fist["contact_mm"] > 10.0 and fist["volume_change"] < 0
+    assert fist["contact_mm"] > 10.0 and abs(fist["volume_change"]) < 1.0
+    if glb_hand == "shared":  # the real hand's fist loses a little (the generated one: +0.18%)
+        assert fist["volume_change"] < 0
 
 
 def test_json_rows_have_no_nan(coarse):

@@ -1,4 +1,4 @@
-"""The sweep rig (paper sections 2.1-2.4, 2.6) on the sample hand and the real glTF hand."""
+"""The sweep rig (paper sections 2.1-2.4, 2.6) on the sample hand and the skinned glTF hands."""
 from __future__ import annotations
 
 import numpy as np

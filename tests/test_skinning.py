@@ -82,7 +82,7 @@ def test_dqs_is_rigid_for_one_joint_and_lbs_is_not_for_two():
     assert np.linalg.norm(lbs(pts, rot, trans, idx, w)) < 0.1
 
 
-# ---- the stages on real hands ------------------------------------------------------------
+# ---- the stages on skinned hands ---------------------------------------------------------
 
 @pytest.mark.parametrize("method", ["lbs", "dqs"])
 def test_stages_match_usdskel_on_the_gltf_hand(glb_rig, method):

@@ -325,7 +325,7 @@ def test_info_on_an_unreadable_rig_still_summarizes(files, capsys):
     assert UsdGeom.Mesh(prim)
 
 
-def test_the_real_glb_hand_validates_through_the_cli(glb_path, tmp_path, capsys):
+def test_the_real_glb_hand_validates_through_the_cli(glb_path, glb_asset, tmp_path, capsys):
     rigged, anim, baked = tmp_path / "r.usda", tmp_path / "a.usda", tmp_path / "b.usdc"
     assert main(["rig", str(glb_path), "-o", str(rigged)]) == 0
     assert main(["animate", str(rigged), "--preset", "grasp", "-o", str(anim),
@@ -334,7 +334,7 @@ def test_the_real_glb_hand_validates_through_the_cli(glb_path, tmp_path, capsys)
     capsys.readouterr()
     assert main(["info", str(baked)]) == 0
     out = capsys.readouterr().out
-    assert "1360 vertices" in out and "(skin weights)" in out
+    assert f"{len(glb_asset.points)} vertices" in out and "(skin weights)" in out
     assert "baked points: 5 samples, time 1 to 5" in out and "validation: ok (0 errors" in out
     # a damaged copy of the rigged layer is refused, naming the attribute
     bad = over_text(rigged, tmp_path / "bad.usda", "hand:binding:d", "-1")
