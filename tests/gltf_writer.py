@@ -240,19 +240,17 @@ def _split_seams(asset: HandAsset, palm_side: np.ndarray):
     triangle is in the half most of its corners are in; each vertex used by triangles of the
     other half, whose UV there differs, gets a copy with that UV. -> (source vertex of each
     output vertex, output triangles, output UVs)."""
-    p = asset.points
-    lo, hi = p.min(axis=0), p.max(axis=0)
-    s = (p[:, 0] - lo[0]) / (hi[0] - lo[0])
+    u, v = asset.uvs[:, 0], asset.uvs[:, 1]
+    s = np.where(palm_side, 2.0 * u, 2.0 - 2.0 * u)  # the sample's u = s / 2 or 1 - s / 2
     u_palm, u_back = 0.5 * s, 1.0 - 0.5 * s
-    v = asset.uvs[:, 1]
     tris = asset.triangles.copy()
     tri_palm = palm_side[tris].sum(axis=1) >= 2
-    n = len(p)
+    n = len(u)
     # a vertex none of whose triangles is in its own half moves to the other half (no orphans)
     own = np.zeros(n, bool)
     own[tris[palm_side[tris] == tri_palm[:, None]]] = True
     palm_side = np.where(own, palm_side, ~palm_side)
-    # vertex v used by a triangle of the other half, with a UV that differs there
+    # corners whose vertex is in the other half than the triangle, with a UV that differs
     corner_other = palm_side[tris] != tri_palm[:, None]
     corner_other &= np.abs(u_palm - u_back)[tris] > 1e-6
     moved = np.unique(tris[corner_other])
