@@ -1,9 +1,10 @@
 """The palm surface, palm bulge and palm creases (paper sections 3 and 4), on the sample hand
-and on the real glTF hand."""
+and on the skinned glTF hands."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import GLB_PREFIXES
 
 from usdhand.geometry.surface import SplineSurface, foot_points
 from usdhand.rig.creases import (
@@ -23,9 +24,9 @@ PALM_STACK = ["sweep", "palm", "crease"]
 """The stages these tests measure (the fold stages after them are tested in test_folds)."""
 
 
-@pytest.fixture(params=["sample", "glb"])
+@pytest.fixture(params=["sample", *GLB_PREFIXES])
 def hand(request):
-    """(rig, triangles) of the sample hand and of the real glTF hand."""
+    """(rig, triangles) of the sample hand and of each skinned glTF hand."""
     asset = request.getfixturevalue(f"{request.param}_asset")
     rig = request.getfixturevalue(f"{request.param}_rig")
     return rig, asset.triangles

@@ -1,5 +1,5 @@
 """The quality report: bones of a rigged hand, per-bone volumes, the report's rows and the
-``usdhand quality`` verb on the sample hand and the real glTF hand."""
+``usdhand quality`` verb on the sample hand and the skinned glTF hands."""
 from __future__ import annotations
 
 import json
@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import GLB_PREFIXES
 from test_measure import cube, uv_sphere
 
 from usdhand.cli import main
@@ -104,7 +105,7 @@ def test_triangle_bone_is_the_majority_else_the_first_corner():
     assert is_fold(tb, pairs[:0]).shape == (0,)
 
 
-@pytest.mark.parametrize("which", ["sample", "glb"])
+@pytest.mark.parametrize("which", ["sample", *GLB_PREFIXES])
 def test_vertices_near_joints_get_their_bones(which, request):
     rig = request.getfixturevalue(f"{which}_rig")
     vb = vertex_bones(rig)
@@ -214,9 +215,9 @@ def test_cli_help():
     assert r.returncode == 0 and "--deformers" in r.stdout and "--json" in r.stdout
 
 
-def test_cli_on_the_gltf_hand(glb_path, tmp_path, capsys):
-    """The real hand, from the .glb itself (rigged in memory) and from its rigged layer: the
-    same figures."""
+def test_cli_on_the_gltf_hand(glb_hand, glb_path, tmp_path, capsys):
+    """A skinned glTF hand, from the .glb itself (rigged in memory) and from its rigged layer:
+    the same figures."""
     rigged = tmp_path / "rigged.usda"
     assert main(["rig", str(glb_path), "-o", str(rigged)]) == 0
     capsys.readouterr()
@@ -230,7 +231,9 @@ def test_cli_on_the_gltf_hand(glb_path, tmp_path, capsys):
         assert a["contact_mm"] == pytest.approx(b["contact_mm"], rel=1e-3, abs=1e-3)
     rest, fist = out[1][0], out[1][1]
     assert rest["pairs"] == 0 and abs(rest["volume_change"]) < 1e-3
-    assert fist["contact_mm"] > 10.0 and fist["volume_change"] < 0
+    assert fist["contact_mm"] > 10.0 and abs(fist["volume_change"]) < 1.0
+    if glb_hand == "shared":  # the real hand's fist loses a little (the generated one: +0.18%)
+        assert fist["volume_change"] < 0
 
 
 def test_json_rows_have_no_nan(coarse):
