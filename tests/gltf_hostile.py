@@ -6,7 +6,7 @@ from __future__ import annotations
 import copy
 
 import numpy as np
-from test_import import doc_for, pack  # noqa: F401  (pack is re-exported for the users)
+from gltf_writer import doc_for, pack  # noqa: F401  (pack is re-exported for the users)
 
 import usdhand
 

@@ -6,7 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import assert_valid_usd
+from conftest import GLB_PREFIXES, assert_valid_usd
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 import usdhand
@@ -172,15 +172,16 @@ def _skeleton_of(stage: Usd.Stage) -> UsdSkel.Skeleton:
         UsdSkel.BindingAPI(prim).GetSkeletonRel().GetTargets()[0]))
 
 
-@pytest.fixture(scope="module", params=["sample", "glb"])
+@pytest.fixture(scope="module", params=["sample", *GLB_PREFIXES])
 def rigged(request, tmp_path_factory):
-    """(rigged layer path, its rig) for the sample hand (always) and the real glTF hand."""
+    """(rigged layer path, its rig) for the sample hand and each skinned glTF hand (the
+    generated one always, the real one when present)."""
     out = tmp_path_factory.mktemp(f"skel_{request.param}")
     if request.param == "sample":
         src = str(out / "hand.usda")
         usdhand.write_sample(usdhand.make_sample_hand(3000), src)
     else:
-        src = str(request.getfixturevalue("glb_path"))
+        src = str(request.getfixturevalue(f"{request.param}_path"))
     path = str(out / "rigged.usda")
     return path, usdhand.rig_file(src, path).rig
 
