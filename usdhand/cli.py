@@ -1,19 +1,24 @@
 """The ``usdhand`` command line: argument parsing only; every verb calls the library.
 
-Exit codes: 0 ok, 1 a check failed, 2 bad input or usage. User mistakes print one line on
-stderr (``--debug`` shows the traceback).
+Exit codes: 0 ok, 1 a check failed, 2 bad input or usage, 3 an internal error (a bug),
+130 interrupted. Each failure prints one line on stderr (``--debug`` shows the traceback).
+Only light modules load before :func:`main` has installed the signal handlers; each verb
+imports what it needs.
 """
 from __future__ import annotations
 
 import argparse
-import signal
+import contextlib
 import sys
-import threading
 import traceback
 import warnings
 from pathlib import Path
 
-EXIT_OK, EXIT_CHECK, EXIT_INPUT = 0, 1, 2
+from usdhand import interrupt
+from usdhand.diagnostics import filtered_stderr
+from usdhand.frames import MAX_FRAMES
+
+EXIT_OK, EXIT_CHECK, EXIT_INPUT, EXIT_BUG, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
 def _cmd_sample(args) -> int:
@@ -54,7 +59,8 @@ def _cmd_creases(args) -> int:
 def _cmd_animate(args) -> int:
     from usdhand.usd.authoring import animate_file
 
-    out, n = animate_file(args.input, args.preset, args.output, args.frames, args.prim)
+    out, n = animate_file(args.input, args.preset, args.output, args.frames, args.prim,
+                          max_frames=args.max_frames)
     print(f"wrote {out}: preset {args.preset}, {n} frames of hand:pose:angles")
     return EXIT_OK
 
@@ -65,7 +71,8 @@ def _cmd_bake(args) -> int:
     stack = [s.strip() for s in args.deformers.split(",") if s.strip()] if args.deformers \
         else None
     report = bake(args.input, args.output, frames=args.frames, deformers=stack,
-                  prim_path=args.prim, progress=terminal_progress("baking"))
+                  prim_path=args.prim, progress=terminal_progress("baking"),
+                  max_frames=args.max_frames)
     kernels = "; numba kernels" if report.kernels == "numba" else ""
     print(f"wrote {report.output}: {report.frames} frames x {report.vertices} points of "
           f"{report.prim} ({', '.join(report.deformers)}{kernels})")
@@ -100,7 +107,8 @@ def _cmd_render(args) -> int:
     report = render_file(args.input, args.output, frames=args.frames, turntable=args.turntable,
                          size=parse_size(args.size), fmt=args.format, sheet=args.sheet,
                          color=args.color, guides=args.guides, prim_path=args.prim,
-                         progress=terminal_progress("rendering"), samples=args.samples)
+                         progress=terminal_progress("rendering"), samples=args.samples,
+                         max_frames=args.max_frames)
     print(f"wrote {len(report.images)} images to {args.output}"
           + (f" and the contact sheet {report.sheet}" if report.sheet else ""))
     return EXIT_OK
@@ -127,11 +135,36 @@ def _cmd_demo(args) -> int:
     return EXIT_OK
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line, like every other error (exit 2)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
+def _frame_limit(text: str) -> int:
+    """``--max-frames N``: a whole number >= 1."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{text}: must be at least 1")
+    return n
+
+
+def _add_max_frames(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--max-frames", type=_frame_limit, default=MAX_FRAMES, metavar="N",
+                   help=f"refuse frame ranges longer than N frames (default {MAX_FRAMES:,}), "
+                   "checked before any work")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="usdhand", description="Spline-based hand rigging and deformation for USD "
         "(Lee, Yoon, Kim: Human Hand Deformation with Splines).")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    parser.add_argument("--debug", action="store_true",
+                        help="show tracebacks on errors, and usd-core's own stderr as it is")
     sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
 
     p = sub.add_parser("demo", help="sample hand -> rig -> fist animation -> bake")
@@ -175,6 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=("open", "fist", "grasp", "point", "count", "wave"))
     p.add_argument("-o", "--output", required=True, help="animation layer (.usda/.usdc)")
     p.add_argument("--frames", help="frame range A:B (default 1:48, 24 fps)")
+    _add_max_frames(p)
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_animate)
 
@@ -182,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", help="posed, rigged USD layer")
     p.add_argument("-o", "--output", required=True, help="baked layer (.usdc default)")
     p.add_argument("--frames", help="frame range A:B (default: the stage's range)")
+    _add_max_frames(p)
     p.add_argument("--deformers", help="comma-separated stack (default: hand:deformers)")
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_bake)
@@ -209,6 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", help="posed or baked, rigged USD layer")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--frames", help="time codes A:B, or one time T (default: all)")
+    _add_max_frames(p)
     p.add_argument("--turntable", type=int, metavar="N",
                    help="N views around the up axis at one frame (the last)")
     p.add_argument("--size", default="512x512", help="image size WxH (default 512x512)")
@@ -243,35 +279,72 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
-    sys.stderr.write(f"usdhand: warning: {message}\n")
+    sys.stderr.write(f"usdhand: warning: {' '.join(str(message).split())}\n")
 
 
-def _terminate(signum, frame) -> None:
-    """SIGTERM unwinds like Ctrl-C, so atomic writes remove their temporary file."""
-    raise KeyboardInterrupt
+def _interrupted(verb: str | None) -> int:
+    """Exit 130, saying what was written before the signal (normally nothing)."""
+    who = f"usdhand {verb}" if verb else "usdhand"
+    done = interrupt.written()
+    if not done:
+        sys.stderr.write(f"{who}: interrupted; no output written\n")
+    else:
+        more = f" and {len(done) - 1} more" if len(done) > 1 else ""
+        sys.stderr.write(f"{who}: interrupted after writing {done[-1]}{more}\n")
+    return EXIT_INTERRUPTED
+
+
+def _failed(args: argparse.Namespace, exc: BaseException) -> int:
+    """One line for a failure: exit 2 for the user's mistakes, 3 for a bug in usdhand."""
+    from usdhand.errors import is_user_error
+
+    if args.debug:
+        traceback.print_exc()
+    msg = " ".join(str(exc).split()) or type(exc).__name__
+    if isinstance(exc, MemoryError):
+        msg = f"out of memory ({msg}); the job is too big for this machine"
+    if is_user_error(exc):
+        sys.stderr.write(f"usdhand {args.verb}: error: {msg}\n")
+        return EXIT_INPUT
+    sys.stderr.write(f"usdhand {args.verb}: internal error: {type(exc).__name__}: {msg} "
+                     "(a bug in usdhand; rerun with --debug for the traceback)\n")
+    return EXIT_BUG
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not args.debug:
-        warnings.showwarning = _warning_line
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+    """Run one verb; returns the exit code (0 ok, 1 a check failed, 2 the user's mistake,
+    3 a bug in usdhand, 130 interrupted).
+
+    SIGINT and SIGTERM are handled from the first instruction on (:mod:`usdhand.interrupt`:
+    recorded, so a signal swallowed during a pxr import still stops the verb and no output
+    is renamed into place once one has arrived)."""
+    previous = interrupt.install()
+    args = None
     try:
-        return args.func(args)
+        args = build_parser().parse_args(argv)
+        interrupt.check()
+        with warnings.catch_warnings():
+            if not args.debug:
+                warnings.showwarning = _warning_line
+                # numpy's floating-point warnings are not the user's business: non-finite
+                # results are checked and reported where they matter
+                warnings.simplefilter("ignore", RuntimeWarning)
+            filtering = contextlib.nullcontext() if args.debug else filtered_stderr()
+            with filtering:
+                try:
+                    code = args.func(args)
+                    interrupt.check()
+                    return code
+                except KeyboardInterrupt:
+                    raise
+                except Exception as exc:
+                    if interrupt.received() is not None:
+                        raise KeyboardInterrupt from None  # a failure a signal caused
+                    return _failed(args, exc)
     except KeyboardInterrupt:
-        sys.stderr.write("usdhand: interrupted; no output written\n")
-        return 130
-    except (FileNotFoundError, ValueError, OSError) as exc:
-        if args.debug:
-            traceback.print_exc()
-        msg = " ".join(str(exc).split())
-        sys.stderr.write(f"usdhand {args.verb}: error: {msg}\n")
-        return EXIT_INPUT
+        return _interrupted(getattr(args, "verb", None))
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        interrupt.restore(previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

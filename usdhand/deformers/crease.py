@@ -9,6 +9,7 @@ import numpy as np
 
 from usdhand.deformers.base import Deformer, FrameBatch, frames_last
 from usdhand.deformers.palm import PosedPalmGrid, surface_rows
+from usdhand.errors import UserError
 from usdhand.geometry.surface import cross_components, unit_components
 from usdhand.rig.creases import MP_DOFS, working_depth
 
@@ -21,7 +22,7 @@ class CreaseDeformer(Deformer):
     def __init__(self, rig) -> None:
         super().__init__(rig)
         if rig.creases is None:
-            raise ValueError("this rig has no creases (re-run `usdhand rig`)")
+            raise UserError("this rig has no creases (re-run `usdhand rig`)")
         self.grid = PosedPalmGrid(rig)
         active = np.nonzero(rig.creases.vertex_depth > 0)[0]
         palm = rig.palm

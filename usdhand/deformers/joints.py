@@ -13,6 +13,7 @@ import numpy as np
 
 from usdhand.deformers.base import FrameBatch
 from usdhand.deformers.sweep import posed_sweep_keys
+from usdhand.errors import UserError
 from usdhand.geometry.joint_planes import joint_gate
 
 RADIUS_SPAN = 0.25
@@ -48,7 +49,7 @@ def joint_radius(rest: np.ndarray, t: np.ndarray, weight: np.ndarray, t_joint: f
     reach = RADIUS_SPAN * min(t_joint - t_prev, t_next - t_joint)
     ring = (weight >= 0.5) & (np.abs(t - t_joint) < reach)
     if not np.any(ring):
-        raise ValueError("no vertex is bound near a finger joint; the rig has no skin there")
+        raise UserError("no vertex is bound near a finger joint; the rig has no skin there")
     return float(np.median(np.linalg.norm(rest[ring] - center, axis=1)))
 
 

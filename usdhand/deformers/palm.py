@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdhand.deformers.base import Deformer, FrameBatch, frames_last
+from usdhand.errors import UserError
 from usdhand.geometry.bspline import interpolating_spline
 from usdhand.geometry.surface import offset_from_surface
 from usdhand.io.asset import JOINT_NAMES
@@ -29,7 +30,7 @@ class PosedPalmGrid:
     def __init__(self, rig) -> None:
         palm = rig.palm
         if palm is None:
-            raise ValueError("this rig has no palm surface (re-run `usdhand rig`)")
+            raise UserError("this rig has no palm surface (re-run `usdhand rig`)")
         self.palm = palm
         rest_grid = palm.grid_on(rig.rest_points)
         self.sign = palm.normal_sign(rest_grid, rig.frame.palm_normal)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from importlib.metadata import entry_points
 
 from usdhand.deformers.base import Deformer
+from usdhand.errors import UserError
 
 GROUP = "usdhand.deformers"
 _registry: dict[str, type[Deformer]] = {}
@@ -43,7 +44,7 @@ def get(name: str) -> type[Deformer]:
         return _registry[name]
     ep = _discover().get(name)
     if ep is None:
-        raise ValueError(f"unknown deformer {name!r}; known: {', '.join(available())}")
+        raise UserError(f"unknown deformer {name!r}; known: {', '.join(available())}")
     cls = ep.load()
     register(name, cls)
     return cls

@@ -10,6 +10,7 @@ import numpy as np
 
 from usdhand.deformers import registry
 from usdhand.deformers.base import FrameBatch, frames_last
+from usdhand.errors import UserError
 from usdhand.rig.pose import angles_from_mapping, clamp_angles, pose_skeleton
 
 BATCH = 16
@@ -47,7 +48,7 @@ class DeformerStack:
         self.rig = rig
         self.names = list(deformers if deformers is not None else rig.deformers)
         if not self.names:
-            raise ValueError("empty deformer stack")
+            raise UserError("empty deformer stack")
         self._classes = [registry.get(n) for n in self.names]  # unknown names fail here
         self._stages: list | None = None
 

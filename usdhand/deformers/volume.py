@@ -29,6 +29,7 @@ import numpy as np
 from usdhand.deformers.base import Deformer, FrameBatch, frames_last
 from usdhand.deformers.joints import FoldJoints
 from usdhand.deformers.sweep import SweepBlend
+from usdhand.errors import UserError
 from usdhand.geometry import kernels
 from usdhand.geometry.falloff import smoothstep
 from usdhand.geometry.mesh import vertex_face_matrix
@@ -193,7 +194,7 @@ class VolumeDeformer(Deformer):
     def __init__(self, rig) -> None:
         super().__init__(rig)
         if rig.triangles is None:
-            raise ValueError("the volume stage needs the mesh's faces; this rig has none")
+            raise UserError("the volume stage needs the mesh's faces; this rig has none")
         self.joints = FoldJoints(rig)
         gates = [j.gate(rig) for j in self.joints.joints]
         incidence = vertex_face_matrix(rig.triangles, rig.n_points)

@@ -77,6 +77,7 @@ import json
 import re
 from pathlib import Path
 
+from usdhand.errors import UserError
 from usdhand.io.asset import FINGERS, JOINT_NAMES
 
 __all__ = [
@@ -231,11 +232,11 @@ def resolve_name(value: str, source_names: list[str], canon: str = "joint",
         if len(hits) == 1:
             return hits[0]
         if len(hits) > 1:
-            raise ValueError(f"{origin}: joint map value {value!r} for {canon!r} matches "
-                             f"several joints: {[source_names[i] for i in hits]}; "
-                             "give the full joint path")
-    raise ValueError(f"{origin}: joint map value {value!r} for {canon!r} matches no joint "
-                     f"of the skeleton (joints: {source_names})")
+            raise UserError(f"{origin}: joint map value {value!r} for {canon!r} matches "
+                            f"several joints: {[source_names[i] for i in hits]}; "
+                            "give the full joint path")
+    raise UserError(f"{origin}: joint map value {value!r} for {canon!r} matches no joint "
+                    f"of the skeleton (joints: {source_names})")
 
 
 def match_joints(source_names, side: str | None = None, overrides: dict | None = None,
@@ -278,19 +279,19 @@ def match_joints(source_names, side: str | None = None, overrides: dict | None =
             tags = {split_side(names[i])[1] for i in hits}
             hint = (" (both hands are present: pass side='left' or 'right')"
                     if {"left", "right"} <= tags else "")
-            raise ValueError(f"{origin}: canonical joint {canon!r} matches several joints: "
-                             f"{[names[i] for i in hits]}{hint}; use a joint map to choose")
+            raise UserError(f"{origin}: canonical joint {canon!r} matches several joints: "
+                            f"{[names[i] for i in hits]}{hint}; use a joint map to choose")
         result[canon] = hits[0]
     if overrides:
         taken: dict[int, str] = {}
         for canon, value in overrides.items():
             if canon not in JOINT_NAMES:
-                raise ValueError(f"{origin}: joint map key {canon!r} is not a canonical joint "
-                                 f"(expected one of {list(JOINT_NAMES)})")
+                raise UserError(f"{origin}: joint map key {canon!r} is not a canonical joint "
+                                f"(expected one of {list(JOINT_NAMES)})")
             i = resolve_name(value, names, canon, origin)
             if i in taken:
-                raise ValueError(f"{origin}: joint map gives joint {names[i]!r} to both "
-                                 f"{taken[i]!r} and {canon!r}")
+                raise UserError(f"{origin}: joint map gives joint {names[i]!r} to both "
+                                f"{taken[i]!r} and {canon!r}")
             taken[i] = canon
         for i, canon in taken.items():
             for other in [c for c, j in result.items() if j == i and c not in overrides]:
@@ -314,17 +315,17 @@ def load_joint_map(path) -> dict[str, str]:
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{p}: not a JSON joint map ({exc})") from None
+        raise UserError(f"{p}: not a JSON joint map ({exc})") from None
     if not isinstance(data, dict):
-        raise ValueError(f"{p}: a joint map must be a JSON object "
-                         f"{{canonical joint: source joint}}, not {type(data).__name__}")
+        raise UserError(f"{p}: a joint map must be a JSON object "
+                        f"{{canonical joint: source joint}}, not {type(data).__name__}")
     out: dict[str, str] = {}
     for key, value in data.items():
         if key not in JOINT_NAMES:
-            raise ValueError(f"{p}: unknown canonical joint {key!r} "
-                             f"(expected one of {', '.join(JOINT_NAMES)})")
+            raise UserError(f"{p}: unknown canonical joint {key!r} "
+                            f"(expected one of {', '.join(JOINT_NAMES)})")
         if not isinstance(value, str) or not value.strip():
-            raise ValueError(f"{p}: joint map value for {key!r} must be a non-empty string "
-                             f"(a joint name or path), not {value!r}")
+            raise UserError(f"{p}: joint map value for {key!r} must be a non-empty string "
+                            f"(a joint name or path), not {value!r}")
         out[key] = value.strip()
     return out

@@ -18,6 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
+from usdhand.errors import UserError
 from usdhand.io.asset import HandAsset
 
 __all__ = ["LOADERS", "load_hand", "register_loader", "supported_extensions"]
@@ -71,10 +72,10 @@ def load_hand(path, prim_path: str | None = None, joint_map=None) -> HandAsset:
     ext = p.suffix.lower()
     loader = LOADERS.get(ext)
     if loader is None:
-        raise ValueError(f"{p}: unsupported file type {ext or '(no extension)'!r}; "
-                         f"supported: {', '.join(supported_extensions())}")
+        raise UserError(f"{p}: unsupported file type {ext or '(no extension)'!r}; "
+                        f"supported: {', '.join(supported_extensions())}")
     if not p.is_file():
-        raise ValueError(f"{p}: not a file")
+        raise UserError(f"{p}: not a file")
     from usdhand.rig.validate import check_asset
 
     asset = loader(p, prim_path=prim_path, joint_map=joint_map)

@@ -69,6 +69,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from usdhand.errors import UserError
 from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset, chain
 
 __all__ = ["make_sample_hand", "MIN_VERTICES", "MAX_VERTICES"]
@@ -878,13 +879,13 @@ def make_sample_hand(vertices: int = 7500, side: str = "right") -> HandAsset:
     the 25 canonical joints; no joint matrices and no skin weights.
     """
     if isinstance(vertices, bool) or not isinstance(vertices, (int, np.integer)):
-        raise ValueError(f"vertices must be an integer, got {vertices!r}")
+        raise UserError(f"vertices must be an integer, got {vertices!r}")
     vertices = int(vertices)
     if not MIN_VERTICES <= vertices <= MAX_VERTICES:
-        raise ValueError(f"vertices must be between {MIN_VERTICES} and {MAX_VERTICES}, "
-                         f"got {vertices}")
+        raise UserError(f"vertices must be between {MIN_VERTICES} and {MAX_VERTICES}, "
+                        f"got {vertices}")
     if side not in ("right", "left"):
-        raise ValueError(f"side must be 'right' or 'left', got {side!r}")
+        raise UserError(f"side must be 'right' or 'left', got {side!r}")
     model, points, tris = _generate(vertices)
     _, g = model.sdf_grad(points)
     normals = _unit_rows(g)

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from usdhand.errors import UserError
 from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset, chain
 from usdhand.io.gltf import compact_weights
 from usdhand.io.jointmap import detect_side, load_joint_map, match_joints, missing_joints
@@ -131,15 +132,15 @@ def _select(stage, prim_path, path):
     if prim_path is not None:
         prim = stage.GetPrimAtPath(str(prim_path))
         if not prim:
-            raise ValueError(f"{path}: no prim at {prim_path}")
+            raise UserError(f"{path}: no prim at {prim_path}")
         if not prim.IsA(UsdGeom.Mesh):
-            raise ValueError(f"{path}: {prim_path} is a {prim.GetTypeName() or 'typeless prim'}"
-                             ", not a UsdGeom.Mesh")
+            raise UserError(f"{path}: {prim_path} is a {prim.GetTypeName() or 'typeless prim'}"
+                            ", not a UsdGeom.Mesh")
         mesh_prim = prim
     else:
         if len(bound) > 1:
-            raise ValueError(f"{path}: several skinned meshes "
-                             f"{sorted(str(p) for p in bound)}; choose one with --prim")
+            raise UserError(f"{path}: several skinned meshes "
+                            f"{sorted(str(p) for p in bound)}; choose one with --prim")
         if bound:
             mesh_prim = stage.GetPrimAtPath(next(iter(bound)))
         else:
@@ -147,11 +148,11 @@ def _select(stage, prim_path, path):
                       if p.IsA(UsdGeom.Mesh) and UsdGeom.Imageable(p).ComputePurpose()
                       != UsdGeom.Tokens.guide]  # not a rig guide (usdhand's palm surface)
             if not meshes:
-                raise ValueError(f"{path}: no UsdGeom.Mesh found")
+                raise UserError(f"{path}: no UsdGeom.Mesh found")
             if len(meshes) > 1:
-                raise ValueError(f"{path}: no mesh is bound to a Skeleton and there are several "
-                                 f"meshes {[str(p.GetPath()) for p in meshes]}; choose one "
-                                 "with --prim")
+                raise UserError(f"{path}: no mesh is bound to a Skeleton and there are several "
+                                f"meshes {[str(p.GetPath()) for p in meshes]}; choose one "
+                                "with --prim")
             mesh_prim = meshes[0]
     mesh_path = mesh_prim.GetPath()
     skel, query = bound.get(mesh_path, (None, None))
@@ -162,9 +163,9 @@ def _select(stage, prim_path, path):
         skels = [p for p in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies())
                  if p.IsA(UsdSkel.Skeleton)]
         if len(skels) != 1:
-            raise ValueError(f"{path}: mesh {mesh_path} is not bound to a Skeleton and the "
-                             f"stage has {len(skels)} Skeleton prims "
-                             f"{[str(p.GetPath()) for p in skels]}; bind it (skel:skeleton)")
+            raise UserError(f"{path}: mesh {mesh_path} is not bound to a Skeleton and the "
+                            f"stage has {len(skels)} Skeleton prims "
+                            f"{[str(p.GetPath()) for p in skels]}; bind it (skel:skeleton)")
         skel = UsdSkel.Skeleton(skels[0])
     return mesh_prim, skel, query
 
@@ -198,9 +199,9 @@ def read_usdskel(path, prim_path: str | None = None,
     try:
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as exc:
-        raise ValueError(f"{path}: cannot open as a USD stage ({str(exc).strip()})") from None
+        raise UserError(f"{path}: cannot open as a USD stage ({str(exc).strip()})") from None
     if stage is None:
-        raise ValueError(f"{path}: cannot open as a USD stage")
+        raise UserError(f"{path}: cannot open as a USD stage")
 
     mesh_prim, skel, query = _select(stage, prim_path, path)
     mesh_path = mesh_prim.GetPath()
@@ -213,14 +214,14 @@ def read_usdskel(path, prim_path: str | None = None,
     counts = _value(mesh.GetFaceVertexCountsAttr(), Usd)
     indices = _value(mesh.GetFaceVertexIndicesAttr(), Usd)
     if pts is None or counts is None or indices is None:
-        raise ValueError(f"{path}: mesh {mesh_path} lacks points or topology")
+        raise UserError(f"{path}: mesh {mesh_path} lacks points or topology")
     points = np.array(pts, dtype=np.float64).reshape(-1, 3)
     counts = np.array(counts, dtype=np.int64)
     indices = np.array(indices, dtype=np.int64)
     n = len(points)
     if counts.sum() != len(indices) or (len(indices) and (indices.min() < 0 or indices.max() >= n)):
-        raise ValueError(f"{path}: mesh {mesh_path} has inconsistent topology "
-                         f"({counts.sum()} face-vertices, {len(indices)} indices, {n} points)")
+        raise UserError(f"{path}: mesh {mesh_path} has inconsistent topology "
+                        f"({counts.sum()} face-vertices, {len(indices)} indices, {n} points)")
 
     primvars = UsdGeom.PrimvarsAPI(mesh_prim)
     normals = None
@@ -252,7 +253,7 @@ def read_usdskel(path, prim_path: str | None = None,
     # ---- skeleton ------------------------------------------------------------------------
     tokens = [str(t) for t in (_value(skel.GetJointsAttr(), Usd) or [])]
     if not tokens:
-        raise ValueError(f"{origin} has no joints")
+        raise UserError(f"{origin} has no joints")
     sparents = _joint_parents(tokens)
     bind = _value(skel.GetBindTransformsAttr(), Usd)
     if bind is not None and len(bind) == len(tokens):
@@ -260,8 +261,8 @@ def read_usdskel(path, prim_path: str | None = None,
     else:
         rest = _value(skel.GetRestTransformsAttr(), Usd)
         if rest is None or len(rest) != len(tokens):
-            raise ValueError(f"{origin} has neither bindTransforms nor restTransforms for its "
-                             f"{len(tokens)} joints")
+            raise UserError(f"{origin} has neither bindTransforms nor restTransforms for its "
+                            f"{len(tokens)} joints")
         warnings.warn(f"{origin} has no valid bindTransforms; using the rest pose",
                       stacklevel=2)
         rest = np.array(rest, dtype=np.float64).reshape(-1, 4, 4)
@@ -287,9 +288,9 @@ def read_usdskel(path, prim_path: str | None = None,
     fixable = [c for c in missing if c in _TIPS and _TIPS[c] in mapping]
     fatal = [c for c in missing if c not in fixable]
     if fatal:
-        raise ValueError(f"{origin} is not a complete hand: missing canonical joint(s) "
-                         f"{', '.join(fatal)} (joints: {[t.rpartition('/')[2] for t in tokens]});"
-                         " pass a joint map to name them")
+        raise UserError(f"{origin} is not a complete hand: missing canonical joint(s) "
+                        f"{', '.join(fatal)} (joints: {[t.rpartition('/')[2] for t in tokens]});"
+                        " pass a joint map to name them")
 
     # ---- skin ----------------------------------------------------------------------------
     geom_bind = np.eye(4)
@@ -322,19 +323,19 @@ def read_usdskel(path, prim_path: str | None = None,
     if influences is not None:
         ji, jw, k, rigid, order = influences
         if k < 1 or len(ji) != len(jw) or len(ji) % k:
-            raise ValueError(f"{path}: {mesh_path} joint influences are malformed "
-                             f"({len(ji)} indices, {len(jw)} weights, elementSize {k})")
+            raise UserError(f"{path}: {mesh_path} joint influences are malformed "
+                            f"({len(ji)} indices, {len(jw)} weights, elementSize {k})")
         ji, jw = ji.reshape(-1, k), jw.reshape(-1, k)
         if rigid:
             ji, jw = np.repeat(ji[:1], n, axis=0), np.repeat(jw[:1], n, axis=0)
         if len(ji) != n:
-            raise ValueError(f"{path}: {mesh_path} has {len(ji)} influence sets for {n} points")
+            raise UserError(f"{path}: {mesh_path} has {len(ji)} influence sets for {n} points")
         where = {t.strip("/"): i for i, t in enumerate(tokens)}
         local = (np.arange(len(tokens)) if order is None
                  else np.array([where.get(t.strip("/"), -1) for t in order], dtype=np.int64))
         if ji.size and (ji.min() < 0 or ji.max() >= len(local)):
-            raise ValueError(f"{path}: {mesh_path} jointIndices reach {ji.max()} but there "
-                             f"are {len(local)} joints")
+            raise UserError(f"{path}: {mesh_path} jointIndices reach {ji.max()} but there "
+                            f"are {len(local)} joints")
         canon_of_skel = np.full(len(tokens), -1, dtype=np.int64)
         for c, i in mapping.items():
             canon_of_skel[i] = JOINT_NAMES.index(c)
@@ -397,8 +398,8 @@ def read_usdskel(path, prim_path: str | None = None,
         bone = dip - par
         length = float(np.linalg.norm(bone))
         if length <= 0:
-            raise ValueError(f"{origin}: cannot extrapolate {tip}: {_TIPS[tip]} coincides with "
-                             "its parent")
+            raise UserError(f"{origin}: cannot extrapolate {tip}: {_TIPS[tip]} coincides with "
+                            "its parent")
         d = bone / length
         reach, how = 0.8 * length, "0.8 x the parent bone length"
         if dense is not None:

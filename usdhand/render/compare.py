@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
+from usdhand.errors import UserError
 from usdhand.render.images import IMAGE_EXTENSIONS, read_image
 from usdhand.usd.stage import write_atomically
 
@@ -33,7 +34,7 @@ class Thresholds:
         for name in ("fail", "failpercent", "hardfail", "warn"):
             v = getattr(self, name)
             if not v >= 0:  # also rejects NaN
-                raise ValueError(f"--{name} {v}: must be a number >= 0")
+                raise UserError(f"--{name} {v}: must be a number >= 0")
 
 
 @dataclass
@@ -147,18 +148,18 @@ def compare_paths(a: str | Path, b: str | Path, thresholds: Thresholds = Thresho
         if not p.exists():
             raise FileNotFoundError(f"{p}: no such file or folder")
     if a.is_dir() != b.is_dir():
-        raise ValueError(f"{a} and {b}: compare two files or two folders, not one of each")
+        raise UserError(f"{a} and {b}: compare two files or two folders, not one of each")
     if diff is not None and os.path.realpath(diff) in (os.path.realpath(a), os.path.realpath(b)):
-        raise ValueError(f"--diff {diff}: is an input; refusing to overwrite it")
+        raise UserError(f"--diff {diff}: is an input; refusing to overwrite it")
     if not a.is_dir():
         return [compare_images(a, b, thresholds, diff, scale)]
     left, right = _images(a), _images(b)
     if not left and not right:
-        raise ValueError(f"{a} and {b}: no images to compare")
+        raise UserError(f"{a} and {b}: no images to compare")
     if diff is not None:
         diff = Path(diff)
         if diff.exists() and not diff.is_dir():
-            raise ValueError(f"--diff {diff}: must be a folder when comparing folders")
+            raise UserError(f"--diff {diff}: must be a folder when comparing folders")
         diff.mkdir(parents=True, exist_ok=True)
     out = []
     for name in sorted(set(left) | set(right)):

@@ -9,12 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
+from usdhand.errors import UserError
+from usdhand.frames import MAX_FRAMES
+from usdhand.outputs import check_output_file, check_output_folder
 from usdhand.render.colors import vertex_colors
 from usdhand.render.gl import DEFAULT_SAMPLES
 from usdhand.render.images import FORMATS, contact_sheet, sheet_cell, write_image
 from usdhand.render.scene import AZIMUTH, BACKGROUND, Framing, HandRenderer
 from usdhand.render.source import REST, RenderSource
-from usdhand.usd.stage import UsdInputError
 
 MAX_SIZE = 8192
 MAX_SAMPLES = 32
@@ -36,9 +38,9 @@ def parse_size(spec: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in spec.lower().split("x"))
     except ValueError:
-        raise ValueError(f"--size {spec!r}: expected WxH, e.g. 512x512") from None
+        raise UserError(f"--size {spec!r}: expected WxH, e.g. 512x512") from None
     if not (8 <= w <= MAX_SIZE and 8 <= h <= MAX_SIZE):
-        raise ValueError(f"--size {spec!r}: width and height must be 8 to {MAX_SIZE}")
+        raise UserError(f"--size {spec!r}: width and height must be 8 to {MAX_SIZE}")
     return w, h
 
 
@@ -55,33 +57,29 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
                 fmt: str = "png", sheet: bool = False, color: str = "skin",
                 guides: bool = False, prim_path: str | None = None,
                 progress: Callable[[int, int], None] | None = None,
-                samples: int = DEFAULT_SAMPLES) -> RenderReport:
+                samples: int = DEFAULT_SAMPLES, max_frames: int = MAX_FRAMES) -> RenderReport:
     """Render ``input_path`` into ``output_dir``: ``frame.NNNN.<fmt>`` per time code, or
     ``turntable.NNN.<fmt>`` for ``turntable`` views around the up axis at one frame (the
     last of ``frames``, default the stage's last); ``sheet`` adds ``sheet.<fmt>``.
     ``samples``: multisamples per pixel (0: one, with FXAA on the edges; see
-    :class:`~usdhand.render.scene.HandRenderer`)."""
+    :class:`~usdhand.render.scene.HandRenderer`); at most ``max_frames`` frames. Every
+    image path is checked (a regular file or nothing) before anything is drawn."""
     if fmt not in FORMATS:
-        raise ValueError(f"--format {fmt!r}: choose from {', '.join(FORMATS)}")
+        raise UserError(f"--format {fmt!r}: choose from {', '.join(FORMATS)}")
     if turntable is not None and not 1 <= turntable <= 3600:
-        raise ValueError(f"--turntable {turntable}: need 1 to 3600 views")
+        raise UserError(f"--turntable {turntable}: need 1 to 3600 views")
     if not 0 <= samples <= MAX_SAMPLES:
-        raise ValueError(f"--samples {samples}: need 0 (FXAA) to {MAX_SAMPLES}")
-    out = Path(output_dir)
-    if out.exists() and not out.is_dir():
-        raise UsdInputError(f"{out}: exists and is not a folder")
+        raise UserError(f"--samples {samples}: need 0 (FXAA) to {MAX_SAMPLES}")
+    out = check_output_folder(output_dir)
     src = RenderSource.open(input_path, prim_path)
     src.rig  # noqa: B018 -- validates the rig (and the poses or baked points) before any output
     colors = vertex_colors(color, lambda: src.rig)
-    times = src.times(frames)
+    times = src.times(frames, max_frames)
     if turntable is not None:
         if frames is not None and len(times) > 1:
-            raise ValueError(f"--frames {frames}: a turntable renders one frame; give one "
-                             "time code, e.g. --frames 48")
+            raise UserError(f"--frames {frames}: a turntable renders one frame; give one "
+                            "time code, e.g. --frames 48")
         times = times[-1:]
-    points = src.points(times)
-    guide_geo = src.guides(times) if guides else None
-    framing = Framing.of(points, src.up_axis)
     if turntable is not None:
         views = [(0, AZIMUTH + 360.0 * i / turntable) for i in range(turntable)]
         names = [(f"turntable.{i:03d}", f"{360.0 * i / turntable:g} deg")
@@ -89,6 +87,11 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
     else:
         views = [(f, AZIMUTH) for f in range(len(times))]
         names = [_frame_name(t) for t in times]
+    for stem, _ in names + ([("sheet", "")] if sheet else []):
+        check_output_file(out / f"{stem}.{fmt}")
+    points = src.points(times)
+    guide_geo = src.guides(times) if guides else None
+    framing = Framing.of(points, src.up_axis)
     report = RenderReport()
     pending = []
 

@@ -9,6 +9,7 @@ from functools import cached_property
 import numpy as np
 from pxr import Usd, UsdGeom
 
+from usdhand.frames import MAX_FRAMES
 from usdhand.geometry.mesh import triangulate, weld
 from usdhand.render.scene import GuideGeometry, spheres, tubes
 from usdhand.rig.model import HandRig
@@ -56,15 +57,16 @@ class RenderSource:
         """The rig, validated (every problem raised at once, before anything is drawn)."""
         return check_rig_prim(self.prim)
 
-    def times(self, spec: str | None = None) -> list[float | None]:
-        """Time codes to draw: ``A:B`` or ``T``, else every frame; ``[REST]`` for a stage
-        with no animation at all."""
+    def times(self, spec: str | None = None, max_frames: int = MAX_FRAMES
+              ) -> list[float | None]:
+        """Time codes to draw: ``A:B`` or ``T``, else every frame (at most ``max_frames``);
+        ``[REST]`` for a stage with no animation at all."""
         animated = (pose_times(self.prim) or self.baked or self.stage.HasAuthoredTimeCodeRange())
         if spec is None and not animated:
             return [REST]
         if spec is not None and ":" not in spec:
             spec = f"{spec}:{spec}"
-        return parse_frames(spec, self.stage, self.prim)
+        return parse_frames(spec, self.stage, self.prim, max_frames)
 
     def _tc(self, t: float | None) -> Usd.TimeCode:
         return Usd.TimeCode.Default() if t is REST else Usd.TimeCode(t)

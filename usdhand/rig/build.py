@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from usdhand.errors import UserError
 from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset, joint_parents
 from usdhand.rig.binding import bind_sweep
 from usdhand.rig.creases import MP_DOFS, Crease, bind_creases, load_creases
@@ -40,10 +41,10 @@ def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = K
     if weights is None:
         weights = "skin" if has_skin else "funnel"
     if weights not in WEIGHT_METHODS:
-        raise ValueError(f"unknown weight method {weights!r}; choose from {WEIGHT_METHODS}")
+        raise UserError(f"unknown weight method {weights!r}; choose from {WEIGHT_METHODS}")
     if weights == "skin" and not has_skin:
-        raise ValueError(f"{asset.source or asset.name}: --weights skin needs an input with "
-                         "skin weights (glTF JOINTS_0/WEIGHTS_0 or UsdSkel jointWeights)")
+        raise UserError(f"{asset.source or asset.name}: --weights skin needs an input with "
+                        "skin weights (glTF JOINTS_0/WEIGHTS_0 or UsdSkel jointWeights)")
     frame = hand_frame(joints, asset.side)
     axes = joint_axes(joints, frame)
     sweeps = [sweep_keys(f, joints, axes, frame.length, key_ratio, key_cap) for f in FINGERS]

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
+from usdhand.frames import MAX_FRAMES, check_frame_range
 from usdhand.io.asset import JOINT_NAMES, HandAsset
 from usdhand.io.usdskel import find_hand_mesh
 from usdhand.rig.build import build_rig
@@ -138,13 +139,15 @@ def _to_authored_space(asset: HandAsset, authored: np.ndarray) -> None:
 
 
 def animate_file(input_path: str, preset: str, output: str, frames: str | None = None,
-                 prim_path: str | None = None) -> tuple[Path, int]:
-    """Write preset ``hand:pose:angles`` samples over the rigged asset into a new layer."""
+                 prim_path: str | None = None, max_frames: int = MAX_FRAMES
+                 ) -> tuple[Path, int]:
+    """Write preset ``hand:pose:angles`` samples over the rigged asset into a new layer
+    (``frames`` "A:B", at most ``max_frames`` frames)."""
+    a, b = _frame_range(frames, input_path, max_frames)
     stage = open_stage(input_path)
     check_output_path(output, [input_path, *layer_paths(stage)])
     prim = find_rigged_mesh(stage, prim_path)
     rig = read_rig(prim)
-    a, b = _frame_range(frames)
     times = np.arange(a, b + 1, dtype=np.float64)
     angles = preset_angles(preset, len(times))
     angles = clamp_angles(rig.dofs, angles, list(times))
@@ -157,16 +160,20 @@ def animate_file(input_path: str, preset: str, output: str, frames: str | None =
     return Path(output), len(times)
 
 
-def _frame_range(spec: str | None) -> tuple[int, int]:
+def _frame_range(spec: str | None, input_path: str, max_frames: int) -> tuple[int, int]:
+    """``--frames A:B`` (whole numbers, A < B, at most ``max_frames`` frames) or 1:48."""
     if spec is None:
         return 1, 48
     try:
-        a, b = (int(x) for x in spec.split(":"))
+        a, b = (float(x) for x in spec.split(":"))
+        if not (a.is_integer() and b.is_integer()):
+            raise ValueError
     except ValueError:
         raise UsdInputError(f"--frames {spec!r}: expected integers A:B, e.g. 1:48") from None
     if b <= a:
         raise UsdInputError(f"--frames {spec!r}: need A < B")
-    return a, b
+    check_frame_range(a, b, f"{input_path}: --frames", max_frames)
+    return int(a), int(b)
 
 
 def write_crease_template(input_path: str, output: str, size: int = 1024,

@@ -16,6 +16,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom
 
 from usdhand.deformers.stack import BATCH, DeformerStack
+from usdhand.frames import MAX_FRAMES, check_frame_range
 from usdhand.geometry import kernels
 from usdhand.geometry.mesh import VertexNormals, triangulate, weld
 from usdhand.rig.pose import clamp_angles
@@ -59,14 +60,18 @@ def find_rigged_mesh(stage: Usd.Stage, prim_path: str | None = None) -> Usd.Prim
     return rigged[0]
 
 
-def parse_frames(spec: str | None, stage: Usd.Stage, prim: Usd.Prim) -> list[float]:
-    """Frames to bake: ``A:B`` (inclusive, integer steps) or every frame of the pose range."""
+def parse_frames(spec: str | None, stage: Usd.Stage, prim: Usd.Prim,
+                 max_frames: int = MAX_FRAMES) -> list[float]:
+    """Frames to bake: ``A:B`` (inclusive, integer steps) or every frame of the pose range;
+    at most ``max_frames`` (checked before the list is built, :mod:`usdhand.frames`)."""
     src = stage.GetRootLayer().identifier
     authored = pose_times(prim)
     if stage.HasAuthoredTimeCodeRange():
         lo, hi = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+        where = f"{src}: the stage's time range"
     elif authored:
         lo, hi = min(authored), max(authored)
+        where = f"{src}: the pose time samples of {prim.GetPath()} span"
     else:
         lo = hi = None
     if spec is None:
@@ -84,6 +89,8 @@ def parse_frames(spec: str | None, stage: Usd.Stage, prim: Usd.Prim) -> list[flo
             raise UsdInputError(f"--frames {spec!r}: need finite A <= B")
         if lo is not None and (a < lo or b > hi):
             raise UsdInputError(f"--frames {spec}: outside the stage's range {lo:g}:{hi:g}")
+        where = f"{src}: --frames"
+    check_frame_range(a, b, where, max_frames)
     return [float(t) for t in np.arange(a, b + 0.5, 1.0)] if b > a else [float(a)]
 
 
@@ -100,8 +107,10 @@ class BakeReport:
 
 def bake(input_path: str, output_path: str, frames: str | None = None,
          deformers: list[str] | None = None, prim_path: str | None = None,
-         progress: Callable[[int, int], None] | None = None) -> BakeReport:
-    """Bake the rigged, posed mesh of ``input_path`` into a new layer at ``output_path``.
+         progress: Callable[[int, int], None] | None = None,
+         max_frames: int = MAX_FRAMES) -> BakeReport:
+    """Bake the rigged, posed mesh of ``input_path`` into a new layer at ``output_path``
+    (at most ``max_frames`` frames).
 
     Frames are deformed and written in batches; a .usdc (or .usd) output is written straight
     to its file batch by batch, so memory stays bounded whatever the frame count.
@@ -110,7 +119,7 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
     check_output_path(output_path, [input_path, *layer_paths(stage)])
     prim = find_rigged_mesh(stage, prim_path)
     rig = check_rig_prim(prim, needs_pose=True)  # every problem found before any output
-    times = parse_frames(frames, stage, prim)
+    times = parse_frames(frames, stage, prim, max_frames)
     angles = clamp_angles(rig.dofs, read_pose(prim, times, rig), times)  # warns here
     stack = DeformerStack(rig, deformers)
     with_guides = bool(present_guide_kinds(stage, prim.GetPath(), rig))
@@ -132,7 +141,7 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
                                         dtype=np.float32)
             ext = np.stack([last.min(axis=0), last.max(axis=0)])  # (2, 3, F)
             if not np.all(np.isfinite(ext)):  # min and max propagate NaN and keep +-inf
-                raise ValueError(f"{where}: the deformer produced non-finite points "
+                raise UsdInputError(f"{where}: the deformer produced non-finite points "
                                  f"at time {times[sl.start]:g}; nothing written")
             rows = np.ascontiguousarray(last.transpose(2, 0, 1))
             ext = np.ascontiguousarray(ext.transpose(2, 0, 1))

@@ -8,6 +8,9 @@ from pathlib import Path
 
 from pxr import Sdf, Tf, Usd, UsdGeom
 
+from usdhand import interrupt
+from usdhand.errors import OutputError
+from usdhand.outputs import check_output_file, is_full, is_no_space, no_space_error
 from usdhand.usd.ahead import fork_frozen
 
 USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
@@ -269,13 +272,17 @@ def copy_stage_metadata(src: Usd.Stage, layer: Sdf.Layer) -> None:
 
 
 def check_output_path(output: str | os.PathLike, inputs: list[str]) -> Path:
-    """Refuse an output that is an input (or one of its layers) or sits in a missing or
-    read-only folder."""
+    """Refuse an output that is an input (or one of its layers), is not a regular file
+    (a device, a FIFO, a folder: :func:`~usdhand.outputs.check_output_file`) or sits in a
+    missing or read-only folder. Called before any work, so also where a signal that
+    arrived during start-up stops the verb (:func:`usdhand.interrupt.check`)."""
+    interrupt.check()
     out = Path(output)
     real = os.path.realpath(out)
     for i in inputs:
         if i and os.path.realpath(i) == real:
             raise UsdInputError(f"{out}: output path is an input; refusing to overwrite it")
+    check_output_file(out)
     folder = out.parent if str(out.parent) else Path(".")
     if not folder.is_dir():
         raise UsdInputError(f"{out}: folder {folder} does not exist")
@@ -305,24 +312,62 @@ def write_atomically(output: str | os.PathLike, write: Callable[[str], None]) ->
 
     An interrupted write (an exception, Ctrl-C, SIGTERM: the CLI turns it into
     KeyboardInterrupt) removes the temporary file and leaves the previous output, or none,
-    never a partial file. A process killed outright (SIGKILL) cannot clean up: its hidden
-    temporary file names its pid, is never at the output path, and is removed by the next
-    write of the same output once that process is gone (:func:`remove_stale_temps`).
+    never a partial file. So does a signal that arrived at any time before the rename, even
+    one whose exception was swallowed (:mod:`usdhand.interrupt`). The output is checked to be
+    a regular file (or absent) again right before the rename. A failed write becomes one
+    :class:`~usdhand.errors.OutputError` naming the output (a full disk: its mount point,
+    device and free space; usd-core's own error otherwise). A process killed outright
+    (SIGKILL) cannot clean up: its hidden temporary file names its pid, is never at the
+    output path, and is removed by the next write of the same output once that process is
+    gone (:func:`remove_stale_temps`).
     """
     out = Path(output)
     folder = out.parent if str(out.parent) else Path(".")
     remove_stale_temps(out)
     prefix, suffix = temp_prefix(out)
-    fd, tmp = tempfile.mkstemp(prefix=f"{prefix}{os.getpid()}.", suffix=suffix, dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f"{prefix}{os.getpid()}.", suffix=suffix,
+                                   dir=folder)
+    except OSError as exc:
+        if is_no_space(exc):
+            raise no_space_error(out) from None
+        raise
     os.close(fd)
     try:
-        write(tmp)
+        try:
+            write(tmp)
+        except (OSError, Tf.ErrorException) as exc:
+            raise _write_error(out, tmp, exc) from None
         os.chmod(tmp, _file_mode(out))
-        os.replace(tmp, out)
+        with interrupt.committing():
+            check_output_file(out)  # again: something may have been put there meanwhile
+            os.replace(tmp, out)
+        interrupt.note_written(str(out))
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def _write_error(out: Path, tmp: str, exc: BaseException) -> BaseException:
+    """The one-line error for a failed ``write(tmp)`` of ``out`` (the unfinished temporary
+    file removed: measured before, so the free space is the device's at the failure)."""
+    try:
+        written = os.path.getsize(tmp)
+    except OSError:
+        written = 0
+    folder = out.parent if str(out.parent) else Path(".")
+    if is_no_space(exc) or is_full(folder):
+        err = no_space_error(out, written)
+    elif isinstance(exc, OutputError) or not isinstance(exc, Tf.ErrorException):
+        err = exc  # our own message already names the output; or a path/permission error
+    else:
+        err = OutputError(f"{out}: cannot write: {usd_reason(exc)}")
+    try:
+        os.unlink(tmp)
+    except OSError:
+        pass
+    return err
 
 
 def remove_stale_temps(output: str | os.PathLike) -> list[Path]:
@@ -379,7 +424,7 @@ def export_layer(layer: Sdf.Layer, output: str | os.PathLike) -> None:
     def write(tmp: str) -> None:
         args = {"format": "usdc"} if Path(output).suffix == ".usd" else {}
         if not final.Export(tmp, args=args):
-            raise OSError(f"{output}: could not write the layer")
+            raise OutputError(f"{output}: could not write the layer")
 
     write_atomically(output, write)
 

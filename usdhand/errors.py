@@ -1,0 +1,29 @@
+"""What counts as a user's mistake (exit 2, one line) and what is a bug in usdhand (exit 3).
+
+No heavy imports: the CLI classifies errors with this module whatever was loaded.
+"""
+from __future__ import annotations
+
+
+class UserError(ValueError):
+    """A mistake in what the user gave usdhand (a file, an argument, where an output goes):
+    the message names the file, prim, attribute or option, and the CLI prints it as one line
+    with exit 2."""
+
+
+class OutputError(UserError):
+    """An output that cannot be written: not a regular file, a full disk, a failed save.
+    The message names the output."""
+
+
+def is_user_error(exc: BaseException) -> bool:
+    """True for the errors a user can cause: :class:`UserError`; every other ``ValueError``
+    subclass usdhand defines (``UsdInputError``, ``RigError``, ``PoseError``, ``GltfError``,
+    ``CreaseError``, ...: the project's input errors, all raised with a message naming the
+    input); ``OSError`` (paths, permissions, disks, a missing renderer); ``MemoryError``
+    after the bounds (a job too big for this machine). Anything else (a plain ``ValueError``,
+    ``TypeError``, an unmapped ``pxr.Tf.ErrorException``, ...) is a bug in usdhand."""
+    if isinstance(exc, (UserError, OSError, MemoryError)):
+        return True
+    return any(issubclass(c, ValueError) and c is not ValueError
+               and c.__module__.split(".")[0] == "usdhand" for c in type(exc).__mro__)

@@ -1,0 +1,92 @@
+"""SIGINT and SIGTERM as a recorded fact, not only an exception.
+
+The CLI installs :func:`install` as the first thing it does. A signal then raises
+``KeyboardInterrupt`` (so atomic writes remove their temporary file) AND is recorded here,
+because an exception raised at the wrong moment can be swallowed: pxr's module loader catches
+whatever Python raises while it post-processes a module ("Error occurred postprocessing
+module pxr.Vt._vt"), and the bake would go on. :func:`check` turns a recorded signal into
+``KeyboardInterrupt`` again; the atomic writer calls it right before renaming an output
+into place (inside :func:`committing`), so no output is replaced once a signal has arrived,
+wherever it landed. No heavy imports here: this module must load before anything else.
+"""
+from __future__ import annotations
+
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+_received: int | None = None
+_active = False
+_committing = 0
+_written: list[str] = []
+
+
+def _handler(signum: int, frame) -> None:
+    global _received
+    if _received is None:
+        _received = signum
+    if not _committing:
+        raise KeyboardInterrupt
+
+
+def install() -> dict[int, object] | None:
+    """Handle SIGINT and SIGTERM from now on (main thread only; elsewhere a no-op returning
+    None); returns the previous handlers for :func:`restore`. Forgets earlier signals."""
+    global _received, _active
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    previous = {s: signal.signal(s, _handler) for s in SIGNALS}
+    _received, _active = None, True
+    _written.clear()
+    return previous
+
+
+def restore(previous: dict[int, object] | None) -> None:
+    """Put back the handlers :func:`install` replaced."""
+    global _active
+    if previous is None:
+        return
+    for s, h in previous.items():
+        signal.signal(s, h)
+    _active = False
+
+
+def received() -> int | None:
+    """The first signal received since :func:`install`, or None."""
+    return _received
+
+
+def check() -> None:
+    """Raise ``KeyboardInterrupt`` if a signal was received (even if its exception was
+    swallowed on the way)."""
+    if _received is not None:
+        raise KeyboardInterrupt
+
+
+@contextmanager
+def committing() -> Iterator[None]:
+    """Around renaming an output into place: :func:`check` first, then a signal arriving
+    inside the block is recorded but not raised until the block ends, so the rename happens
+    entirely before it, or (checked first) not at all."""
+    global _committing
+    _committing += 1
+    try:
+        check()
+        yield
+    finally:
+        _committing -= 1
+    check()
+
+
+def note_written(path: str) -> None:
+    """Record an output renamed into place (for the CLI's "interrupted" message)."""
+    if _active:
+        _written.append(path)
+
+
+def written() -> list[str]:
+    """Outputs renamed into place since :func:`install`."""
+    return list(_written)
