@@ -142,7 +142,7 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
             ext = np.stack([last.min(axis=0), last.max(axis=0)])  # (2, 3, F)
             if not np.all(np.isfinite(ext)):  # min and max propagate NaN and keep +-inf
                 raise UsdInputError(f"{where}: the deformer produced non-finite points "
-                                 f"at time {times[sl.start]:g}; nothing written")
+                                   f"at time {times[sl.start]:g}; nothing written")
             rows = np.ascontiguousarray(last.transpose(2, 0, 1))
             ext = np.ascontiguousarray(ext.transpose(2, 0, 1))
             guide = guide_points(rig, fb.angles, fb, outputs.get("sweep")) if with_guides else {}
