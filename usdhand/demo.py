@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from usdhand.io.sample import make_sample_hand
+from usdhand.outputs import check_output_file, check_output_folder
 from usdhand.render.job import render_file
 from usdhand.usd.authoring import animate_file, rig_file, write_sample
 from usdhand.usd.bake import bake, terminal_progress
@@ -13,7 +14,7 @@ from usdhand.usd.schema import schema_dir
 def run_demo(folder: Path, vertices: int = 7500) -> dict[str, Path]:
     """sample -> rig -> fist animation -> bake -> a turntable of the fist and a contact sheet
     of the animation; returns the files and folders written."""
-    folder.mkdir(parents=True, exist_ok=True)
+    check_output_folder(folder)
     files = {
         "sample": folder / "hand.usda",
         "rigged": folder / "hand_rigged.usda",
@@ -22,6 +23,9 @@ def run_demo(folder: Path, vertices: int = 7500) -> dict[str, Path]:
         "turntable": folder / "turntable",
         "frames": folder / "frames",
     }
+    for name, path in files.items():  # every output checked before any work
+        (check_output_folder if name in ("turntable", "frames") else check_output_file)(path)
+    folder.mkdir(parents=True, exist_ok=True)
     write_sample(make_sample_hand(vertices, "right"), str(files["sample"]))
     print(f"sample hand      {files['sample']}")
     rig_file(str(files["sample"]), str(files["rigged"]))

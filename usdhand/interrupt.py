@@ -45,13 +45,14 @@ def install() -> dict[int, object] | None:
 
 
 def restore(previous: dict[int, object] | None) -> None:
-    """Put back the handlers :func:`install` replaced."""
-    global _active
+    """Put back the handlers :func:`install` replaced, and forget the signal (library calls
+    made later in the same process are not interrupted by it)."""
+    global _active, _received
     if previous is None:
         return
     for s, h in previous.items():
         signal.signal(s, h)
-    _active = False
+    _active, _received = False, None
 
 
 def received() -> int | None:

@@ -17,6 +17,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from usdhand.errors import UserError
+from usdhand.outputs import check_output_file
 from usdhand.render.images import IMAGE_EXTENSIONS, read_image
 from usdhand.usd.stage import write_atomically
 
@@ -152,6 +153,8 @@ def compare_paths(a: str | Path, b: str | Path, thresholds: Thresholds = Thresho
     if diff is not None and os.path.realpath(diff) in (os.path.realpath(a), os.path.realpath(b)):
         raise UserError(f"--diff {diff}: is an input; refusing to overwrite it")
     if not a.is_dir():
+        if diff is not None:
+            check_output_file(diff)
         return [compare_images(a, b, thresholds, diff, scale)]
     left, right = _images(a), _images(b)
     if not left and not right:
@@ -160,6 +163,8 @@ def compare_paths(a: str | Path, b: str | Path, thresholds: Thresholds = Thresho
         diff = Path(diff)
         if diff.exists() and not diff.is_dir():
             raise UserError(f"--diff {diff}: must be a folder when comparing folders")
+        for name in set(left) & set(right):
+            check_output_file(diff / name)
         diff.mkdir(parents=True, exist_ok=True)
     out = []
     for name in sorted(set(left) | set(right)):
