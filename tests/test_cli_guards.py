@@ -510,3 +510,9 @@ def test_the_line_filter_passes_what_is_not_usd_cores():
     f.feed("Warnings are fine\n")
     assert out[-2:] == ["usdhand: warning: usd-core: In </A>: /x.usda missing.\n",
                         "Warnings are fine\n"]
+    f.feed("TypeError: No to_python (by-value) converter found for C++ type: X\n"
+           "failed call to posix_madvise(1, 2)ret=22\n\rbaking: 4/12 frames")
+    assert out[-1] == "\rbaking: 4/12 frames"  # the noise dropped, progress not held
+    n = len(out)
+    f.feed("\nWarning: in f at line 1 of x.cpp -- In </A>: @/x.usda@ missing.\n")
+    assert len(out) == n + 1  # the same diagnostic again is not repeated

@@ -23,6 +23,7 @@ Standard library only: nothing here imports pxr.
 from __future__ import annotations
 
 import codecs
+import contextlib
 import io
 import os
 import re
@@ -68,6 +69,12 @@ def _could_become(partial: str) -> bool:
                for p in (*_NOISE, *_TF_PREFIXES))
 
 
+def _continues(line: str) -> bool:
+    """True for what follows a multi-line diagnostic (a traceback it quotes, a blank)."""
+    return not line or line[:1].isspace() or line.startswith(
+        ("Traceback", "KeyboardInterrupt", "^"))
+
+
 class LineFilter:
     """Feed text as it is written; :meth:`feed` passes through what is not usd-core's,
     converted or dropped what is (see the module docstring). One per stream."""
@@ -95,7 +102,12 @@ class LineFilter:
                 self._held = ""
 
     def _hold(self, partial: str) -> bool:
-        return _could_become(partial) or self._continuing or interrupt.received() is not None
+        if interrupt.received() is not None or _could_become(partial):
+            return True
+        if self._continuing and _continues(partial):
+            return True
+        self._continuing = False
+        return False
 
     def _finish(self, line: str) -> None:
         """A whole line (no newline)."""
@@ -103,8 +115,7 @@ class LineFilter:
             if line.startswith(_OURS):
                 self._emit(line + "\n")
             return
-        if self._continuing and (not line or line[:1].isspace() or line.startswith(
-                ("Traceback", "KeyboardInterrupt", "^"))):
+        if self._continuing and _continues(line):
             return  # a multi-line diagnostic's rest (e.g. a traceback it quotes)
         self._continuing = False
         verdict = usd_line(line)
@@ -136,15 +147,20 @@ class _FilteringStream(io.TextIOBase):
     isatty)."""
 
     def __init__(self, target, lock: threading.Lock, seen: set[str]) -> None:
-        self._target, self._lock = target, lock
+        self._target, self._lock, self._pid = target, lock, os.getpid()
         self._filter = LineFilter(self._write_target, seen)
+
+    def _locked(self):
+        """The lock shared with the reader thread; in a forked child (the bake's deforming
+        process) there is no reader, and the copied lock may have been held at the fork."""
+        return self._lock if os.getpid() == self._pid else contextlib.nullcontext()
 
     def _write_target(self, text: str) -> None:
         self._target.write(text)
         self._target.flush()
 
     def write(self, text: str) -> int:
-        with self._lock:
+        with self._locked():
             self._filter.feed(text)
         return len(text)
 
@@ -162,7 +178,7 @@ class _FilteringStream(io.TextIOBase):
         return getattr(self._target, "encoding", "utf-8")
 
     def finish(self) -> None:
-        with self._lock:
+        with self._locked():
             self._filter.close()
 
 
