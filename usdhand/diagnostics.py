@@ -71,8 +71,7 @@ def _could_become(partial: str) -> bool:
 
 def _continues(line: str) -> bool:
     """True for what follows a multi-line diagnostic (a traceback it quotes, a blank)."""
-    return not line or line[:1].isspace() or line.startswith(
-        ("Traceback", "KeyboardInterrupt", "^"))
+    return not line or line.startswith((" ", "\t", "Traceback", "KeyboardInterrupt", "^"))
 
 
 class LineFilter:
