@@ -185,6 +185,24 @@ def test_a_huge_stage_range_is_refused_before_allocating(capsys, files, tmp_path
     assert not out.exists()
 
 
+def test_a_huge_range_of_pose_samples_is_refused(capsys, files, tmp_path):
+    """No authored time range: the range is the pose samples' (here 1 to 1e8)."""
+    from pxr import Usd, Vt
+
+    src = tmp_path / "far.usda"
+    layer = Sdf.Layer.CreateNew(str(src))
+    layer.subLayerPaths.append(str(files["anim"]))
+    stage = Usd.Stage.Open(layer)
+    attr = stage.GetPrimAtPath("/Hand/SampleHand").GetAttribute("hand:pose:angles")
+    fist = Vt.FloatArray(list(attr.Get(12.0)))
+    for t in (1.0, 1e8):  # the strongest layer's samples are all the samples
+        attr.Set(fist, t)
+    layer.Save()
+    rc = main(["bake", str(src), "-o", str(tmp_path / "o.usdc")])
+    one_line(capsys, rc, 2, "bake", "far.usda: the time range of /Hand/SampleHand's pose "
+             "samples 1:100000000 is 100,000,000 frames", "--max-frames")
+
+
 @pytest.mark.parametrize("spec,frames", [("1:100000000", "100,000,000"),
                                          ("1:1e15", "1,000,000,000,000,000")])
 def test_a_huge_animate_range_is_refused(capsys, files, tmp_path, spec, frames):

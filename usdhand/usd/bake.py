@@ -71,7 +71,7 @@ def parse_frames(spec: str | None, stage: Usd.Stage, prim: Usd.Prim,
         where = f"{src}: the stage's time range"
     elif authored:
         lo, hi = min(authored), max(authored)
-        where = f"{src}: the pose time samples of {prim.GetPath()} span"
+        where = f"{src}: the time range of {prim.GetPath()}'s pose samples"
     else:
         lo = hi = None
     if spec is None:
