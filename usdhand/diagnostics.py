@@ -176,6 +176,11 @@ class _FilteringStream(io.TextIOBase):
     def encoding(self) -> str:
         return getattr(self._target, "encoding", "utf-8")
 
+    @property
+    def buffer(self):
+        """The real stream's bytes (unfiltered: nothing of usd-core's goes through it)."""
+        return self._target.buffer
+
     def finish(self) -> None:
         with self._locked():
             self._filter.close()
@@ -202,6 +207,9 @@ def filtered_stderr() -> Iterator[None]:
     seen: set[str] = set()
     lock = threading.Lock()
     original = sys.stderr
+    if not hasattr(os, "pread"):  # the reader needs it (POSIX)
+        yield
+        return
     try:
         real_fd = os.dup(2)
         capture = tempfile.TemporaryFile()

@@ -336,7 +336,7 @@ def write_atomically(output: str | os.PathLike, write: Callable[[str], None]) ->
     try:
         try:
             write(tmp)
-        except (OSError, Tf.ErrorException) as exc:
+        except (OSError, OutputError, Tf.ErrorException) as exc:
             raise _write_error(out, tmp, exc) from None
         os.chmod(tmp, _file_mode(out))
         with interrupt.committing():
