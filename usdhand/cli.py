@@ -318,9 +318,10 @@ def main(argv: list[str] | None = None) -> int:
     SIGINT and SIGTERM are handled from the first instruction on (:mod:`usdhand.interrupt`:
     recorded, so a signal swallowed during a pxr import still stops the verb and no output
     is renamed into place once one has arrived)."""
-    previous = interrupt.install()
-    args = None
+    previous = args = None
     try:
+        previous = interrupt.install()
+        interrupt.check()
         args = build_parser().parse_args(argv)
         interrupt.check()
         with warnings.catch_warnings():

@@ -20,35 +20,47 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 _received: int | None = None
 _active = False
-_committing = 0
+_deferring = 0
 _written: list[str] = []
+_previous: dict[int, object] = {}
 
 
 def _handler(signum: int, frame) -> None:
     global _received
     if _received is None:
         _received = signum
-    if not _committing:
+    if not _deferring:
         raise KeyboardInterrupt
 
 
 def install() -> dict[int, object] | None:
     """Handle SIGINT and SIGTERM from now on (main thread only; elsewhere a no-op returning
-    None); returns the previous handlers for :func:`restore`. Forgets earlier signals."""
-    global _received, _active
+    None); returns the previous handlers for :func:`restore`. Forgets earlier signals. A
+    signal arriving while the handlers are being installed is recorded, not raised (the
+    caller's :func:`check`, inside its ``try``, raises it), so none escapes the caller."""
+    global _received, _active, _deferring, _previous
     if threading.current_thread() is not threading.main_thread():
         return None
-    previous = {s: signal.signal(s, _handler) for s in SIGNALS}
-    _received, _active = None, True
+    _received = None
     _written.clear()
-    return previous
+    _deferring += 1
+    try:
+        _previous = {s: signal.signal(s, _handler) for s in SIGNALS}
+        _active = True
+    finally:
+        _deferring -= 1
+    return _previous
 
 
-def restore(previous: dict[int, object] | None) -> None:
-    """Put back the handlers :func:`install` replaced, and forget the signal (library calls
-    made later in the same process are not interrupted by it)."""
+def restore(previous: dict[int, object] | None = None) -> None:
+    """Put back the handlers :func:`install` replaced (``previous``, or the ones it saved),
+    and forget the signal (library calls made later in the same process are not interrupted
+    by it)."""
     global _active, _received
-    if previous is None:
+    if threading.current_thread() is not threading.main_thread():
+        return
+    previous = previous or (_previous if _active else None)
+    if not previous:
         return
     for s, h in previous.items():
         signal.signal(s, h)
@@ -72,13 +84,13 @@ def committing() -> Iterator[None]:
     """Around renaming an output into place: :func:`check` first, then a signal arriving
     inside the block is recorded but not raised until the block ends, so the rename happens
     entirely before it, or (checked first) not at all."""
-    global _committing
-    _committing += 1
+    global _deferring
+    _deferring += 1
     try:
         check()
         yield
     finally:
-        _committing -= 1
+        _deferring -= 1
     check()
 
 
