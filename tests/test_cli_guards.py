@@ -388,15 +388,21 @@ def long_anim(files, tmp_path_factory) -> Path:
     return out
 
 
-DELAYS = (0.05, 0.15, 0.25, 0.35, 0.4, 0.45, 0.5, 0.6, 0.8)
+DELAYS = (0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.7, 0.9, 1.2)
+INTERRUPTED = {130, -signal.SIGTERM} | ({-signal.SIGINT} if sys.version_info >= (3, 12) else set())
+"""Exit 130; or death by the SIGTERM itself (it came before main() installed its handlers);
+on CPython 3.12+ also death by SIGINT (see :func:`usdhand.interrupt.forget_unhandled_mark`)."""
 
 
 def test_sigterm_at_start_up_never_replaces_the_output(long_anim, tmp_path):
-    """SIGTERM sent 0.05 to 0.8 s after ``usdhand bake`` started (the issue's landings in
-    pxr's import were at 0.35-0.5 s). Whatever the signal interrupted, if the output was
-    still the previous one when the signal was sent, it must still be the previous one at
-    the end, with exit 130 (or death by the signal itself, before main() ran) and no
-    temporary file; only a bake that had already renamed its output may exit 0."""
+    """SIGTERM sent 0.05 to 1.2 s after ``usdhand bake`` started (the issue's landings in
+    pxr's import were at 0.35-0.5 s; a loaded machine shifts them later). Whatever the
+    signal interrupted, if the output was still the previous one when the signal was sent,
+    it must still be the previous one at the end, with exit 130 (or death by the signal
+    itself, before main() ran) and no temporary file; only a bake that had already renamed
+    its output may exit 0. (A signal often lands in code that scipy or pxr runs through
+    ``exec``: CPython then marks the interrupt unhandled and would end the process by
+    SIGINT, -2, instead of 130.)"""
     env = {k: v for k, v in os.environ.items() if k != "PXR_WORK_THREAD_LIMIT"}
     env["PYTHONPATH"] = str(ROOT)
     outcomes = []
@@ -417,7 +423,7 @@ def test_sigterm_at_start_up_never_replaces_the_output(long_anim, tmp_path):
         if replaced_before:
             assert rc in (0, 130), err
             continue
-        assert rc in (130, -signal.SIGTERM), (delay, rc, err)
+        assert rc in INTERRUPTED, (delay, rc, err)
         assert out.read_bytes() == b"previous", (delay, rc, err)
         assert no_temps(tmp_path), os.listdir(tmp_path)
         if rc == 130:  # "usdhand:" alone when the signal came before the verb was parsed

@@ -284,6 +284,7 @@ def _warning_line(message, category, filename, lineno, file=None, line=None) -> 
 
 def _interrupted(verb: str | None) -> int:
     """Exit 130, saying what was written before the signal (normally nothing)."""
+    interrupt.forget_unhandled_mark()
     who = f"usdhand {verb}" if verb else "usdhand"
     done = interrupt.written()
     if not done:

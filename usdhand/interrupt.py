@@ -103,3 +103,21 @@ def note_written(path: str) -> None:
 def written() -> list[str]:
     """Outputs renamed into place since :func:`install`."""
     return list(_written)
+
+
+def forget_unhandled_mark() -> None:
+    """Let a handled interrupt end the process with the exit code the CLI returns (130).
+
+    CPython marks a KeyboardInterrupt that propagated out of ``exec()`` of a string as
+    unhandled even when a caller catches it later (scipy's and pxr's import code run such
+    strings, and the signal often lands there), and at exit it then kills the process by
+    SIGINT instead (a subprocess sees -2; shells report that as 130 too). CPython 3.11
+    keeps the mark in a global, cleared here; later versions keep it where this cannot
+    reach, and the process still ends by SIGINT there.
+    """
+    import ctypes
+
+    try:
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
+    except (AttributeError, OSError, ValueError):
+        pass
