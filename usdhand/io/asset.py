@@ -45,7 +45,7 @@ def check_transform(m: np.ndarray, what: str, size: float) -> None:
     if move > TRANSFORM_RANGE * size:
         raise UserError(f"{what} translation out of range ({move:.3g} > "
                         f"{TRANSFORM_RANGE * size:.3g}, {TRANSFORM_RANGE:g} x the hand's "
-                         "size)")
+                        "size)")
 
 
 def joint_parents() -> np.ndarray:
