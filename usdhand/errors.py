@@ -17,13 +17,10 @@ class OutputError(UserError):
 
 
 def is_user_error(exc: BaseException) -> bool:
-    """True for the errors a user can cause: :class:`UserError`; every other ``ValueError``
-    subclass usdhand defines (``UsdInputError``, ``RigError``, ``PoseError``, ``GltfError``,
-    ``CreaseError``, ...: the project's input errors, all raised with a message naming the
-    input); ``OSError`` (paths, permissions, disks, a missing renderer); ``MemoryError``
-    after the bounds (a job too big for this machine). Anything else (a plain ``ValueError``,
-    ``TypeError``, an unmapped ``pxr.Tf.ErrorException``, ...) is a bug in usdhand."""
-    if isinstance(exc, (UserError, OSError, MemoryError)):
-        return True
-    return any(issubclass(c, ValueError) and c is not ValueError
-               and c.__module__.split(".")[0] == "usdhand" for c in type(exc).__mro__)
+    """True for the errors a user can cause: :class:`UserError` (every input error usdhand
+    raises: ``UsdInputError``, ``RigError``, ``PoseError``, ``GltfError``, ``CreaseError``,
+    ``ConfinementError``, ``OutputError``, each with a message naming the input); ``OSError``
+    (paths, permissions, disks, a missing renderer); ``MemoryError`` after the bounds (a job
+    too big for this machine). Anything else (a plain ``ValueError``, ``TypeError``, an
+    unmapped ``pxr.Tf.ErrorException``, ...) is a bug in usdhand."""
+    return isinstance(exc, (UserError, OSError, MemoryError))

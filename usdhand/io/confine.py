@@ -24,6 +24,8 @@ import stat
 import urllib.parse
 from pathlib import Path
 
+from usdhand.errors import UserError
+
 __all__ = ["ConfinementError", "ROOTS_ENV", "file_kind", "read_regular", "resolve_inside",
            "trusted_roots"]
 
@@ -32,8 +34,12 @@ _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.\-]*:")
 _DRIVE = re.compile(r"^[A-Za-z]:")
 
 
-class ConfinementError(ValueError):
+class ConfinementError(UserError):
     """A path named inside an input that usdhand refuses to read (the message says why)."""
+
+
+class MissingFile(ConfinementError):
+    """The path is allowed but names no file."""
 
 
 def trusted_roots() -> list[str]:
@@ -108,7 +114,7 @@ def resolve_inside(base_dir: str | os.PathLike, reference: str, what: str, *,
     try:
         mode = os.stat(real).st_mode
     except FileNotFoundError:
-        raise ConfinementError(f"{what} not found ({_shown(real)})") from None
+        raise MissingFile(f"{what} not found ({_shown(real)})") from None
     except OSError as exc:
         raise ConfinementError(f"{what} cannot be read ({exc.strerror or exc})") from None
     if not stat.S_ISREG(mode):

@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from usdhand.errors import UserError
 from usdhand.io.asset import JOINT_NAMES, TRANSFORM_RANGE, HandAsset
 from usdhand.io.confine import ConfinementError, read_regular, resolve_inside
 from usdhand.io.jointmap import (
@@ -86,7 +87,7 @@ _UNSUPPORTED_EXT = {"KHR_draco_mesh_compression", "EXT_meshopt_compression",
                     "KHR_meshopt_compression"}
 
 
-class GltfError(ValueError):
+class GltfError(UserError):
     """A glTF file that cannot be read (always names the file)."""
 
 

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from usdhand.errors import UserError
 from usdhand.geometry.falloff import smoothstep
 from usdhand.io.asset import FINGERS
 
@@ -35,7 +36,7 @@ DEFAULT_MASK_DEPTH_MM = 1.5
 """Maximum depth of a crease read from a mask (a mask carries no depth of its own)."""
 
 
-class CreaseError(ValueError):
+class CreaseError(UserError):
     """A crease file or mask that cannot be used."""
 
 

@@ -6,6 +6,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from usdhand.errors import UserError
 from usdhand.geometry import kernels
 from usdhand.geometry.kinematics import forward_kinematics, local_rotations
 from usdhand.geometry.rotations import slerp_matrices
@@ -16,7 +17,7 @@ CLAMP_SILENT = 1e-3
 """Degrees beyond a limit that are clamped without a warning."""
 
 
-class PoseError(ValueError):
+class PoseError(UserError):
     """A pose that cannot be used (unknown DOF names, wrong lengths, non-finite angles)."""
 
 

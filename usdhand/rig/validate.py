@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from usdhand.errors import UserError
 from usdhand.geometry.bspline import interpolation_operator
 from usdhand.io.asset import JOINT_NAMES
 from usdhand.rig.model import SCHEMA_VERSION
@@ -41,7 +42,7 @@ MIN_KEYS = 4
 """A cubic position curve needs at least four keys."""
 
 
-class RigError(ValueError):
+class RigError(UserError):
     """A rig that cannot be used; the message names the prim or attribute."""
 
 

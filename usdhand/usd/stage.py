@@ -9,15 +9,15 @@ from pathlib import Path
 from pxr import Ar, Sdf, Tf, Usd, UsdGeom
 
 from usdhand import interrupt
-from usdhand.errors import OutputError
-from usdhand.io.confine import ConfinementError, resolve_inside, trusted_roots
+from usdhand.errors import OutputError, UserError
+from usdhand.io.confine import ConfinementError, MissingFile, resolve_inside, trusted_roots
 from usdhand.outputs import check_output_file, is_full, is_no_space, no_space_error
 from usdhand.usd.ahead import fork_frozen
 
 USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
 
 
-class UsdInputError(ValueError):
+class UsdInputError(UserError):
     """A USD input that cannot be used; the message names the file or prim."""
 
 
@@ -282,12 +282,14 @@ def layer_assets(layer: Sdf.Layer) -> list[tuple[str, str]]:
 
 
 def check_asset(shown: Path, layer: Sdf.Layer, kind: str, asset: str, input_dir: str,
-                is_root: bool) -> str:
+                is_root: bool) -> str | None:
     """The absolute path of the file ``asset`` (found in ``layer``) names, once
     :func:`usdhand.io.confine.resolve_inside` accepts it: a regular file (never a FIFO, a
     device or a folder, which could block or never end), no URI scheme, nothing in /proc,
     /sys or /dev; and, when ``USDHAND_ASSET_ROOTS`` is set (strict mode), inside the input's
-    folder tree ``input_dir`` or one of those folders. Raises UsdInputError naming ``shown``."""
+    folder tree ``input_dir`` or one of those folders. Raises UsdInputError naming ``shown``.
+    None for a missing reference, payload or clip: USD composes without it, as it does, and
+    its warning becomes one usdhand warning line (a missing sublayer is an error)."""
     anchored = layer.ComputeAbsolutePath(asset)
     outer = Ar.SplitPackageRelativePathOuter(anchored)[0] \
         if Ar.IsPackageRelativePath(anchored) else anchored
@@ -296,6 +298,8 @@ def check_asset(shown: Path, layer: Sdf.Layer, kind: str, asset: str, input_dir:
         resolve_inside("/", outer, f"{shown}: {kind} {asset}{where}", decode=False,
                        allow_absolute=True, root=input_dir, confine=bool(trusted_roots()))
     except ConfinementError as exc:
+        if isinstance(exc, MissingFile) and kind != "sublayer":
+            return None
         raise UsdInputError(str(exc)) from None
     return anchored
 
@@ -311,9 +315,10 @@ def check_layer_assets(shown: Path, root: Sdf.Layer, input_dir: str,
     seen = {root.identifier}
     depth, opened = [root], []
     while depth:
-        found = [(layer, kind, asset, check_asset(shown, layer, kind, asset, input_dir,
-                                                  layer is root))
-                 for layer in depth for kind, asset in layer_assets(layer)]
+        found = [(layer, kind, asset, anchored) for layer in depth
+                 for kind, asset in layer_assets(layer)
+                 if (anchored := check_asset(shown, layer, kind, asset, input_dir,
+                                             layer is root)) is not None]
         if before_open is not None:
             before_open(list(dict.fromkeys(a for *_, a in found)))
         depth = []
