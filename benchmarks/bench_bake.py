@@ -49,7 +49,8 @@ import tracemalloc  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-from pxr import Gf, Sdf, Usd, UsdSkel, Vt  # noqa: E402
+from pxr import Sdf, Usd  # noqa: E402
+from usdskel_baseline import usdskel_bake, write_usdskel_input  # noqa: E402
 
 import usdhand  # noqa: E402
 from usdhand.deformers.base import FrameBatch  # noqa: E402
@@ -57,45 +58,8 @@ from usdhand.deformers.stack import BATCH, DeformerStack, deform_threads  # noqa
 from usdhand.geometry import kernels  # noqa: E402
 from usdhand.rig.pose import clamp_angles, pose_skeleton  # noqa: E402
 from usdhand.rig.presets import preset_angles  # noqa: E402
-from usdhand.rig.weights import joint_skin_weights  # noqa: E402
 from usdhand.usd import ahead  # noqa: E402
-from usdhand.usd.assetio import bone_frames, joint_paths, new_stage_for  # noqa: E402
-from usdhand.usd.skinning import row_matrices  # noqa: E402
 from usdhand.usd.vtarray import vec3f_array  # noqa: E402
-
-
-def write_usdskel_input(asset, rig, angles: np.ndarray, times: np.ndarray, path: Path) -> None:
-    """The asset as a UsdSkel-bound mesh with a SkelAnimation of the rig's pose."""
-    asset.skin_indices, asset.skin_weights = joint_skin_weights(rig)
-    stage = new_stage_for(asset, path)
-    stage.SetStartTimeCode(float(times[0]))
-    stage.SetEndTimeCode(float(times[-1]))
-    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/Hand/Skeleton"))
-    anim = UsdSkel.Animation.Define(stage, "/Hand/Skeleton/Anim")
-    anim.CreateJointsAttr(Vt.TokenArray(joint_paths()))
-    UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets(
-        [anim.GetPath()])
-    bind = (np.asarray(asset.joint_matrices) if asset.joint_matrices is not None
-            else bone_frames(asset.joint_positions, asset.side))
-    rot, trans = pose_skeleton(rig, angles)
-    for f, t in enumerate(times):
-        world = bind @ row_matrices(rot[f], trans[f])
-        local = np.array([world[j] if p < 0 else world[j] @ np.linalg.inv(world[p])
-                          for j, p in enumerate(rig.parents)])
-        anim.SetTransforms(Vt.Matrix4dArray.FromNumpy(local), Usd.TimeCode(float(t)))
-    stage.GetRootLayer().Save()
-
-
-def usdskel_bake(src: Path, out: Path, times: np.ndarray) -> None:
-    """UsdSkel.BakeSkinning of ``src`` into a new .usdc layer over it, saved."""
-    layer = Sdf.Layer.CreateNew(str(out))
-    layer.subLayerPaths.append(str(src))
-    stage = Usd.Stage.Open(layer)
-    stage.SetEditTarget(layer)
-    root = UsdSkel.Root(stage.GetPrimAtPath("/Hand"))
-    if not UsdSkel.BakeSkinning(root, Gf.Interval(float(times[0]), float(times[-1]))):
-        raise RuntimeError("UsdSkel.BakeSkinning failed")
-    layer.Save()
 
 
 def stage_times(stack: DeformerStack, angles: np.ndarray) -> dict[str, float]:
