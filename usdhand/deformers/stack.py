@@ -87,14 +87,17 @@ class DeformerStack:
                 yield done, future.result()[0].points
 
     def steps(self, angles: np.ndarray, times=None, batch: int = BATCH,
-              keep: tuple[str, ...] = ()
+              keep: tuple[str, ...] = (), share: tuple[int, int] = (0, 1)
               ) -> Iterator[tuple[slice, FrameBatch, dict[str, np.ndarray]]]:
         """Like :meth:`batches` (in this thread), yielding the whole posed
         :class:`FrameBatch` (final points) and the own output (F, N, 3) of every stage named
         in ``keep``, for callers that reuse them (the bake's guides read the sweep stage's).
-        Kept outputs are copies, because a later stage may update its input in place."""
+        Kept outputs are copies, because a later stage may update its input in place.
+        ``share`` = (i, n): only batches i, i + n, i + 2n, ... (one of n processes' share;
+        a batch's points do not depend on which process deforms it)."""
         angles = clamp_angles(self.rig.dofs, np.atleast_2d(angles), times)
-        for start in range(0, len(angles), batch):
+        part, parts = share
+        for start in range(part * batch, len(angles), parts * batch):
             sl = slice(start, min(start + batch, len(angles)))
             yield (sl, *self._step(angles, sl, keep))
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
-from scipy.spatial import cKDTree
 
 
 def chord_length_params(points: np.ndarray) -> np.ndarray:
@@ -55,6 +54,7 @@ def project_to_curve(points: np.ndarray, spline: BSpline, samples: int = 4096,
     """
     v = np.asarray(points, dtype=np.float64)
     grid = np.linspace(0.0, 1.0, samples)
+    from scipy.spatial import cKDTree  # imported when used: ~0.4 s
     _, nearest = cKDTree(spline(grid)).query(v)
     t = grid[nearest]
     d1, d2 = spline.derivative(1), spline.derivative(2)

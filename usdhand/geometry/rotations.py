@@ -8,14 +8,20 @@ turn) and the exponential in Rodrigues form, vectorised over frames and keys.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+
+def _rotation():
+    """scipy's Rotation, imported on first use (scipy.spatial costs ~0.4 s to import, and a
+    bake never needs it)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 def rotvec_matrices(rv: np.ndarray) -> np.ndarray:
     """Rotation matrices from rotation vectors (..., 3) -> (..., 3, 3)."""
     rv = np.asarray(rv, dtype=np.float64)
     shape = rv.shape[:-1]
-    return Rotation.from_rotvec(rv.reshape(-1, 3)).as_matrix().reshape(shape + (3, 3))
+    return _rotation().from_rotvec(rv.reshape(-1, 3)).as_matrix().reshape(shape + (3, 3))
 
 
 def axis_angle_matrices(axes: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
@@ -45,7 +51,7 @@ def slerp_matrices(a: np.ndarray, b: np.ndarray, s: float | np.ndarray) -> np.nd
 def rotvecs(matrices: np.ndarray) -> np.ndarray:
     """Log map (rotation vectors, shortest arc) of rotation matrices (..., 3, 3)."""
     shape = matrices.shape[:-2]
-    return Rotation.from_matrix(matrices.reshape(-1, 3, 3)).as_rotvec().reshape(shape + (3,))
+    return _rotation().from_matrix(matrices.reshape(-1, 3, 3)).as_rotvec().reshape(shape + (3,))
 
 
 def skew(u: np.ndarray) -> np.ndarray:
@@ -90,7 +96,7 @@ def rodrigues(rotvec: np.ndarray, v: np.ndarray) -> np.ndarray:
 def matrices_to_quats(m: np.ndarray) -> np.ndarray:
     """(..., 3, 3) -> (..., 4) quaternions as (w, x, y, z), w >= 0 (USD's GfQuat order)."""
     shape = m.shape[:-2]
-    q = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat(scalar_first=True)
+    q = _rotation().from_matrix(m.reshape(-1, 3, 3)).as_quat(scalar_first=True)
     q = np.where(q[:, :1] < 0, -q, q)
     return q.reshape(shape + (4,))
 
@@ -99,5 +105,5 @@ def quats_to_matrices(q: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions (w, x, y, z) -> (..., 3, 3)."""
     q = np.asarray(q, dtype=np.float64)
     shape = q.shape[:-1]
-    return Rotation.from_quat(q.reshape(-1, 4), scalar_first=True).as_matrix().reshape(
+    return _rotation().from_quat(q.reshape(-1, 4), scalar_first=True).as_matrix().reshape(
         shape + (3, 3))

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import make_interp_spline
-from scipy.spatial import cKDTree
 
 from usdhand.geometry.bspline import chord_length_params, interpolation_operator
 
@@ -144,6 +143,7 @@ def foot_points(surface: SplineSurface, grid: np.ndarray, points: np.ndarray, si
     v_pts = np.asarray(points, dtype=np.float64)
     g = np.linspace(0.0, 1.0, samples)
     gu, gv = (a.ravel() for a in np.meshgrid(g, g))
+    from scipy.spatial import cKDTree  # imported when used: ~0.4 s
     _, seed = cKDTree(surface.evaluate(grid, gu, gv)).query(v_pts)
     u, v = gu[seed], gv[seed]
 

@@ -76,6 +76,18 @@ def parallel() -> bool:
             and os.environ.get("USDHAND_BAKE_PROCESSES", "") != "1")
 
 
+def deforming_processes(batches: int) -> int:
+    """How many forked children share a bake of ``batches`` batches (when :func:`parallel`):
+    ``USDHAND_BAKE_PROCESSES`` minus one (the writing process) when it is set, else one per
+    CPU, with at least two batches each. On two CPUs the writer and two children share the
+    cores: the writer needs less than half of one (measured: ...), and the children deform
+    the rest of the time, where one child left the writer's core idle."""
+    asked = os.environ.get("USDHAND_BAKE_PROCESSES", "")
+    if asked.isdigit() and int(asked) >= 2:
+        return int(asked) - 1
+    return max(1, min(os.cpu_count() or 1, batches // 2))
+
+
 class _Slot:
     """Arrays of one item laid out in a shared buffer; the rest of the item is pickled."""
 
@@ -116,77 +128,49 @@ class _Slot:
         return item
 
 
-class Ahead:
-    """The items of ``produce()``, computed in a forked child (when :func:`parallel`) that
-    starts at construction, so the caller can prepare the consumer's side meanwhile.
+class _Worker:
+    """One forked producer: its pid, its pipes and its slots in shared memory."""
 
-    Items are lists, tuples and dicts of numpy arrays and small picklable values; iterating
-    yields them in order, each item's arrays views of shared memory valid until the next item
-    is asked for. ``slot_bytes`` should hold one item's arrays. An exception in the child is
-    raised here (it must pickle); if the child dies, a RuntimeError. Use as a context manager:
-    leaving it early (an error, Ctrl-C) kills the child. Without :func:`parallel` the items
-    are computed here, in order, as they are asked for.
-    """
-
-    def __init__(self, produce: Callable[[], Iterator[Any]], slot_bytes: int) -> None:
-        self.produce = produce
-        self.pid: int | None = None
-        self.finished = False
-        if not parallel():
-            return
+    def __init__(self, slot_bytes: int) -> None:
         from multiprocessing.connection import Pipe
 
         size = max(int(slot_bytes), 1)
         self.shared = mmap.mmap(-1, SLOTS * size)
         self.slots = [_Slot(memoryview(self.shared)[i * size:(i + 1) * size])
                       for i in range(SLOTS)]
-        self.items_in, items_out = Pipe(duplex=False)
-        free_in, self.free_out = Pipe(duplex=False)
-        with warnings.catch_warnings():
-            # Python 3.12+ warns when forking with threads running (USD's worker pool): the
-            # child runs only this module's numpy/scipy producer and never touches pxr
-            warnings.filterwarnings("ignore", message=".*multi-threaded.*fork",
-                                    category=DeprecationWarning)
-            self.pid = fork_frozen()
-        if self.pid == 0:  # the child: compute and hand over, nothing else
-            try:
-                self.items_in.close()
-                self.free_out.close()
-                signal.signal(signal.SIGINT, signal.SIG_DFL)
-                signal.signal(signal.SIGTERM, signal.SIG_DFL)
-                keep_heap()
-                for n, item in enumerate(produce()):
-                    if n >= SLOTS:
-                        free_in.recv()  # the parent is done with slot n % SLOTS
-                    items_out.send((True, self.slots[n % SLOTS].pack(item)))
-                items_out.send((False, None))
-            except BaseException as exc:  # noqa: BLE001 - handed to the parent
-                with contextlib.suppress(BaseException):  # unless the parent is gone
-                    items_out.send((False, exc))
-            finally:
-                os._exit(0)
-        items_out.close()
-        free_in.close()
+        self.items_in, self.items_out = Pipe(duplex=False)
+        self.free_in, self.free_out = Pipe(duplex=False)
+        self.pid: int | None = None
+        self.finished = False
 
-    def __iter__(self) -> Iterator[Any]:
-        if self.pid is None:
-            yield from self.produce()
-            return
-        n = 0
-        while True:
-            try:
-                more, item = self.items_in.recv()
-            except EOFError:
-                raise RuntimeError("the bake's deforming process ended unexpectedly") from None
-            if not more:
-                self.finished = True
-                if item is not None:
-                    raise item
-                return
-            yield self.slots[n % SLOTS].unpack(item)
-            with contextlib.suppress(BrokenPipeError):  # the child may have sent its last
-                self.free_out.send(n)
-            n += 1
+    def run(self, items: Iterator[Any]) -> None:
+        """In the child: hand over ``items`` through the slots, then ``os._exit``."""
+        try:
+            self.items_in.close()
+            self.free_out.close()
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            keep_heap()
+            for n, item in enumerate(items):
+                if n >= SLOTS:
+                    self.free_in.recv()  # the parent is done with slot n % SLOTS
+                self.items_out.send((True, self.slots[n % SLOTS].pack(item)))
+            self.items_out.send((False, None))
+        except BaseException as exc:  # noqa: BLE001 - handed to the parent
+            with contextlib.suppress(BaseException):  # unless the parent is gone
+                self.items_out.send((False, exc))
+        finally:
+            os._exit(0)
+
+    def drop(self) -> None:
+        """Close every end of this worker's pipes held here (in a sibling child)."""
+        for end in (self.items_in, self.items_out, self.free_in, self.free_out):
+            end.close()
+
+    def started(self) -> None:
+        """In the parent, after the fork: close the child's ends."""
+        self.items_out.close()
+        self.free_in.close()
 
     def close(self) -> None:
         """Stop the child unless it has finished, reap it and free the shared memory."""
@@ -202,6 +186,81 @@ class Ahead:
         del self.slots
         with contextlib.suppress(BufferError):
             self.shared.close()
+
+
+class Ahead:
+    """The items of ``produce()``, computed in a forked child (when :func:`parallel`) that
+    starts at construction, so the caller can prepare the consumer's side meanwhile.
+
+    Items are lists, tuples and dicts of numpy arrays and small picklable values; iterating
+    yields them in order, each item's arrays views of shared memory valid until the next item
+    is asked for. ``slot_bytes`` should hold one item's arrays. An exception in the child is
+    raised here (it must pickle); if the child dies, a RuntimeError. Use as a context manager:
+    leaving it early (an error, Ctrl-C) kills the child. Without :func:`parallel` the items
+    are computed here, in order, as they are asked for.
+
+    ``shares`` > 1 splits the work over that many forked children: each runs
+    ``produce(share, shares)``, which must yield items ``share``, ``share + shares``, ... of
+    the whole sequence (in order), and iterating interleaves them back into one sequence.
+    Without :func:`parallel`, ``produce(0, 1)`` yields them all here.
+    """
+
+    def __init__(self, produce: Callable[..., Iterator[Any]], slot_bytes: int,
+                 shares: int = 1) -> None:
+        self.produce = produce
+        self.shares = max(int(shares), 1)
+        self.workers: list[_Worker] = []
+        if not parallel():
+            return
+        self.workers = [_Worker(slot_bytes) for _ in range(self.shares)]
+        with warnings.catch_warnings():
+            # Python 3.12+ warns when forking with threads running (USD's worker pool): the
+            # child runs only this module's numpy/scipy producer and never touches pxr
+            warnings.filterwarnings("ignore", message=".*multi-threaded.*fork",
+                                    category=DeprecationWarning)
+            for share, worker in enumerate(self.workers):
+                worker.pid = fork_frozen()
+                if worker.pid == 0:  # the child: compute and hand over, nothing else
+                    for other in self.workers:  # the other children's pipes
+                        if other is not worker:
+                            other.drop()
+                    worker.run(self._items(share))
+                worker.started()
+
+    @property
+    def pid(self) -> int | None:
+        """The (first) deforming child's pid while it runs, else None."""
+        return self.workers[0].pid if self.workers else None
+
+    def _items(self, share: int) -> Iterator[Any]:
+        return self.produce() if self.shares == 1 else self.produce(share, self.shares)
+
+    def __iter__(self) -> Iterator[Any]:
+        if not self.workers:
+            yield from (self.produce() if self.shares == 1 else self.produce(0, 1))
+            return
+        n = 0
+        while True:
+            worker = self.workers[n % len(self.workers)]
+            k = n // len(self.workers)  # this worker's k-th item
+            try:
+                more, item = worker.items_in.recv()
+            except EOFError:
+                raise RuntimeError("the bake's deforming process ended unexpectedly") from None
+            if not more:
+                worker.finished = True  # the others have no later item: close stops them
+                if item is not None:
+                    raise item
+                return
+            yield worker.slots[k % SLOTS].unpack(item)
+            with contextlib.suppress(BrokenPipeError):  # the child may have sent its last
+                worker.free_out.send(k)
+            n += 1
+
+    def close(self) -> None:
+        """Stop the children unless they have finished, reap them, free the shared memory."""
+        for worker in self.workers:
+            worker.close()
 
     def __enter__(self) -> Ahead:
         return self

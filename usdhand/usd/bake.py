@@ -19,7 +19,7 @@ from usdhand.deformers.stack import BATCH, DeformerStack
 from usdhand.geometry import kernels
 from usdhand.geometry.mesh import VertexNormals, triangulate, weld
 from usdhand.rig.pose import clamp_angles
-from usdhand.usd.ahead import Ahead
+from usdhand.usd.ahead import Ahead, deforming_processes
 from usdhand.usd.guides import (
     guide_points,
     guide_targets,
@@ -118,15 +118,17 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
     mesh = UsdGeom.Mesh(prim)
     normals_attr, face_varying = _normals_target(mesh)
 
-    def computed() -> Iterator[tuple[slice, np.ndarray, np.ndarray | None, np.ndarray,
-                                     dict[str, np.ndarray]]]:
+    def computed(share: int = 0, shares: int = 1
+                 ) -> Iterator[tuple[slice, np.ndarray, np.ndarray | None, np.ndarray,
+                                 dict[str, np.ndarray]]]:
         """Per batch: the points (F, N, 3), one frame per row (each copied whole into its
         Vt array, :func:`~usdhand.usd.vtarray.vec3f_array`); when the mesh has normals, the
         points (N, 3, F) too, frames innermost, for them; the extents (F, 2, 3); all float32
-        C-contiguous; the guides' points. Pure numpy: with 2+ CPUs it runs in a forked
-        process (:mod:`usdhand.usd.ahead`) while this one computes normals and writes."""
+        C-contiguous; the guides' points; batches ``share``, ``share + shares``, ... only.
+        Pure numpy: with 2+ CPUs it runs in forked processes (:mod:`usdhand.usd.ahead`)
+        while this one computes normals and writes."""
         keep = ("sweep",) if with_guides else ()
-        for sl, fb, outputs in stack.steps(angles, times, keep=keep):
+        for sl, fb, outputs in stack.steps(angles, times, keep=keep, share=(share, shares)):
             # frames innermost: free for the stages' output, a copy otherwise
             last = np.ascontiguousarray(np.asarray(fb.points).transpose(1, 2, 0),
                                         dtype=np.float32)
@@ -145,7 +147,8 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
     # output layer and the normals (ahead.parallel(); otherwise batches come as they are read);
     # a long bake uses the compiled kernels when they are installed (kernels.AUTO_WORK)
     long_bake = len(times) * rig.n_points >= kernels.AUTO_WORK
-    with kernels.preferred(long_bake), Ahead(computed, batch_bytes) as batches:
+    shares = deforming_processes(-(-len(times) // BATCH))
+    with kernels.preferred(long_bake), Ahead(computed, batch_bytes, shares) as batches:
         face_idx = np.array(mesh.GetFaceVertexIndicesAttr().Get()) if face_varying else None
         layer = new_layer_over(stage, input_path)
         layer.startTimeCode, layer.endTimeCode = times[0], times[-1]
