@@ -42,10 +42,8 @@ widening keeps the fist within 1% of the rest volume with 15 mm less finger cont
 PALMAR_RAMP = 0.25
 """The palmar widening h(r_x) = r_x smoothstep(r_x / (PALMAR_RAMP radius)) (0 on the back)."""
 NEWTON_STEPS = 6
-TRIANGLE_BLOCK = 2048
-"""Triangles per block of the numpy cone sums: the temporaries stay in cache instead of being
-fresh pages (measured on the 30,000-vertex sample hand: 10.0 ms per frame in one block,
-6.8-8.0 in blocks of 2,048, 9-10 in blocks of 8,192)."""
+EDGE_BLOCK = 8192
+"""Edges per block of the numpy cone sums (bounded temporaries at any mesh size)."""
 
 
 def _cross(b, c) -> tuple:
@@ -55,21 +53,6 @@ def _cross(b, c) -> tuple:
 
 def _dot(a, b) -> np.ndarray:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def cone_volume_terms(p, y, weights) -> np.ndarray:
-    """Coefficients (4, ...) of 6 V(beta) = sum_t w_t det(p_t + beta y_t) over triangles:
-    ``p`` and ``y`` hold each corner's offsets and moves as component arrays (3 corners x 3
-    components of (T, F)), ``weights`` is (T,) or a sparse (J, T) per-joint sum. det is
-    trilinear, so its expansion in beta has these four terms."""
-    a, b, c = p
-    da, db, dc = y
-    bc, dbdc = _cross(b, c), _cross(db, dc)
-    mixed = tuple(u + v for u, v in zip(_cross(db, c), _cross(b, dc)))
-    return np.stack([weights @ _dot(a, bc),
-                     weights @ (_dot(da, bc) + _dot(a, mixed)),
-                     weights @ (_dot(da, mixed) + _dot(a, dbdc)),
-                     weights @ _dot(da, dbdc)])
 
 
 def solve_cubic(coef: np.ndarray, target: np.ndarray, bounds: tuple[float, float]
@@ -124,21 +107,18 @@ class _Level:
     def typed(self, dtype, numpy: bool = False) -> tuple:
         """The per-frame constants in the batch's dtype (cached): for the compiled kernel
         the gates, ramps, triangle corners and weights; with ``numpy``, the numpy path's
-        per-joint sums and per-vertex scatter (sparse) and the gate and ramp columns."""
+        per-vertex scatter (sparse), the gate and ramp columns and :meth:`_edges`."""
         key = (np.dtype(dtype), numpy)
         if key not in self._typed:
             if numpy:
                 import scipy.sparse as sp
 
-                n_tris, n_pairs = len(self.tri_joint), len(self.vertex)
-                sums = sp.csr_matrix((self.tri_weight, (self.tri_joint, np.arange(n_tris))),
-                                     shape=(len(self.ids), n_tris))
+                n_pairs = len(self.vertex)
                 row = np.searchsorted(self.moved, self.vertex)
                 scatter = sp.csr_matrix((np.ones(n_pairs), (row, np.arange(n_pairs))),
                                         shape=(len(self.moved), n_pairs))
-                self._typed[key] = (sums.astype(dtype), scatter.astype(dtype),
-                                    self.gate[:, None].astype(dtype),
-                                    self.ramp[:, None].astype(dtype))
+                self._typed[key] = (scatter.astype(dtype), self.gate[:, None].astype(dtype),
+                                    self.ramp[:, None].astype(dtype), *self._edges(dtype))
             else:
                 self._typed[key] = (self.gate.astype(dtype), self.ramp.astype(dtype),
                                     np.ascontiguousarray(self.corners.T),
@@ -160,29 +140,68 @@ class _Level:
             return
         self.numpy(out, axis[axis_row], origins, frames)
 
+    def _edges(self, dtype) -> tuple:
+        """The regions' edges as pairs of pair indices (2, E), i < j; the cone sums as sparse
+        (Q, E) blocks of :data:`EDGE_BLOCK` edges (entry +-w_t where pair v is the corner of
+        triangle t opposite the edge, the sign the edge's orientation in t); the per-joint
+        sum over the pairs (J, Q)."""
+        import scipy.sparse as sp
+
+        n_pairs, c = len(self.vertex), self.corners
+        at = c.ravel()  # corner slot (k, t): the pair at corner k of t, opposite (tail, head)
+        tail, head = np.roll(c, -1, axis=0).ravel(), np.roll(c, -2, axis=0).ravel()
+        lo, hi = np.minimum(tail, head), np.maximum(tail, head)
+        edges, edge_of = np.unique(lo.astype(np.int64) * n_pairs + hi, return_inverse=True)
+        weight = np.tile(self.tri_weight, 3) * np.where(tail < head, 1.0, -1.0)
+        cones = sp.csr_matrix((weight, (at, edge_of.ravel())),
+                              shape=(n_pairs, len(edges))).astype(dtype).tocsc()
+        blocks = [cones[:, start:start + EDGE_BLOCK].tocsr()
+                  for start in range(0, len(edges), EDGE_BLOCK)]
+        joints = sp.csr_matrix((np.ones(n_pairs), (self.joint, np.arange(n_pairs))),
+                               shape=(len(self.ids), n_pairs)).astype(dtype)
+        return np.stack([edges // n_pairs, edges % n_pairs]), blocks, joints
+
     def numpy(self, out: np.ndarray, axis: np.ndarray, origins: np.ndarray,
               frames: np.ndarray) -> None:
-        """The numpy path of :meth:`apply`, for the pairs' axis points ``axis`` (Q, 3, F)."""
-        sums, scatter, gate, ramp = self.typed(out.dtype, numpy=True)
+        """The numpy path of :meth:`apply`, for the pairs' axis points ``axis`` (Q, 3, F).
+
+        The cone volumes are summed in each joint's frame (x, y, z = x cross y): the moves
+        lie in the joint plane (x, y), so with corners A = (a_xy + beta m_a, a_z) the
+        determinant is sum over the corners (cyclic) of a_z cross2(B_xy, C_xy), quadratic in
+        beta (the cubic term is 0), and cross2 of an edge's two ends is computed once per
+        edge and summed onto the opposite corners by one sparse product per block of edges
+        (a triangle's three edges are shared with its neighbours)."""
+        scatter, gate, ramp, ends, blocks, joint_sums = self.typed(out.dtype, numpy=True)
         dt = out.dtype
         here = out[self.vertex].transpose(1, 0, 2)  # (3, Q, F), components first
         r = here - axis.transpose(1, 0, 2)
         axes = frames[self.ids][:, :, :2].astype(dt)  # the joints' x and y axes (J, 3, 2, F)
-        x, y = (axes[:, :, c][self.joint].transpose(1, 0, 2) for c in (0, 1))  # (3, Q, F)
+        xj, yj = axes[:, :, 0], axes[:, :, 1]
+        zj = np.stack(_cross(xj.transpose(1, 0, 2), yj.transpose(1, 0, 2)))  # (3, J, F)
+        x, y = (a[self.joint].transpose(1, 0, 2) for a in (xj, yj))  # (3, Q, F)
         rx, ry = _dot(r, x), _dot(r, y)
-        move = gate * (LATERAL * ry * y + rx * smoothstep(rx / ramp) * x)
+        palmar = rx * smoothstep(rx / ramp)
+        move = gate * (LATERAL * ry * y + palmar * x)
         p = here - origins[self.ids].astype(dt)[self.joint].transpose(1, 0, 2)
-        coef = 0.0
-        for start in range(0, self.corners.shape[1], TRIANGLE_BLOCK):  # small temporaries
-            block = self.corners[:, start:start + TRIANGLE_BLOCK]
-            coef = coef + cone_volume_terms([p[:, k] for k in block],
-                                            [move[:, k] for k in block],
-                                            sums[:, start:start + TRIANGLE_BLOCK])
-        beta = solve_cubic(coef.astype(np.float64), self.rest_terms, SCALE_LIMITS)
+        n_pairs, n_frames = len(self.vertex), out.shape[2]
+        # per pair (Q, 4, F): p's x and y in the joint frame and the move's two components
+        comps = np.stack([_dot(p, x), _dot(p, y), gate * palmar, gate * (LATERAL * ry)], axis=1)
+        corner = np.zeros((n_pairs, 3 * n_frames), dtype=dt)
+        for k, cones in enumerate(blocks):
+            sl = slice(k * EDGE_BLOCK, k * EDGE_BLOCK + cones.shape[1])
+            a, b = comps[ends[0, sl]], comps[ends[1, sl]]  # the edges' two ends
+            e = np.empty((cones.shape[1], 3, n_frames), dtype=dt)
+            e[:, ::2] = a[:, ::2] * b[:, 1::2] - a[:, 1::2] * b[:, ::2]  # cross2 of p; of m
+            e[:, 1] = a[:, 2] * b[:, 1] - a[:, 3] * b[:, 0] + a[:, 0] * b[:, 3] - a[:, 1] * b[:, 2]
+            corner += cones @ e.reshape(len(e), 3 * n_frames)
+        terms = corner.reshape(n_pairs, 3, n_frames) * _dot(p, zj[:, self.joint])[:, None]
+        coef = np.zeros((4, len(self.ids), n_frames))  # the cubic's: 0 (moves in-plane)
+        coef[:3] = (joint_sums @ terms.reshape(n_pairs, -1)).reshape(
+            len(self.ids), 3, n_frames).transpose(1, 0, 2)
+        beta = solve_cubic(coef, self.rest_terms, SCALE_LIMITS)
         moves = beta.astype(dt)[self.joint] * move  # (3, Q, F)
-        frames_n = out.shape[2]
-        summed = scatter @ moves.transpose(1, 0, 2).reshape(len(self.vertex), 3 * frames_n)
-        out[self.moved] += np.asarray(summed).reshape(len(self.moved), 3, frames_n)
+        summed = scatter @ moves.transpose(1, 0, 2).reshape(n_pairs, 3 * n_frames)
+        out[self.moved] += np.asarray(summed).reshape(len(self.moved), 3, n_frames)
 
 
 class VolumeDeformer(Deformer):
