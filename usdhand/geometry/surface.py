@@ -17,9 +17,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import make_interp_spline
 
-from usdhand.geometry.bspline import chord_length_params, interpolation_operator
+from usdhand.geometry.bspline import (
+    chord_length_params,
+    interpolating_spline,
+    interpolation_operator,
+)
 
 DEGREE = 3
 BACKTRACK = (1.0, 0.5, 0.25, 0.125, 0.0625)
@@ -34,8 +37,9 @@ def grid_params(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def interpolation_knots(params: np.ndarray, k: int = DEGREE) -> np.ndarray:
-    """The knot vector scipy's not-a-knot interpolant uses for ``params``."""
-    return make_interp_spline(params, np.zeros(len(params)), k=k).t
+    """The knot vector of the not-a-knot interpolant of ``params`` (checked as the
+    interpolant checks it)."""
+    return interpolating_spline(params, np.zeros(len(params)), k=k).t
 
 
 @dataclass
