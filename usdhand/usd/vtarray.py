@@ -4,7 +4,10 @@
 0.09-0.15 ms for 7,500 float32 points, 0.39-0.59 ms for 30,000), which made it the largest
 single cost of writing a bake. A new ``Vt.Vec3fArray(n)`` owns its storage alone (VtArray
 shares storage only between copies of one array), so copying the values straight into it is
-safe and gives the same array: 0.016-0.026 / 0.057 ms.
+safe and gives the same array: 0.016-0.026 / 0.057 ms. Below :data:`SMALL` points the
+fixed cost of that route (about 10 us: a new array, its buffer, the copy) is more than
+FromNumpy's (about 1 us for an extent or a guide's few dozen points), so those go through
+FromNumpy: a bake writes ~10 small arrays per frame besides the points.
 """
 from __future__ import annotations
 
@@ -13,14 +16,17 @@ import ctypes
 import numpy as np
 from pxr import Vt
 
+SMALL = 512
+"""Arrays of fewer points than this are converted by ``Vt.Vec3fArray.FromNumpy``."""
+
 
 def vec3f_array(values: np.ndarray) -> Vt.Vec3fArray:
     """A new ``Vt.Vec3fArray`` holding ``values`` ((N, 3); other dtypes and strided frames
     are made C-contiguous float32 first, which with the memmove is still faster than
     FromNumpy on them)."""
     values = np.ascontiguousarray(values, dtype=np.float32)
-    if values.ndim != 2 or values.shape[1] != 3 or len(values) == 0:
-        return Vt.Vec3fArray.FromNumpy(values)  # its own errors for other shapes
+    if values.ndim != 2 or values.shape[1] != 3 or len(values) < SMALL:
+        return Vt.Vec3fArray.FromNumpy(values)  # small, or its own errors for other shapes
     out = Vt.Vec3fArray(len(values))
     # the storage of the new array, read through its (read-only) buffer: nothing shares it yet
     ctypes.memmove(np.frombuffer(out, np.float32).ctypes.data, values.ctypes.data,
