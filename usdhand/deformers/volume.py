@@ -102,6 +102,8 @@ class _Level:
         self.tri_joint, self.tri_weight = np.concatenate(tj), np.concatenate(tw)
         self.rest_terms = np.array(rest_volume)[:, None]  # 6 V_rest per joint
         self.moved = np.unique(self.vertex)
+        self.bounds = np.searchsorted(self.joint, np.arange(len(self.ids) + 1))
+        """Each joint's pairs: ``bounds[j]:bounds[j + 1]`` (pairs come joint by joint)."""
         self._typed: dict = {}
 
     def typed(self, dtype, numpy: bool = False) -> tuple:
@@ -173,19 +175,29 @@ class _Level:
         (a triangle's three edges are shared with its neighbours)."""
         scatter, gate, ramp, ends, blocks, joint_sums = self.typed(out.dtype, numpy=True)
         dt = out.dtype
-        here = out[self.vertex].transpose(1, 0, 2)  # (3, Q, F), components first
-        r = here - axis.transpose(1, 0, 2)
-        axes = frames[self.ids][:, :, :2].astype(dt)  # the joints' x and y axes (J, 3, 2, F)
-        xj, yj = axes[:, :, 0], axes[:, :, 1]
-        zj = np.stack(_cross(xj.transpose(1, 0, 2), yj.transpose(1, 0, 2)))  # (3, J, F)
-        x, y = (a[self.joint].transpose(1, 0, 2) for a in (xj, yj))  # (3, Q, F)
-        rx, ry = _dot(r, x), _dot(r, y)
-        palmar = rx * smoothstep(rx / ramp)
-        move = gate * (LATERAL * ry * y + palmar * x)
-        p = here - origins[self.ids].astype(dt)[self.joint].transpose(1, 0, 2)
         n_pairs, n_frames = len(self.vertex), out.shape[2]
-        # per pair (Q, 4, F): p's x and y in the joint frame and the move's two components
-        comps = np.stack([_dot(p, x), _dot(p, y), gate * palmar, gate * (LATERAL * ry)], axis=1)
+        here = out[self.vertex]  # (Q, 3, F)
+        axes = frames[self.ids].astype(dt)  # the joints' frames (J, 3, 3, F): x, y columns
+        centre = origins[self.ids].astype(dt)  # (J, 3, F)
+        move = np.empty_like(here)
+        comps = np.empty((n_pairs, 4, n_frames), dtype=dt)  # p's x and y, the move's x and y
+        pz = np.empty((n_pairs, n_frames), dtype=dt)
+        for j, (start, stop) in enumerate(zip(self.bounds[:-1], self.bounds[1:])):
+            # the pairs of joint j (contiguous), against its axes broadcast over them
+            x, y = axes[j, :, 0], axes[j, :, 1]  # (3, F)
+            z = np.stack(_cross(x, y))
+            h, a = here[start:stop].transpose(1, 0, 2), axis[start:stop].transpose(1, 0, 2)
+            hx, hy = _dot(h, x), _dot(h, y)
+            rx, ry = hx - _dot(a, x), hy - _dot(a, y)
+            g = gate[start:stop]
+            palmar = rx * smoothstep(rx / ramp[start:stop])
+            lateral = LATERAL * ry
+            move[start:stop] = g[:, :, None] * (lateral[:, None] * y + palmar[:, None] * x)
+            comps[start:stop, 0] = hx - _dot(centre[j], x)
+            comps[start:stop, 1] = hy - _dot(centre[j], y)
+            comps[start:stop, 2] = g * palmar
+            comps[start:stop, 3] = g * lateral
+            pz[start:stop] = _dot(h, z) - _dot(centre[j], z)
         corner = np.zeros((n_pairs, 3 * n_frames), dtype=dt)
         for k, cones in enumerate(blocks):
             sl = slice(k * EDGE_BLOCK, k * EDGE_BLOCK + cones.shape[1])
@@ -194,13 +206,13 @@ class _Level:
             e[:, ::2] = a[:, ::2] * b[:, 1::2] - a[:, 1::2] * b[:, ::2]  # cross2 of p; of m
             e[:, 1] = a[:, 2] * b[:, 1] - a[:, 3] * b[:, 0] + a[:, 0] * b[:, 3] - a[:, 1] * b[:, 2]
             corner += cones @ e.reshape(len(e), 3 * n_frames)
-        terms = corner.reshape(n_pairs, 3, n_frames) * _dot(p, zj[:, self.joint])[:, None]
+        terms = corner.reshape(n_pairs, 3, n_frames) * pz[:, None]
         coef = np.zeros((4, len(self.ids), n_frames))  # the cubic's: 0 (moves in-plane)
         coef[:3] = (joint_sums @ terms.reshape(n_pairs, -1)).reshape(
             len(self.ids), 3, n_frames).transpose(1, 0, 2)
         beta = solve_cubic(coef, self.rest_terms, SCALE_LIMITS)
-        moves = beta.astype(dt)[self.joint] * move  # (3, Q, F)
-        summed = scatter @ moves.transpose(1, 0, 2).reshape(n_pairs, 3 * n_frames)
+        move *= beta.astype(dt)[self.joint][:, None]  # (Q, 3, F)
+        summed = scatter @ move.reshape(n_pairs, 3 * n_frames)
         out[self.moved] += np.asarray(summed).reshape(len(self.moved), 3, n_frames)
 
 
