@@ -143,9 +143,10 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
 
     point_arrays = 2 if normals_attr else 1
     batch_bytes = BATCH * 12 * (point_arrays * rig.n_points + 2) + 2**21  # + the guides
-    # the deforming child starts now and builds the stages while this process prepares the
-    # output layer and the normals (ahead.parallel(); otherwise batches come as they are read);
-    # a long bake uses the compiled kernels when they are installed (kernels.AUTO_WORK)
+    # the deforming children (one per CPU, each deforming every shares-th batch) start now and
+    # build the stages while this process prepares the output layer and the normals
+    # (ahead.parallel(); otherwise batches come as they are read); a long bake uses the
+    # compiled kernels when they are installed (kernels.AUTO_WORK)
     long_bake = len(times) * rig.n_points >= kernels.AUTO_WORK
     shares = deforming_processes(-(-len(times) // BATCH))
     with kernels.preferred(long_bake), Ahead(computed, batch_bytes, shares) as batches:
