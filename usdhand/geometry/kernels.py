@@ -60,6 +60,14 @@ def backend() -> str:
     return "numba" if available() else "numpy"
 
 
+def preload() -> None:
+    """Import numba now when the kernels run (a bake calls this before it forks its
+    deforming children, which then share the import instead of each paying it: about
+    0.45 s of CPU per process here); nothing otherwise."""
+    if available():
+        import numba  # noqa: F401
+
+
 @cache
 def pose_module():
     """The compiled posing, :mod:`usdhand.geometry.pose_kernels` (imported on first use:

@@ -204,16 +204,19 @@ class Ahead:
     ``shares`` > 1 splits the work over that many forked children: each runs
     ``produce(share, shares)``, which must yield items ``share``, ``share + shares``, ... of
     the whole sequence (in order), and iterating interleaves them back into one sequence.
-    Without :func:`parallel`, ``produce(0, 1)`` yields them all here.
+    Without :func:`parallel`, ``produce(0, 1)`` yields them all here. ``before_fork`` runs
+    just before the children are forked (not without :func:`parallel`).
     """
 
     def __init__(self, produce: Callable[..., Iterator[Any]], slot_bytes: int,
-                 shares: int = 1) -> None:
+                 shares: int = 1, before_fork: Callable[[], None] | None = None) -> None:
         self.produce = produce
         self.shares = max(int(shares), 1)
         self.workers: list[_Worker] = []
         if not parallel():
             return
+        if before_fork is not None:  # e.g. imports the children would each pay
+            before_fork()
         self.workers = [_Worker(slot_bytes) for _ in range(self.shares)]
         with warnings.catch_warnings():
             # Python 3.12+ warns when forking with threads running (USD's worker pool): the

@@ -149,7 +149,8 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
     # compiled kernels when they are installed (kernels.AUTO_WORK)
     long_bake = len(times) * rig.n_points >= kernels.AUTO_WORK
     shares = deforming_processes(-(-len(times) // BATCH))
-    with kernels.preferred(long_bake), Ahead(computed, batch_bytes, shares) as batches:
+    with kernels.preferred(long_bake), Ahead(computed, batch_bytes, shares,
+                                             before_fork=kernels.preload) as batches:
         face_idx = np.array(mesh.GetFaceVertexIndicesAttr().Get()) if face_varying else None
         layer = new_layer_over(stage, input_path)
         layer.startTimeCode, layer.endTimeCode = times[0], times[-1]
