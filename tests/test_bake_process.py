@@ -1,12 +1,9 @@
-"""The whole-process bake (issue 14): what a ``usdhand bake`` process imports, the deforming
-work shared by several forked children, and the numpy replacements of the scipy routines a
-bake no longer imports (B-splines, rotation matrices) and of the volume stage's cone sums,
-each against the reference it replaces."""
+"""The whole-process bake (issue 14): the deforming work shared by several forked children
+(the same bytes as one process, items in order, errors raised), and the volume stage's
+edge-wise cone sums against the per-triangle determinants they replace."""
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,14 +12,10 @@ import pytest
 import usdhand
 from usdhand.deformers.base import FrameBatch
 from usdhand.deformers.volume import LATERAL, VolumeDeformer
-from usdhand.geometry.bspline import interpolating_spline, interpolation_operator
 from usdhand.geometry.falloff import smoothstep
-from usdhand.geometry.rotations import quats_to_matrices, rotvec_matrices
 from usdhand.rig.pose import clamp_angles, pose_skeleton
 from usdhand.rig.presets import preset_angles
 from usdhand.usd import ahead
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -32,22 +25,6 @@ def fist_file(tmp_path_factory, sample_asset) -> Path:
     usdhand.rig_file(str(d / "hand.usdc"), str(d / "rig.usdc"))
     usdhand.animate_file(str(d / "rig.usdc"), "fist", str(d / "fist.usdc"), frames="1:70")
     return d / "fist.usdc"
-
-
-def test_bake_process_imports_no_heavy_scipy(fist_file, tmp_path):
-    """A bake (numpy kernels) loads scipy.sparse only: not scipy.interpolate (which imports
-    scipy.optimize, special and linalg) nor scipy.spatial, in the writer or its children."""
-    code = ("import sys, usdhand\n"
-            f"usdhand.bake({str(fist_file)!r}, {str(tmp_path / 'out.usdc')!r})\n"
-            "heavy = ('scipy.interpolate', 'scipy.spatial', 'scipy.optimize', 'scipy.special',"
-            " 'scipy.linalg', 'numba')\n"
-            "print(sorted(m for m in heavy if m in sys.modules))\n")
-    env = {**os.environ, "USDHAND_NUMBA": "0", "PYTHONPATH": str(ROOT)}
-    env.pop("PXR_WORK_THREAD_LIMIT", None)
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                         text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == "[]"
-    assert (tmp_path / "out.usdc").stat().st_size > 0
 
 
 def test_shared_children_bake_byte_identical(fist_file, tmp_path, monkeypatch):
@@ -98,49 +75,6 @@ def test_ahead_shares_interleave_and_raise(monkeypatch, processes):
             for n in items:
                 seen.append(n)
     assert seen == [0, 1, 2, 3, 4]
-
-
-def test_splines_match_scipy():
-    """Interpolating splines (not-a-knot and given knots), their derivatives and operators
-    agree with scipy.interpolate to 1e-12; bad parameters raise ValueError."""
-    from scipy.interpolate import make_interp_spline
-
-    rng = np.random.default_rng(7)
-    for n, k in ((2, 1), (3, 2), (4, 3), (5, 2), (7, 3), (12, 3), (9, 1)):
-        x = np.r_[0.0, np.sort(rng.uniform(0.05, 0.95, n - 2)), 1.0]
-        y = rng.normal(size=(n, 3))
-        ref, ours = make_interp_spline(x, y, k=k), interpolating_spline(x, y, k=k)
-        np.testing.assert_array_equal(ours.t, ref.t)
-        xs = np.r_[rng.uniform(-0.2, 1.2, 40), x]
-        for nu in range(k + 1):
-            np.testing.assert_allclose(ours.derivative(nu)(xs) if nu else ours(xs),
-                                       ref.derivative(nu)(xs) if nu else ref(xs),
-                                       rtol=0, atol=1e-12 * (1 + np.abs(y).max()) * 10 ** nu)
-    x = np.linspace(0, 1, 8) ** 1.4
-    knots = make_interp_spline(x, x, k=3).t
-    np.testing.assert_allclose(interpolation_operator(x, np.linspace(0, 1, 50), 3, 1, knots),
-                               make_interp_spline(x, np.eye(8), k=3, t=knots).derivative(1)(
-                                   np.linspace(0, 1, 50)), rtol=0, atol=1e-11)
-    for bad in ([0.0, 0.5, 0.5, 1.0], [0.0, 0.6, 0.4, 1.0], [0.0, np.nan, 0.5, 1.0]):
-        with pytest.raises(ValueError):
-            interpolating_spline(np.array(bad), np.zeros(4))
-    with pytest.raises((ValueError, np.linalg.LinAlgError)):  # Schoenberg-Whitney broken
-        interpolation_operator(np.linspace(0, 1, 6), [0.0, 1.0], 3, 0,
-                               np.r_[[0.0] * 4, 0.01, 0.02, [1.0] * 4])
-
-
-def test_rotations_match_scipy():
-    from scipy.spatial.transform import Rotation
-
-    rng = np.random.default_rng(8)
-    rv = rng.normal(size=(500, 3)) * np.r_[np.full(250, 1e-4), np.full(250, 1.5)][:, None]
-    rv[0] = 0
-    np.testing.assert_allclose(rotvec_matrices(rv.reshape(25, 20, 3)).reshape(-1, 3, 3),
-                               Rotation.from_rotvec(rv).as_matrix(), rtol=0, atol=1e-15)
-    q = rng.normal(size=(500, 4))
-    np.testing.assert_allclose(quats_to_matrices(q),
-                               Rotation.from_quat(q, scalar_first=True).as_matrix(),
-                               rtol=0, atol=2e-15)
 
 
 def _cone_coefficients(level, out, axis, origins, frames) -> np.ndarray:

@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from usdhand.geometry.mesh import face_normals
 
@@ -138,7 +139,6 @@ def candidate_pairs(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     centre = tri.mean(axis=1)
     radius = np.linalg.norm(tri - centre[:, None], axis=2).max(axis=1)
     pad = 1 + 1e-9
-    from scipy.spatial import cKDTree  # imported when used: ~0.4 s
     tree = cKDTree(centre)
     ordinary = float(np.percentile(radius, 95))
     small = np.flatnonzero(radius <= ordinary)

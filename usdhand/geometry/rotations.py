@@ -8,28 +8,14 @@ turn) and the exponential in Rodrigues form, vectorised over frames and keys.
 from __future__ import annotations
 
 import numpy as np
-
-
-def _rotation():
-    """scipy's Rotation, imported on first use (scipy.spatial costs ~0.4 s to import, and a
-    bake never needs it)."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation
+from scipy.spatial.transform import Rotation
 
 
 def rotvec_matrices(rv: np.ndarray) -> np.ndarray:
-    """Rotation matrices from rotation vectors (..., 3) -> (..., 3, 3), through the unit
-    quaternion (sin(a/2) / a, with its Taylor series below 1e-3 rad), as scipy's Rotation
-    computes them (measured within 1e-15), without importing scipy.spatial (~0.4 s)."""
+    """Rotation matrices from rotation vectors (..., 3) -> (..., 3, 3)."""
     rv = np.asarray(rv, dtype=np.float64)
-    angle = np.linalg.norm(rv, axis=-1)
-    small = angle <= 1e-3
-    a2 = angle * angle
-    scale = np.where(small, 0.5 - a2 / 48 + a2 * a2 / 3840,
-                     np.sin(angle / 2) / np.where(small, 1.0, angle))
-    xyz = rv * scale[..., None]
-    return _quat_matrices(xyz[..., 0], xyz[..., 1], xyz[..., 2], np.cos(angle / 2))
+    shape = rv.shape[:-1]
+    return Rotation.from_rotvec(rv.reshape(-1, 3)).as_matrix().reshape(shape + (3, 3))
 
 
 def axis_angle_matrices(axes: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
@@ -59,7 +45,7 @@ def slerp_matrices(a: np.ndarray, b: np.ndarray, s: float | np.ndarray) -> np.nd
 def rotvecs(matrices: np.ndarray) -> np.ndarray:
     """Log map (rotation vectors, shortest arc) of rotation matrices (..., 3, 3)."""
     shape = matrices.shape[:-2]
-    return _rotation().from_matrix(matrices.reshape(-1, 3, 3)).as_rotvec().reshape(shape + (3,))
+    return Rotation.from_matrix(matrices.reshape(-1, 3, 3)).as_rotvec().reshape(shape + (3,))
 
 
 def skew(u: np.ndarray) -> np.ndarray:
@@ -104,31 +90,14 @@ def rodrigues(rotvec: np.ndarray, v: np.ndarray) -> np.ndarray:
 def matrices_to_quats(m: np.ndarray) -> np.ndarray:
     """(..., 3, 3) -> (..., 4) quaternions as (w, x, y, z), w >= 0 (USD's GfQuat order)."""
     shape = m.shape[:-2]
-    q = _rotation().from_matrix(m.reshape(-1, 3, 3)).as_quat(scalar_first=True)
+    q = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat(scalar_first=True)
     q = np.where(q[:, :1] < 0, -q, q)
     return q.reshape(shape + (4,))
 
 
 def quats_to_matrices(q: np.ndarray) -> np.ndarray:
-    """(..., 4) quaternions (w, x, y, z), normalized first -> (..., 3, 3) (closed form, the
-    one scipy's Rotation uses: reading a rig needs no scipy.spatial)."""
+    """(..., 4) quaternions (w, x, y, z) -> (..., 3, 3)."""
     q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return _quat_matrices(q[..., 1], q[..., 2], q[..., 3], q[..., 0])
-
-
-def _quat_matrices(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of unit quaternions given by their components."""
-    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
-    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
-    m = np.empty(x.shape + (3, 3))
-    m[..., 0, 0] = x2 - y2 - z2 + w2
-    m[..., 1, 0] = 2 * (xy + zw)
-    m[..., 2, 0] = 2 * (xz - yw)
-    m[..., 0, 1] = 2 * (xy - zw)
-    m[..., 1, 1] = -x2 + y2 - z2 + w2
-    m[..., 2, 1] = 2 * (yz + xw)
-    m[..., 0, 2] = 2 * (xz + yw)
-    m[..., 1, 2] = 2 * (yz - xw)
-    m[..., 2, 2] = -x2 - y2 + z2 + w2
-    return m
+    shape = q.shape[:-1]
+    return Rotation.from_quat(q.reshape(-1, 4), scalar_first=True).as_matrix().reshape(
+        shape + (3, 3))

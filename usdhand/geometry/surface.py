@@ -17,12 +17,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.interpolate import make_interp_spline
+from scipy.spatial import cKDTree
 
-from usdhand.geometry.bspline import (
-    chord_length_params,
-    interpolating_spline,
-    interpolation_operator,
-)
+from usdhand.geometry.bspline import chord_length_params, interpolation_operator
 
 DEGREE = 3
 BACKTRACK = (1.0, 0.5, 0.25, 0.125, 0.0625)
@@ -37,9 +35,8 @@ def grid_params(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def interpolation_knots(params: np.ndarray, k: int = DEGREE) -> np.ndarray:
-    """The knot vector of the not-a-knot interpolant of ``params`` (checked as the
-    interpolant checks it)."""
-    return interpolating_spline(params, np.zeros(len(params)), k=k).t
+    """The knot vector scipy's not-a-knot interpolant uses for ``params``."""
+    return make_interp_spline(params, np.zeros(len(params)), k=k).t
 
 
 @dataclass
@@ -147,7 +144,6 @@ def foot_points(surface: SplineSurface, grid: np.ndarray, points: np.ndarray, si
     v_pts = np.asarray(points, dtype=np.float64)
     g = np.linspace(0.0, 1.0, samples)
     gu, gv = (a.ravel() for a in np.meshgrid(g, g))
-    from scipy.spatial import cKDTree  # imported when used: ~0.4 s
     _, seed = cKDTree(surface.evaluate(grid, gu, gv)).query(v_pts)
     u, v = gu[seed], gv[seed]
 
