@@ -10,7 +10,7 @@ import numpy as np
 
 from usdhand.deformers import registry
 from usdhand.deformers.base import FrameBatch, frames_last
-from usdhand.rig.pose import angles_from_mapping, clamp_angles, pose_skeleton
+from usdhand.rig.pose import clamp_angles, pose_angles, pose_skeleton
 
 BATCH = 16
 """Frames evaluated together: enough to amortize numpy overhead, small enough for memory."""
@@ -64,8 +64,10 @@ class DeformerStack:
         in order; consecutive batches are deformed on ``threads`` threads at once (default
         :func:`deform_threads`; the results do not depend on it), ``batch`` frames each
         (default :data:`BATCH` per thread: on two threads, batches of 32 frames ran 1.2x
-        faster than batches of 16 at 7,500 and 30,000 vertices; on one, the same)."""
-        angles = clamp_angles(self.rig.dofs, np.atleast_2d(angles), times)
+        faster than batches of 16 at 7,500 and 30,000 vertices; on one, the same).
+        Angles that are not finite numbers of the right shape are a
+        :class:`~usdhand.rig.pose.PoseError` (:func:`~usdhand.rig.pose.pose_angles`)."""
+        angles = clamp_angles(self.rig.dofs, pose_angles(angles, "angles"), times)
         if threads is None:
             threads = deform_threads(self.rig.n_points * min(batch or BATCH, len(angles)))
         batch = batch or BATCH * max(threads, 1)
@@ -93,7 +95,7 @@ class DeformerStack:
         :class:`FrameBatch` (final points) and the own output (F, N, 3) of every stage named
         in ``keep``, for callers that reuse them (the bake's guides read the sweep stage's).
         Kept outputs are copies, because a later stage may update its input in place."""
-        angles = clamp_angles(self.rig.dofs, np.atleast_2d(angles), times)
+        angles = clamp_angles(self.rig.dofs, pose_angles(angles, "angles"), times)
         for start in range(0, len(angles), batch):
             sl = slice(start, min(start + batch, len(angles)))
             yield (sl, *self._step(angles, sl, keep))
@@ -113,11 +115,13 @@ class DeformerStack:
                 outputs[name] = fb.points if last else frames_last(fb.points).transpose(2, 0, 1)
         return fb, outputs
 
-    def evaluate(self, angles: np.ndarray | Mapping[str, float], times=None) -> np.ndarray:
-        """All frames at once: angles (F, 24) or a {dof: degrees} dict -> (F, N, 3)."""
-        if isinstance(angles, Mapping):
-            angles = angles_from_mapping(angles)
-        angles = np.atleast_2d(np.asarray(angles, dtype=np.float64))
+    def evaluate(self, angles: np.ndarray | Mapping[str, float], times=None,
+                 where: str = "angles") -> np.ndarray:
+        """All frames at once: angles (F, 24) or a {dof: degrees} dict -> (F, N, 3).
+
+        None, non-numbers, a wrong shape or NaN/inf angles are a
+        :class:`~usdhand.rig.pose.PoseError` naming ``where``, the DOF and the frame."""
+        angles = pose_angles(angles, where)
         out = np.empty((len(angles), self.rig.n_points, 3))
         for sl, pts in self.batches(angles, times):
             out[sl] = pts

@@ -74,7 +74,9 @@ class HandRig:
 
     def deform(self, angles: np.ndarray | dict[str, float],
                deformers: list[str] | None = None) -> np.ndarray:
-        """Deformed points for one pose (dict of DOF degrees) or a batch (F, D) -> (F, N, 3)."""
+        """Deformed points for one pose (dict of DOF degrees) or a batch (F, 24) of degrees in
+        ``dofs.names`` order -> (F, N, 3). Angles that are not finite numbers of that shape
+        raise :class:`~usdhand.rig.pose.PoseError` naming the DOF and the frame."""
         from usdhand.deformers.stack import DeformerStack
 
-        return DeformerStack(self, deformers).evaluate(angles)
+        return DeformerStack(self, deformers).evaluate(angles, where="deform")

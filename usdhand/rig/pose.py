@@ -20,30 +20,84 @@ class PoseError(ValueError):
     """A pose that cannot be used (unknown DOF names, wrong lengths, non-finite angles)."""
 
 
-def angles_array(dofs: Sequence[str], values: np.ndarray, where: str = "pose") -> np.ndarray:
+def angles_array(dofs: Sequence[str], values, where: str = "pose",
+                 times: Sequence[float] | None = None) -> np.ndarray:
     """Reorder angles given for ``dofs`` (F, len(dofs)) into the full DOF order (F, 24).
 
-    Missing DOFs are 0; unknown names and non-finite values are errors (DESIGN.md).
+    Missing DOFs are 0; unknown names, values that are not numbers, a wrong shape and
+    non-finite values are :class:`PoseError` naming ``where``, the DOF and the frame (its
+    time when ``times`` are given) (DESIGN.md). The one check of every pose read: the API's
+    arrays and dicts (:func:`pose_angles`) and the files the CLI reads
+    (:func:`usdhand.usd.pose.read_pose`).
     """
-    values = np.atleast_2d(np.asarray(values, dtype=np.float64))
     dofs = list(dofs)
-    unknown = [d for d in dofs if d not in DOF_NAMES]
+    unknown = [str(d) for d in dofs if d not in DOF_NAMES]
     if unknown:
         raise PoseError(f"{where}: unknown DOF name(s) {', '.join(unknown)}")
     if len(set(dofs)) != len(dofs):
         raise PoseError(f"{where}: DOF names repeat")
-    if values.shape[1] != len(dofs):
-        raise PoseError(f"{where}: {values.shape[1]} angles for {len(dofs)} DOFs")
-    if not np.all(np.isfinite(values)):
-        raise PoseError(f"{where}: angles contain NaN or inf")
+    values = _numeric(values, where, len(dofs))
+    if values.ndim == 1:
+        values = values[None]
+    if values.ndim != 2 or values.shape[1] != len(dofs):
+        got = f"{values.shape[1]} angles" if values.ndim == 2 else f"shape {values.shape}"
+        raise PoseError(f"{where}: {got} for {len(dofs)} DOFs; expected (frames, "
+                        f"{len(dofs)}), one angle per DOF in order ({', '.join(dofs[:2])}, ...)")
+    bad = ~np.isfinite(values)
+    if np.any(bad):
+        f, d = (int(i[0]) for i in np.nonzero(bad))
+        when = f"time {times[f]:g}" if times is not None else f"frame index {f}"
+        raise PoseError(f"{where}: {dofs[d]} is {values[f, d]} at {when} (angles must be "
+                        "finite degrees)")
     out = np.zeros((len(values), len(DOF_NAMES)))
     out[:, [DOF_NAMES.index(d) for d in dofs]] = values
     return out
 
 
-def angles_from_mapping(pose: Mapping[str, float]) -> np.ndarray:
+def _numeric(values, where: str, width: int) -> np.ndarray:
+    """``values`` as a float64 array, or a :class:`PoseError` saying why they are not
+    numbers (None, strings, objects, ragged rows)."""
+    if values is None:
+        raise PoseError(f"{where}: no angles (None); expected (frames, {width}) degrees")
+    try:
+        a = np.asarray(values)
+    except ValueError as exc:  # ragged nested sequences
+        raise PoseError(f"{where}: angles are not a (frames, {width}) array ({exc})") from None
+    if a.dtype.kind not in "iuf":
+        kind = _KINDS.get(a.dtype.kind, str(a.dtype))
+        raise PoseError(f"{where}: angles must be numbers (degrees), (frames, {width}); got "
+                        f"an array of {kind} (e.g. {_first(a)!r})")
+    return a.astype(np.float64, copy=False)
+
+
+_KINDS = {"O": "objects", "U": "strings", "S": "bytes", "b": "booleans",
+          "c": "complex numbers", "M": "datetimes", "m": "time deltas", "V": "records"}
+
+
+def _first(a: np.ndarray):
+    """The first element of ``a`` that is not a real number (else the first), for messages."""
+    first = a.flat[0] if a.size else None
+    for v in a.flat:
+        if not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, bool):
+            first = v
+            break
+    return first.item() if isinstance(first, np.generic) else first
+
+
+def angles_from_mapping(pose: Mapping[str, float], where: str = "pose") -> np.ndarray:
     """A {dof: degrees} dict -> (1, 24)."""
-    return angles_array(list(pose), np.array([list(pose.values())], dtype=np.float64))
+    for dof, v in pose.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise PoseError(f"{where}: {dof} = {v!r} is not a number (degrees)")
+    return angles_array(list(pose), np.array([list(pose.values())], dtype=np.float64), where)
+
+
+def pose_angles(angles, where: str = "pose") -> np.ndarray:
+    """The (F, 24) angles of an API pose: a {dof: degrees} dict, or an array (24,) or
+    (F, 24) in :data:`DOF_NAMES` order, checked by :func:`angles_array`."""
+    if isinstance(angles, Mapping):
+        return angles_from_mapping(angles, where)
+    return angles_array(DOF_NAMES, angles, where)
 
 
 def clamp_angles(table: DofTable, angles: np.ndarray,

@@ -50,7 +50,8 @@ def read_pose(prim: Usd.Prim, times: list[float], rig=None) -> np.ndarray:
                 raise PoseError(f"{where}: {n} at time {t:g}, expected {len(dofs)} "
                                 "(one per hand:pose:dofs entry)")
             rows.append(np.array(v, dtype=np.float64))
-        return angles_array(list(dofs), np.array(rows).reshape(len(times), len(dofs)), where)
+        return angles_array(list(dofs), np.array(rows).reshape(len(times), len(dofs)), where,
+                            times)
     if rig is not None and _skel_animation(prim) is not None:
         return skel_animation_angles(prim, rig, times)
     raise PoseError(f"{prim.GetPath()}: no pose: author hand:pose:angles time samples "
