@@ -72,3 +72,24 @@ def first_hits(origins: np.ndarray, directions: np.ndarray, vertices: np.ndarray
         best_bary[s:s + chunk] = np.where(found[:, None],
                                           np.stack([1 - uj - vj, uj, vj], axis=1), 0.0)
     return RayHits(best_t, best_tri, best_bary)
+
+
+def pair_hits(origins: np.ndarray, directions: np.ndarray, vertices: np.ndarray,
+              triangles: np.ndarray, ray: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Distance t > 0 along ray ``ray[i]`` to triangle ``tri[i]`` for each listed pair (inf
+    where it misses): Moller-Trumbore as :func:`first_hits`, over chosen pairs only, for
+    callers that have culled the pairs a ray can hit (see :mod:`usdhand.rig.fit`)."""
+    o, d = np.asarray(origins, np.float64)[ray], np.asarray(directions, np.float64)[ray]
+    p0, p1, p2 = (vertices[triangles[tri, i]] for i in range(3))
+    e1, e2 = p1 - p0, p2 - p0
+    pvec = np.cross(d, e2)
+    det = np.einsum("pc,pc->p", pvec, e1)
+    ok = np.abs(det) > EPS
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    tvec = o - p0
+    u = np.einsum("pc,pc->p", tvec, pvec) * inv
+    qvec = np.cross(tvec, e1)
+    v = np.einsum("pc,pc->p", d, qvec) * inv
+    t = np.einsum("pc,pc->p", qvec, e2) * inv
+    ok &= (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+    return np.where(ok, t, np.inf)

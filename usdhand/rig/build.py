@@ -2,7 +2,6 @@
 -> bound vertices)."""
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -10,10 +9,12 @@ import numpy as np
 from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset, joint_parents
 from usdhand.rig.binding import bind_sweep
 from usdhand.rig.creases import MP_DOFS, Crease, bind_creases, load_creases
+from usdhand.rig.fit import NotAHandError, check_fit
 from usdhand.rig.keys import KEY_CAP, KEY_RATIO, sweep_keys
 from usdhand.rig.model import DEFAULT_STACK, HandRig
 from usdhand.rig.palm import build_palm
 from usdhand.rig.skeleton import dof_table, hand_frame, joint_axes
+from usdhand.rig.validate import RigError
 from usdhand.rig.weights import funnel_weights, skin_weights
 
 WEIGHT_METHODS = ("funnel", "skin")
@@ -33,24 +34,34 @@ def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = K
     hand, sweep-lessons 6), else funnel. ``creases`` are curves in the palm's (u, v) domain
     (None: the default set in ``samples/creases.json``; [] for none); ``crease_mask`` (H, W) is
     a painted mask of that domain with maximum depth ``mask_depth`` (scene units).
+
+    A mesh that is not a hand around its skeleton is refused here, not at bake time: a
+    :class:`~usdhand.rig.fit.NotAHandError` (a :class:`RigError`) names the input and the
+    finger that failed (:mod:`usdhand.rig.fit`), or says that no palm surface fits it.
     """
     points = np.asarray(asset.points, dtype=np.float64)
     joints = np.asarray(asset.joint_positions, dtype=np.float64)
+    where = asset.source or asset.name
     has_skin = asset.skin_indices is not None and asset.skin_weights is not None
     if weights is None:
         weights = "skin" if has_skin else "funnel"
     if weights not in WEIGHT_METHODS:
         raise ValueError(f"unknown weight method {weights!r}; choose from {WEIGHT_METHODS}")
     if weights == "skin" and not has_skin:
-        raise ValueError(f"{asset.source or asset.name}: --weights skin needs an input with "
+        raise ValueError(f"{where}: --weights skin needs an input with "
                          "skin weights (glTF JOINTS_0/WEIGHTS_0 or UsdSkel jointWeights)")
-    frame = hand_frame(joints, asset.side)
-    axes = joint_axes(joints, frame)
-    sweeps = [sweep_keys(f, joints, axes, frame.length, key_ratio, key_cap) for f in FINGERS]
+    triangles = asset.triangles
+    try:
+        frame = hand_frame(joints, asset.side)
+        axes = joint_axes(joints, frame)
+        sweeps = [sweep_keys(f, joints, axes, frame.length, key_ratio, key_cap)
+                  for f in FINGERS]
+    except ValueError as e:  # the skeleton's own geometry (coincident joints, no palm side)
+        raise RigError(f"{where}: {e}") from None
+    check_fit(points, triangles, joints, frame, where)
     n = len(points)
     bind_t = np.empty((n, len(sweeps)))
     bind_tdh = np.empty((n, len(sweeps), 3))
-    triangles = asset.triangles
     for k, s in enumerate(sweeps):
         bind_t[:, k], bind_tdh[:, k] = bind_sweep(points, triangles, s)
     if weights == "skin":
@@ -60,10 +71,9 @@ def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = K
     dofs = dof_table(axes)
     try:
         palm = build_palm(points, triangles, joints, frame)
-    except ValueError as e:
-        warnings.warn(f"{asset.source or asset.name}: no palm surface ({e}); the palm and "
-                      "crease stages are off", stacklevel=2)
-        palm = None
+    except ValueError as e:  # every hand has a palm: without one this is no hand's mesh
+        raise NotAHandError(f"{where}: not a hand around its skeleton: no palm surface "
+                            f"fits it ({e})") from None
     crease_rig = None
     if palm is not None:
         if creases is None:
