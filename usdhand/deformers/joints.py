@@ -1,9 +1,10 @@
 """The finger joints a hand folds at, shared by the ``selfIntersection`` and ``volume`` stages.
 
-Every joint a sweep bends through gets one: MP, PIP and DIP of the fingers, MP and IP of the
-thumb; not the CMC (sweep-lessons 3) and not the tip. Each is the sweep's joint key (at rest
-on the joint, posed with half the joint's rotation), so its posed frame's z axis is the
-normal of the joint's bisector plane, x its palmar and y its lateral direction in that plane.
+Every joint a sweep bends through gets one (:mod:`usdhand.rig.foldjoints`): MP, PIP and DIP
+of the fingers, MP and IP of the thumb; not the CMC (sweep-lessons 3) and not the tip. Each
+is the sweep's joint key (at rest on the joint, posed with half the joint's rotation), so its
+posed frame's z axis is the normal of the joint's bisector plane, x its palmar and y its
+lateral direction in that plane.
 """
 from __future__ import annotations
 
@@ -14,10 +15,10 @@ import numpy as np
 from usdhand.deformers.base import FrameBatch
 from usdhand.deformers.sweep import posed_sweep_keys
 from usdhand.geometry.joint_planes import joint_gate
+from usdhand.rig.foldjoints import RADIUS_SPAN, fold_joint_keys, fold_joint_name, joint_ring
+from usdhand.rig.validate import RigError
 
-RADIUS_SPAN = 0.25
-"""A joint's radius is the median rest distance from the joint of the vertices bound mostly
-to its sweep within this fraction of the way to the neighbouring joints (in t)."""
+__all__ = ["RADIUS_SPAN", "FoldJoint", "FoldJoints", "joint_radius"]
 
 
 @dataclass
@@ -43,12 +44,14 @@ class FoldJoint:
 
 
 def joint_radius(rest: np.ndarray, t: np.ndarray, weight: np.ndarray, t_joint: float,
-                 t_prev: float, t_next: float, center: np.ndarray) -> float:
-    """The cross-section radius of the skin around one joint, from the rest mesh."""
-    reach = RADIUS_SPAN * min(t_joint - t_prev, t_next - t_joint)
-    ring = (weight >= 0.5) & (np.abs(t - t_joint) < reach)
+                 t_prev: float, t_next: float, center: np.ndarray, joint: str = "a finger "
+                 "joint") -> float:
+    """The cross-section radius of the skin around one joint, from the rest mesh; a
+    :class:`RigError` when no vertex rings it (rig validation refuses such rigs first)."""
+    ring = joint_ring(t, weight, t_joint, t_prev, t_next)
     if not np.any(ring):
-        raise ValueError("no vertex is bound near a finger joint; the rig has no skin there")
+        raise RigError(f"no vertex is bound near {joint} (hand:binding:t, "
+                       "primvars:hand:sweepWeights): the rig has no skin there")
     return float(np.median(np.linalg.norm(rest[ring] - center, axis=1)))
 
 
@@ -63,13 +66,12 @@ class FoldJoints:
             # the vertices bound mostly to this sweep (the only ones joint_radius counts)
             strong = np.nonzero(rig.weights[:, s] >= 0.5)[0]
             rest, t, w = rig.rest_points[strong], rig.bind_t[strong, s], rig.weights[strong, s]
-            for i in range(2, len(keys.joint_params) - 1):
-                k = int(np.argmin(np.abs(keys.params - keys.joint_params[i])))
-                tp, tj, tn = keys.joint_params[i - 1:i + 2]
+            for level, k, tp, tj, tn in fold_joint_keys(keys):
                 center = keys.positions[k]
-                radius = joint_radius(rest, t, w, tj, tp, tn, center)
-                self.joints.append(FoldJoint(s, float(tj), float(tp), float(tn), center,
-                                             keys.frames[k][:, 2], radius, i - 2))
+                radius = joint_radius(rest, t, w, tj, tp, tn, center,
+                                      fold_joint_name(keys.name, level))
+                self.joints.append(FoldJoint(s, tj, tp, tn, center, keys.frames[k][:, 2],
+                                             radius, level))
                 picked.append(first + k)
             first += len(keys.params)
         self.key_index = np.array(picked, dtype=np.int64)

@@ -300,6 +300,31 @@ class BindingsValid(RigRule):
             yield self.error("hand:binding:d", "negative distances")
 
 
+class FoldJointsBound(RigRule):
+    name = "foldJointsBound"
+    description = ("every fold joint (MP, PIP, DIP; thumb MP, IP) has vertices bound mostly "
+                   "to its sweep near it, which the fold stages measure the skin by")
+
+    def check(self, rig):
+        from usdhand.rig.foldjoints import fold_joint_keys, unbound_fold_joints
+
+        n, s = rig.n_points, len(rig.sweeps)
+        t, w = np.asarray(rig.bind_t), np.asarray(rig.weights)
+        if _shape(t) != (n, s) or _shape(w) != (n, s) or _bad_count(t) or _bad_count(w):
+            return  # bindingsValid and weightsNormalized report these
+        if any(len(k.params) < MIN_KEYS or _bad_count(k.params) for k in rig.sweeps):
+            return  # sweepKeysValid reports these
+        missing = unbound_fold_joints(rig)
+        if missing:
+            names = ", ".join(j for _, j, _ in missing[:3]) + (", ..." if len(missing) > 3
+                                                                else "")
+            total = sum(len(list(fold_joint_keys(k))) for k in rig.sweeps)
+            yield self.error("hand:binding:t", f"no vertex is bound near {len(missing)} of "
+                             f"the {total} fold joints ({names}; bound: t near the joint and "
+                             "primvars:hand:sweepWeights >= 0.5): the rig has no skin there "
+                             "(re-run `usdhand rig`)")
+
+
 class WeightsNormalized(RigRule):
     name = "weightsNormalized"
     description = "sweep weights are finite, non-negative and sum to 1 per vertex"
@@ -472,8 +497,8 @@ class SkinWeightsValid(RigRule):
 
 RIG_RULES: list[RigRule] = [
     SchemaVersionSupported(), RestPointsFinite(), SkeletonValid(), FrameValid(), DofsKnown(),
-    LimitsSane(), SweepKeysValid(), BindingsValid(), WeightsNormalized(), DeformersKnown(),
-    PalmValid(), CreasesValid(), StagesHaveData(), SkinWeightsValid(),
+    LimitsSane(), SweepKeysValid(), BindingsValid(), WeightsNormalized(), FoldJointsBound(),
+    DeformersKnown(), PalmValid(), CreasesValid(), StagesHaveData(), SkinWeightsValid(),
 ]
 """The rules :func:`validate_rig` runs by default, in order; append to add one."""
 
@@ -557,10 +582,22 @@ class TopologyValid(MeshRule):
     description = "triangle indices refer to existing points"
 
     def check(self, points, triangles):
-        t = np.asarray(triangles)
-        if t.size and (t.min() < 0 or t.max() >= len(points)):
-            yield self.error("faceVertexIndices", f"indices reach {int(t.max())} but the mesh "
-                             f"has {len(points)} points")
+        if msg := index_range_problem(np.asarray(triangles), len(points)):
+            yield self.error("faceVertexIndices", msg)
+
+
+def index_range_problem(indices: np.ndarray, n: int, what: str = "points") -> str | None:
+    """Why ``indices`` do not all index ``n`` ``what`` (the first negative one, or the
+    largest one past the end), or None when they do."""
+    idx = np.asarray(indices).ravel()
+    if not idx.size:
+        return None
+    if idx.min() < 0:
+        i = int(np.argmax(idx < 0))
+        return f"index {int(idx[i])} (entry {i}) is negative"
+    if idx.max() >= n:
+        return f"indices reach {int(idx.max())} but there are {n} {what}"
+    return None
 
 
 MESH_RULES: list[MeshRule] = [PointsFinite(), TopologyValid(), DegenerateTriangles(),
