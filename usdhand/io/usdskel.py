@@ -332,9 +332,10 @@ def read_usdskel(path, prim_path: str | None = None,
         where = {t.strip("/"): i for i, t in enumerate(tokens)}
         local = (np.arange(len(tokens)) if order is None
                  else np.array([where.get(t.strip("/"), -1) for t in order], dtype=np.int64))
-        if ji.size and (ji.min() < 0 or ji.max() >= len(local)):
-            raise ValueError(f"{path}: {mesh_path} jointIndices reach {ji.max()} but there "
-                             f"are {len(local)} joints")
+        from usdhand.rig.validate import index_range_problem
+
+        if bad := index_range_problem(ji, len(local), "joints"):
+            raise ValueError(f"{path}: {mesh_path} jointIndices: {bad}")
         canon_of_skel = np.full(len(tokens), -1, dtype=np.int64)
         for c, i in mapping.items():
             canon_of_skel[i] = JOINT_NAMES.index(c)

@@ -26,6 +26,7 @@ from usdhand.rig.validate import (
     RigError,
     Rule,
     errors,
+    index_range_problem,
     validate_mesh,
     validate_rig,
 )
@@ -179,9 +180,8 @@ class PointsValid(PrimRule):
         if int(counts.sum()) != len(idx) or (len(counts) and counts.min() < 3):
             yield self.error("faceVertexCounts", f"counts sum to {int(counts.sum())} for "
                              f"{len(idx)} indices (or a face has fewer than 3 corners)")
-        elif len(idx) and (idx.min() < 0 or idx.max() >= len(a)):
-            yield self.error("faceVertexIndices", f"indices reach {int(idx.max())} but the "
-                             f"mesh has {len(a)} points")
+        elif msg := index_range_problem(idx, len(a)):
+            yield self.error("faceVertexIndices", msg)
 
 
 def lengths(prim: Usd.Prim) -> dict[str, int | None]:
