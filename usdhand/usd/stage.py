@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import tempfile
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 from pxr import Sdf, Tf, Usd, UsdGeom
@@ -30,14 +31,39 @@ def usd_reason(exc: BaseException) -> str:
 
 
 CRATE_MAGIC = b"PXR-USDC"
-PROBE_TIMEOUT = 60.0
+PROBE_TIMEOUT = 5.0
+"""Seconds the probe child may read for, plus one per :data:`PROBE_READ_RATE` bytes of the
+files given (reading the sample hand's files takes 0.1-0.3 s; a damaged file that makes the
+reader loop is refused after this, however it is damaged)."""
+PROBE_READ_RATE = 10e6
+"""Bytes per second of crate file the probe's time allows for beyond :data:`PROBE_TIMEOUT`."""
+PROBE_SPAWN_START = 10.0
+"""Seconds more for a spawned probe (no fork): a fresh interpreter importing pxr (0.2-4 s
+measured, the longer on a loaded machine)."""
+PROBE_MEMORY = 2 * 2**30
+"""Bytes of new data the probe child may allocate (plus 16 x the files' size): a corrupted
+count that would make the reader allocate terabytes fails at once in the child instead of
+filling the machine's memory (setrlimit RLIMIT_DATA)."""
+
+
+@dataclass(frozen=True)
+class Unreadable:
+    """A probe status: the child could not read the crate file ``path`` (``reason``)."""
+
+    path: str
+    reason: str
 
 
 def _read_stage(path: str) -> Usd.Stage | None:
-    """Open one stage (with its sublayers) and read every attribute's default value and
-    time-sample times."""
+    """Open one crate layer, then the stage on it (with its sublayers), and read every
+    attribute's default value and time-sample times. Errors of the crate layer itself and
+    of reading values are raised; a stage that does not compose (a sublayer missing) is
+    None, for the parent to report by name."""
+    layer = Sdf.Layer.FindOrOpen(path)
+    if layer is None:
+        raise ValueError("cannot open as USD")
     try:
-        stage = Usd.Stage.Open(path)
+        stage = Usd.Stage.Open(layer)
     except Tf.ErrorException:
         return None
     if stage is not None:
@@ -48,23 +74,36 @@ def _read_stage(path: str) -> Usd.Stage | None:
     return stage
 
 
-def _read_everything(paths: list[str]) -> Iterator[str]:
+def _read_everything(paths: list[str]) -> Iterator[tuple[str, str | None]]:
     """What the probe does: read each stage of ``paths`` (:func:`_read_stage`) and, as a
     stage of its own, every crate layer of its layer stack (what opening that sublayer alone
-    reads), yielding each crate file's real path once it has been read. A file that does not
-    open is passed over (the parent then reports it)."""
+    reads), yielding (real path, None) for each crate file once it has been read, or
+    (real path, reason) for one that cannot be read (it is damaged). A stage that does not
+    compose is passed over (the parent then reports it)."""
     pending, done = [os.path.realpath(p) for p in paths], set()
     while pending:
         path = pending.pop(0)
         if path in done:
             continue
         done.add(path)
-        stage = _read_stage(path)
+        try:
+            stage = _read_stage(path)
+        except (Tf.ErrorException, ValueError, MemoryError) as exc:
+            yield path, _unreadable_reason(exc)
+            continue
         if stage is None:
             continue
         pending += [lay.realPath for lay in stage.GetLayerStack(includeSessionLayers=False)
                     if lay.realPath and lay.realPath not in done and is_crate(lay.realPath)]
-        yield path
+        yield path, None
+
+
+def _unreadable_reason(exc: BaseException) -> str:
+    """The reason a crate file could not be read, for the one-line error."""
+    reason = "out of memory" if isinstance(exc, MemoryError) else usd_reason(exc)
+    if isinstance(exc, MemoryError) or "bad_alloc" in reason:
+        reason += " (a corrupted count asks for more memory than the file can hold)"
+    return reason
 
 
 def is_crate(path: str | os.PathLike) -> bool:
@@ -82,11 +121,14 @@ def probe_crate_files(shown: Path, paths: list[str]) -> set[str]:
 
     usd-core's binary reader can crash the process (SIGSEGV) on a damaged .usdc, which no
     exception handler sees (the fuzz run found such files: the crash came while composing
-    the stage). The child (:func:`_read_everything`) opens each stage, with its sublayers,
-    and reads every attribute's default value and time-sample times; if it dies by a signal,
-    that becomes a one-line error naming ``shown``. One child reads all the files; it is a
-    fork where the platform has one (no start-up: the cost is the reading itself), else a
-    fresh interpreter (~0.2-0.5 s). Text layers are opened in-process directly.
+    the stage), loop for minutes, or allocate what a corrupted count asks for. The child
+    (:func:`_read_everything`) opens each stage, with its sublayers, and reads every
+    attribute's default value and time-sample times, with its new memory bounded
+    (:data:`PROBE_MEMORY`) and its time too (:func:`probe_timeout`); if it dies by a
+    signal, runs out of time or cannot read a crate file, that becomes a one-line error
+    naming ``shown``, and this process never opens the file. One child reads all the files;
+    it is a fork where the platform has one (no start-up: the cost is the reading itself),
+    else a fresh interpreter (~0.2-0.5 s). Text layers are opened in-process directly.
     """
     import signal
 
@@ -97,17 +139,85 @@ def probe_crate_files(shown: Path, paths: list[str]) -> set[str]:
     Usd.SchemaRegistry()
     status, read = _probe_forked(paths) if hasattr(os, "fork") else _probe_spawned(paths)
     if status == "timeout":
-        raise UsdInputError(f"{shown}: reading it did not finish in {PROBE_TIMEOUT:g} s "
-                            "(a damaged .usdc?)")
+        raise UsdInputError(f"{shown}: reading it did not finish in "
+                            f"{round(probe_timeout(paths), 1):g} s (a damaged .usdc?)")
+    if isinstance(status, Unreadable):
+        if os.path.realpath(shown) == status.path:  # worded as when this process opens it
+            raise UsdInputError(f"{shown}: cannot open as USD: {status.reason}")
+        raise UsdInputError(f"{shown}: sublayer {status.path} cannot be opened: "
+                            f"{status.reason}")
     if status:
         raise UsdInputError(f"{shown}: corrupted USD file: usd-core's reader crashed on it "
                             f"({signal.Signals(status).name})")
     return read
 
 
-def _probe_forked(paths: list[str]) -> tuple[int | str | None, set[str]]:
-    """Run the probe in a forked child: (the signal that killed it, "timeout" or None; the
-    files it read, reported through a pipe, NUL-separated)."""
+def probe_timeout(paths: list[str]) -> float:
+    """Seconds the probe of ``paths`` may take: :data:`PROBE_TIMEOUT` plus their reading at
+    :data:`PROBE_READ_RATE`."""
+    return PROBE_TIMEOUT + _size(paths) / PROBE_READ_RATE
+
+
+def _size(paths: list[str]) -> int:
+    total = 0
+    for p in paths:
+        try:
+            total += os.path.getsize(p)
+        except OSError:
+            pass
+    return total
+
+
+def _bound_child(paths: list[str]) -> None:
+    """In the probe child: default signal handling (a signal ends it, as a crash the parent
+    reports; the parent's handlers would turn SIGTERM into KeyboardInterrupt here), and at
+    most :data:`PROBE_MEMORY` (+ 16 x the files' size) of new data (RLIMIT_DATA, on top of
+    what it inherited), so a corrupted count fails at once as an allocation error."""
+    import resource
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        with open("/proc/self/status") as f:
+            data = next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmData:"))
+    except (OSError, StopIteration, ValueError):
+        return
+    limit = data + PROBE_MEMORY + 16 * _size(paths)
+    try:
+        soft, hard = resource.getrlimit(resource.RLIMIT_DATA)
+        if hard != resource.RLIM_INFINITY:
+            limit = min(limit, hard)
+        if soft == resource.RLIM_INFINITY or soft > limit:
+            resource.setrlimit(resource.RLIMIT_DATA, (limit, hard))
+    except (ValueError, OSError):
+        pass
+
+
+def _report(path: str, reason: str | None) -> bytes:
+    """One record of the probe's report: the path, or ``!path\treason`` for a failure."""
+    return os.fsencode(path if reason is None else f"!{path}\t{reason}") + b"\0"
+
+
+def _parse_reports(data: bytes) -> tuple[Unreadable | None, set[str]]:
+    """(the first unreadable file or None, the files read) from the probe's report."""
+    read, failed = set(), None
+    for rec in data.split(b"\0"):
+        if not rec:
+            continue
+        text = os.fsdecode(rec)
+        if text.startswith("!"):
+            path, _, reason = text[1:].partition("\t")
+            failed = failed or Unreadable(path, reason)
+        else:
+            read.add(text)
+    return failed, read
+
+
+def _probe_forked(paths: list[str]) -> tuple[int | str | Unreadable | None, set[str]]:
+    """Run the probe in a forked child: (the signal that killed it, "timeout", an
+    :class:`Unreadable` or None; the files it read, reported through a pipe,
+    NUL-separated)."""
     r, w = os.pipe()
     pid = fork_frozen()
     if pid == 0:  # the child: read, say nothing, and leave without running any cleanup
@@ -116,16 +226,17 @@ def _probe_forked(paths: list[str]) -> tuple[int | str | None, set[str]]:
 
             os.close(r)
             faulthandler.disable()  # a crash here is the expected report, not a bug
+            _bound_child(paths)
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, 1)
             os.dup2(devnull, 2)
-            for path in _read_everything(paths):
-                os.write(w, os.fsencode(path) + b"\0")
+            for path, reason in _read_everything(paths):
+                os.write(w, _report(path, reason))
         finally:
             os._exit(0)
     os.close(w)
     try:
-        reports = _wait_reading(pid, r, PROBE_TIMEOUT)
+        reports = _wait_reading(pid, r, probe_timeout(paths))
     except BaseException:  # Ctrl-C while waiting: leave no child behind
         os.kill(pid, 9)
         os.waitpid(pid, 0)
@@ -137,8 +248,9 @@ def _probe_forked(paths: list[str]) -> tuple[int | str | None, set[str]]:
         os.waitpid(pid, 0)
         return "timeout", set()
     _, status = os.waitpid(pid, 0)
+    failed, read = _parse_reports(reports)
     signum = os.WTERMSIG(status) if os.WIFSIGNALED(status) else None
-    return signum, {os.fsdecode(p) for p in reports.split(b"\0") if p}
+    return signum or failed, read
 
 
 def _wait_reading(pid: int, r: int, timeout: float) -> bytes | None:
@@ -179,22 +291,22 @@ def _wait_reading(pid: int, r: int, timeout: float) -> bytes | None:
             os.close(pidfd)
 
 
-def _probe_spawned(paths: list[str]) -> tuple[int | str | None, set[str]]:
-    """Run the probe in a fresh interpreter (where there is no fork)."""
+def _probe_spawned(paths: list[str]) -> tuple[int | str | Unreadable | None, set[str]]:
+    """Run the probe in a fresh interpreter (where there is no fork), bounded alike."""
     import subprocess
     import sys
 
-    mark = "usdhand-probe-read:"
-    code = "import sys\nfrom usdhand.usd.stage import _read_everything\n" \
-           f"for p in _read_everything(sys.argv[1:]):\n    print({mark!r} + p)\n"
+    code = ("import os, sys\nfrom usdhand.usd.stage import _bound_child, _read_everything, "
+            "_report\n_bound_child(sys.argv[1:])\n"
+            "for p, why in _read_everything(sys.argv[1:]):\n"
+            "    os.write(1, _report(p, why))\n")
     try:
         proc = subprocess.run([sys.executable, "-c", code, *paths], capture_output=True,
-                              timeout=PROBE_TIMEOUT, check=False)
+                              timeout=probe_timeout(paths) + PROBE_SPAWN_START, check=False)
     except subprocess.TimeoutExpired:
         return "timeout", set()
-    read = {line[len(mark):] for line in os.fsdecode(proc.stdout).splitlines()
-            if line.startswith(mark)}
-    return (-proc.returncode if proc.returncode < 0 else None), read
+    failed, read = _parse_reports(proc.stdout)
+    return (-proc.returncode if proc.returncode < 0 else failed), read
 
 
 def open_stage(path: str | os.PathLike) -> Usd.Stage:
