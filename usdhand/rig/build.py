@@ -52,8 +52,9 @@ def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = K
                          "skin weights (glTF JOINTS_0/WEIGHTS_0 or UsdSkel jointWeights)")
     triangles = asset.triangles
     try:
-        frame = hand_frame(joints, asset.side)
-        axes = joint_axes(joints, frame)
+        with np.errstate(invalid="ignore", divide="ignore"):  # coincident joints: raised below
+            frame = hand_frame(joints, asset.side)
+            axes = joint_axes(joints, frame)
         sweeps = [sweep_keys(f, joints, axes, frame.length, key_ratio, key_cap)
                   for f in FINGERS]
     except ValueError as e:  # the skeleton's own geometry (coincident joints, no palm side)
