@@ -14,7 +14,7 @@ from usdhand.rig.keys import KEY_CAP, KEY_RATIO, sweep_keys
 from usdhand.rig.model import DEFAULT_STACK, HandRig
 from usdhand.rig.palm import build_palm
 from usdhand.rig.skeleton import dof_table, hand_frame, joint_axes
-from usdhand.rig.validate import RigError
+from usdhand.rig.validate import RigError, check_rig
 from usdhand.rig.weights import funnel_weights, skin_weights
 
 WEIGHT_METHODS = ("funnel", "skin")
@@ -87,7 +87,7 @@ def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = K
                                       crease_mask, depth)
     stack = [s for s in DEFAULT_STACK if (s != "palm" or palm is not None)
              and (s != "crease" or crease_rig is not None)]
-    return HandRig(
+    rig = HandRig(
         rest_points=points, joint_names=JOINT_NAMES, parents=joint_parents(),
         joint_positions=joints, axes=axes, frame=frame, dofs=dofs, sweeps=sweeps,
         bind_t=bind_t, bind_tdh=bind_tdh, weights=w, weight_method=weights,
@@ -95,3 +95,5 @@ def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = K
         creases=crease_rig, triangles=triangles,
         skin_indices=np.asarray(asset.skin_indices, dtype=np.int32) if has_skin else None,
         skin_weights=np.asarray(asset.skin_weights, dtype=np.float32) if has_skin else None)
+    check_rig(rig, where)  # what reading it back would refuse is refused here, at rig time
+    return rig
