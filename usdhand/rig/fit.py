@@ -111,7 +111,7 @@ class PhalangesEnclosed(FitRule):
                 if frac < ENCLOSED_FRACTION:
                     yield self.error(finger, f"the mesh does not enclose the {bone} (rays "
                                      f"across it hit the surface within its length in "
-                                     f"{frac:.0%} of directions, a finger's skin in all)")
+                                     f"{frac:.0%} of directions; a finger's skin, in over 90%)")
                     break
 
 
