@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import warnings
 from pathlib import Path
 
@@ -296,6 +297,9 @@ def test_corrupted_rig_arrays_are_rejected_with_a_clear_error(anim_files, data):
 
 # --- corruption of whole files, through the CLI ---------------------------------------------
 
+_EXAMPLES = itertools.count()
+
+
 @given(data=st.data())
 @pytest.mark.parametrize("fmt", ["usda", "usdc"])
 def test_corrupted_usd_files_never_crash_the_cli(anim_files, fmt, data):
@@ -315,10 +319,12 @@ def test_corrupted_usd_files_never_crash_the_cli(anim_files, fmt, data):
         raw[at:at + n] = bytes(len(raw[at:at + n]))
     else:
         raw[at:at] = bytes(data.draw(st.lists(st.integers(0, 255), min_size=1, max_size=16)))
-    src = anim_files["dir"] / f"broken.{fmt}"
+    # a new name per example: reloading one name in this process would read each damaged
+    # file here, unprobed (the CLI's probe skips layers already open), and could corrupt
+    # this process's heap or allocate what a damaged count asks for
+    src = anim_files["dir"] / f"broken{next(_EXAMPLES)}.{fmt}"
     out = anim_files["dir"] / f"baked_{fmt}.usdc"
     src.write_bytes(bytes(raw))
-    Sdf.Layer.Find(str(src)) and Sdf.Layer.Find(str(src)).Reload(force=True)
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
         rc = main(["bake", str(src), "-o", str(out), "--frames", "1:2"])
@@ -334,4 +340,5 @@ def test_corrupted_usd_files_never_crash_the_cli(anim_files, fmt, data):
     else:
         assert rc == 2, err.getvalue()
         assert len(lines) == 1 and lines[0].startswith("usdhand bake: error: ")
-        assert f"broken.{fmt}" in lines[0] or MESH in lines[0], lines[0]
+        assert src.name in lines[0] or MESH in lines[0], lines[0]
+    src.unlink()
