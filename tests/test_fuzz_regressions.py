@@ -9,6 +9,9 @@
    so (located through the crate's table of contents, so the cases do not depend on the
    file's layout): the probe child refuses the file (time and memory bounded), exit 2 and
    one line naming it, or the file still bakes to finite points.
+3. A spline parameter set to a denormal step (``hand:palm:bulgeSamples`` 2.2e-311 above the
+   previous sample) passed the "increases strictly" check and deformed to NaN points; steps
+   must be at least 1e-9 of the span now.
 """
 from __future__ import annotations
 
@@ -114,3 +117,19 @@ def test_the_looping_specs_count_is_refused_by_the_probe(files):
     assert rc == 2 and len(lines) == 1, lines
     assert lines[0].startswith(f"usdhand info: error: {src}: ")
     assert Sdf.Layer.Find(str(src)) is None
+
+
+@pytest.mark.parametrize("attr,index", [("hand:palm:bulgeSamples", 1),
+                                        ("hand:palm:uParams", 1)])
+def test_a_denormal_spline_step_is_refused(files, attr, index):
+    """3. ``hand:palm:bulgeSamples`` with a sample set to 2.2e-311 (so the first step is
+    positive but 1e-311 small) passed validation and deformed to NaN points."""
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    layer.subLayerPaths.append(str(files["anim"]))
+    stage = Usd.Stage.Open(layer)
+    a = stage.GetPrimAtPath(MESH).GetAttribute(attr)
+    values = np.array(a.Get(), dtype=np.float64)
+    values[index] = values[index - 1] + 2.225073858507e-311
+    a.Set(Vt.DoubleArray.FromNumpy(values))
+    with pytest.raises(InvalidRigError, match=rf"{MESH}\.{attr}: must "):
+        read_rig(stage.GetPrimAtPath(MESH))

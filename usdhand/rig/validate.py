@@ -114,6 +114,21 @@ def _shape(a) -> tuple[int, ...]:
     return tuple(np.shape(a))
 
 
+MIN_STEP = 1e-9
+"""Spline parameters (key parameters, palm (u, v) parameters, bulge samples) must increase by
+at least this fraction of their span: steps like 1e-311 (a corrupted value) pass ``> 0`` but
+make the interpolation's divisions overflow to inf and NaN."""
+
+
+def _spaced(a) -> bool:
+    """``a`` is 1-D, finite, with >= 2 values increasing by >= :data:`MIN_STEP` of the span."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim != 1 or len(a) < 2 or _bad_count(a):
+        return False
+    span = a[-1] - a[0]
+    return bool(span > 0 and np.all(np.diff(a) >= MIN_STEP * span))
+
+
 class SchemaVersionSupported(RigRule):
     name = "schemaVersionSupported"
     description = "the rig's layout version is one this usdhand reads"
@@ -268,7 +283,7 @@ class SweepKeysValid(RigRule):
             if _shape(blend) != (k,) or not np.all((blend >= 0) & (blend <= 1)):
                 yield self.error("hand:sweep:keyBlend", f"{where}: blends must lie in [0, 1]")
             p = np.asarray(s.params)
-            if _shape(p) != (k,) or _bad_count(p) or not np.all(np.diff(p) > 0) or \
+            if _shape(p) != (k,) or not _spaced(p) or \
                     abs(p[0]) > 1e-12 or abs(p[-1] - 1) > 1e-12:
                 yield self.error("hand:sweep:keyRestPositions",
                                  f"{where}: key parameters must increase strictly from 0 to "
@@ -388,8 +403,7 @@ class PalmValid(RigRule):
                              "(finite, >= 0, summing to 1)")
         s = palm.surface
         for attr, params, knots in (("u", s.u_params, s.u_knots), ("v", s.v_params, s.v_knots)):
-            if _bad_count(params) or np.any(np.diff(params) <= 0) or params[0] != 0 \
-                    or params[-1] != 1:
+            if not _spaced(params) or params[0] != 0 or params[-1] != 1:
                 yield self.error(f"hand:palm:{attr}Params", "must increase strictly from 0 to 1")
             if len(knots) != len(params) + s.degree + 1 or np.any(np.diff(knots) < 0) \
                     or _bad_count(knots):
@@ -414,8 +428,9 @@ class PalmValid(RigRule):
             yield self.error("primvars:hand:palmBlend", "must be finite and within [0, 1]")
         if _bad_count(palm.bulge_paths):
             yield self.error("hand:palm:bulgePaths", "non-finite values")
-        if np.any(np.diff(palm.bulge_samples) <= 0):
-            yield self.error("hand:palm:bulgeSamples", "must increase strictly")
+        if not _spaced(palm.bulge_samples):
+            yield self.error("hand:palm:bulgeSamples", "must be finite and increase strictly "
+                             f"(steps of at least {MIN_STEP:g} of their span)")
         not_mp = [JOINT_NAMES[j] for j in palm.changeable_joints
                   if not JOINT_NAMES[j].endswith("_mp")]
         if not_mp:
