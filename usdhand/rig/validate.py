@@ -115,6 +115,21 @@ def _shape(a) -> tuple[int, ...]:
     return tuple(np.shape(a))
 
 
+MIN_STEP = 1e-9
+"""Spline parameters (key parameters, palm (u, v) parameters, bulge samples) must increase by
+at least this fraction of their span: steps like 1e-311 (a corrupted value) pass ``> 0`` but
+make the interpolation's divisions overflow to inf and NaN."""
+
+
+def _spaced(a) -> bool:
+    """``a`` is 1-D, finite, with >= 2 values increasing by >= :data:`MIN_STEP` of the span."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim != 1 or len(a) < 2 or _bad_count(a):
+        return False
+    span = a[-1] - a[0]
+    return bool(span > 0 and np.all(np.diff(a) >= MIN_STEP * span))
+
+
 class SchemaVersionSupported(RigRule):
     name = "schemaVersionSupported"
     description = "the rig's layout version is one this usdhand reads"
@@ -269,7 +284,7 @@ class SweepKeysValid(RigRule):
             if _shape(blend) != (k,) or not np.all((blend >= 0) & (blend <= 1)):
                 yield self.error("hand:sweep:keyBlend", f"{where}: blends must lie in [0, 1]")
             p = np.asarray(s.params)
-            if _shape(p) != (k,) or _bad_count(p) or not np.all(np.diff(p) > 0) or \
+            if _shape(p) != (k,) or not _spaced(p) or \
                     abs(p[0]) > 1e-12 or abs(p[-1] - 1) > 1e-12:
                 yield self.error("hand:sweep:keyRestPositions",
                                  f"{where}: key parameters must increase strictly from 0 to "
@@ -299,6 +314,31 @@ class BindingsValid(RigRule):
                 yield self.error(attr, f"{bad} values are NaN or infinite")
         if np.any(tdh[..., 1] < 0):
             yield self.error("hand:binding:d", "negative distances")
+
+
+class FoldJointsBound(RigRule):
+    name = "foldJointsBound"
+    description = ("every fold joint (MP, PIP, DIP; thumb MP, IP) has vertices bound mostly "
+                   "to its sweep near it, which the fold stages measure the skin by")
+
+    def check(self, rig):
+        from usdhand.rig.foldjoints import fold_joint_keys, unbound_fold_joints
+
+        n, s = rig.n_points, len(rig.sweeps)
+        t, w = np.asarray(rig.bind_t), np.asarray(rig.weights)
+        if _shape(t) != (n, s) or _shape(w) != (n, s) or _bad_count(t) or _bad_count(w):
+            return  # bindingsValid and weightsNormalized report these
+        if any(len(k.params) < MIN_KEYS or _bad_count(k.params) for k in rig.sweeps):
+            return  # sweepKeysValid reports these
+        missing = unbound_fold_joints(rig)
+        if missing:
+            names = ", ".join(j for _, j, _ in missing[:3]) + (", ..." if len(missing) > 3
+                                                                else "")
+            total = sum(len(list(fold_joint_keys(k))) for k in rig.sweeps)
+            yield self.error("hand:binding:t", f"no vertex is bound near {len(missing)} of "
+                             f"the {total} fold joints ({names}; bound: t near the joint and "
+                             "primvars:hand:sweepWeights >= 0.5): the rig has no skin there "
+                             "(re-run `usdhand rig`)")
 
 
 class WeightsNormalized(RigRule):
@@ -364,8 +404,7 @@ class PalmValid(RigRule):
                              "(finite, >= 0, summing to 1)")
         s = palm.surface
         for attr, params, knots in (("u", s.u_params, s.u_knots), ("v", s.v_params, s.v_knots)):
-            if _bad_count(params) or np.any(np.diff(params) <= 0) or params[0] != 0 \
-                    or params[-1] != 1:
+            if not _spaced(params) or params[0] != 0 or params[-1] != 1:
                 yield self.error(f"hand:palm:{attr}Params", "must increase strictly from 0 to 1")
             if len(knots) != len(params) + s.degree + 1 or np.any(np.diff(knots) < 0) \
                     or _bad_count(knots):
@@ -390,8 +429,9 @@ class PalmValid(RigRule):
             yield self.error("primvars:hand:palmBlend", "must be finite and within [0, 1]")
         if _bad_count(palm.bulge_paths):
             yield self.error("hand:palm:bulgePaths", "non-finite values")
-        if np.any(np.diff(palm.bulge_samples) <= 0):
-            yield self.error("hand:palm:bulgeSamples", "must increase strictly")
+        if not _spaced(palm.bulge_samples):
+            yield self.error("hand:palm:bulgeSamples", "must be finite and increase strictly "
+                             f"(steps of at least {MIN_STEP:g} of their span)")
         not_mp = [JOINT_NAMES[j] for j in palm.changeable_joints
                   if not JOINT_NAMES[j].endswith("_mp")]
         if not_mp:
@@ -473,8 +513,8 @@ class SkinWeightsValid(RigRule):
 
 RIG_RULES: list[RigRule] = [
     SchemaVersionSupported(), RestPointsFinite(), SkeletonValid(), FrameValid(), DofsKnown(),
-    LimitsSane(), SweepKeysValid(), BindingsValid(), WeightsNormalized(), DeformersKnown(),
-    PalmValid(), CreasesValid(), StagesHaveData(), SkinWeightsValid(),
+    LimitsSane(), SweepKeysValid(), BindingsValid(), WeightsNormalized(), FoldJointsBound(),
+    DeformersKnown(), PalmValid(), CreasesValid(), StagesHaveData(), SkinWeightsValid(),
 ]
 """The rules :func:`validate_rig` runs by default, in order; append to add one."""
 
@@ -558,10 +598,22 @@ class TopologyValid(MeshRule):
     description = "triangle indices refer to existing points"
 
     def check(self, points, triangles):
-        t = np.asarray(triangles)
-        if t.size and (t.min() < 0 or t.max() >= len(points)):
-            yield self.error("faceVertexIndices", f"indices reach {int(t.max())} but the mesh "
-                             f"has {len(points)} points")
+        if msg := index_range_problem(np.asarray(triangles), len(points)):
+            yield self.error("faceVertexIndices", msg)
+
+
+def index_range_problem(indices: np.ndarray, n: int, what: str = "points") -> str | None:
+    """Why ``indices`` do not all index ``n`` ``what`` (the first negative one, or the
+    largest one past the end), or None when they do."""
+    idx = np.asarray(indices).ravel()
+    if not idx.size:
+        return None
+    if idx.min() < 0:
+        i = int(np.argmax(idx < 0))
+        return f"index {int(idx[i])} (entry {i}) is negative"
+    if idx.max() >= n:
+        return f"indices reach {int(idx.max())} but there are {n} {what}"
+    return None
 
 
 MESH_RULES: list[MeshRule] = [PointsFinite(), TopologyValid(), DegenerateTriangles(),

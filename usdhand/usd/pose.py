@@ -62,7 +62,7 @@ def read_pose(prim: Usd.Prim, times: list[float], rig=None) -> np.ndarray:
                 raise PoseError(f"{where}: {n} at time {t:g}, expected {len(dofs)} "
                                 "(one per hand:pose:dofs entry)")
             rows[f] = np.asarray(v)
-        return angles_array(list(dofs), rows, where)
+        return angles_array(list(dofs), rows, where, times)
     if rig is not None and _skel_animation(prim) is not None:
         return skel_animation_angles(prim, rig, times)
     raise PoseError(f"{prim.GetPath()}: no pose: author hand:pose:angles time samples "
