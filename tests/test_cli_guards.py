@@ -94,7 +94,7 @@ def test_an_output_that_is_not_a_regular_file_is_refused(capsys, files, tmp_path
     out = tmp_path / ("t.png" if verb == "creases" else "out.usda")
     _make(kind, out)
     rc = main(_verbs(files, out)[verb])
-    what = "a named pipe (FIFO)" if kind == "fifo" else "a folder"
+    what = "a FIFO" if kind == "fifo" else "a folder"
     one_line(capsys, rc, 2, verb, str(out), what, "not a regular file")
     assert _still(kind, out) and sorted(os.listdir(tmp_path)) == [out.name]
 
@@ -146,7 +146,7 @@ def test_a_fifo_put_there_during_the_write_is_not_replaced(tmp_path):
         Path(tmp).write_text("#usda 1.0\n")
         os.mkfifo(out)
 
-    with pytest.raises(OutputError, match="named pipe"):
+    with pytest.raises(OutputError, match="is a FIFO"):
         write_atomically(out, write)
     assert stat.S_ISFIFO(os.stat(out).st_mode) and os.listdir(tmp_path) == ["o.usda"]
 

@@ -8,48 +8,47 @@ from __future__ import annotations
 import errno
 import os
 import stat
+from collections.abc import Callable
 from pathlib import Path
 
 from usdhand.errors import OutputError
 
-_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"),
-          (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a named pipe (FIFO)"),
+_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"),
+          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
           (stat.S_ISSOCK, "a socket"))
 
 
-def _kind(mode: int) -> str:
+def file_kind(mode: int) -> str:
+    """The kind of a non-regular file from its ``st_mode``, for messages ("a FIFO", ...)."""
     return next((name for test, name in _KINDS if test(mode)), "not a regular file")
+
+
+def _existing(path: str | os.PathLike, fits: Callable[[int], bool], noun: str,
+              needed: str) -> Path:
+    """``path``, or OutputError when it exists and its mode does not ``fits`` (a symlink is
+    judged by what it points to; a dangling one is fine: it is replaced)."""
+    out = Path(path)
+    try:
+        mode = os.stat(out).st_mode
+    except FileNotFoundError:
+        return out
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot use as {noun} ({exc.strerror})") from None
+    if not fits(mode):
+        raise OutputError(f"{out}: exists and is {file_kind(mode)}, {needed}")
+    return out
 
 
 def check_output_file(path: str | os.PathLike) -> Path:
     """Refuse an output path that exists and is not a regular file (a device such as
-    /dev/null, a FIFO, a socket, a folder): renaming a new file over it would replace it.
-    A symlink is judged by what it points to; a dangling one is fine (it is replaced)."""
-    out = Path(path)
-    try:
-        mode = os.stat(out).st_mode
-    except FileNotFoundError:
-        return out
-    except OSError as exc:
-        raise OutputError(f"{out}: cannot use as an output ({exc.strerror})") from None
-    if not stat.S_ISREG(mode):
-        raise OutputError(f"{out}: exists and is {_kind(mode)}, not a regular file; "
-                          "outputs are written as regular files only")
-    return out
+    /dev/null, a FIFO, a socket, a folder): renaming a new file over it would replace it."""
+    return _existing(path, stat.S_ISREG, "an output", "not a regular file; outputs are "
+                     "written as regular files only")
 
 
 def check_output_folder(path: str | os.PathLike) -> Path:
     """Refuse an output folder path that exists and is not a folder."""
-    out = Path(path)
-    try:
-        mode = os.stat(out).st_mode
-    except FileNotFoundError:
-        return out
-    except OSError as exc:
-        raise OutputError(f"{out}: cannot use as an output folder ({exc.strerror})") from None
-    if not stat.S_ISDIR(mode):
-        raise OutputError(f"{out}: exists and is {_kind(mode)}, not a folder")
-    return out
+    return _existing(path, stat.S_ISDIR, "an output folder", "not a folder")
 
 
 NO_SPACE = (errno.ENOSPC, errno.EDQUOT)

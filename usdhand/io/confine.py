@@ -25,8 +25,9 @@ import urllib.parse
 from pathlib import Path
 
 from usdhand.errors import UserError
+from usdhand.outputs import file_kind
 
-__all__ = ["ConfinementError", "ROOTS_ENV", "file_kind", "read_regular", "resolve_inside",
+__all__ = ["ConfinementError", "ROOTS_ENV", "read_regular", "resolve_inside",
            "trusted_roots"]
 
 ROOTS_ENV = "USDHAND_ASSET_ROOTS"
@@ -55,16 +56,6 @@ def _shown(path: str) -> str:
 
 def _inside(path: str, root: str) -> bool:
     return path == root or path.startswith(root.rstrip(os.sep) + os.sep)
-
-
-def file_kind(mode: int) -> str:
-    """The kind of a non-regular file from its ``st_mode``, for messages ("a FIFO", ...)."""
-    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"),
-                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-                       (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return name
-    return "not a regular file"
 
 
 _PSEUDO = ("/proc", "/sys", "/dev")
