@@ -410,7 +410,10 @@ def _mutate_gltf(doc: dict, draw) -> list[str]:
                 kids[kids.index(below)] = first
         elif kind == "matrix":
             node = nodes[draw(st.integers(0, len(nodes) - 1))]
-            m = list(node.get("matrix", [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]))
+            m = node.get("matrix")
+            if not (isinstance(m, list) and len(m) == 16):  # an earlier mutation broke it
+                m = [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]
+            m = list(m)
             m[draw(st.integers(0, 15))] = draw(st.sampled_from(
                 [1e30, -1e30, 1e300, 1e400, float("nan"), 0.0, 1e6, "x", None]))
             node["matrix"] = m if draw(st.booleans()) else m[:draw(st.integers(0, 15))]
