@@ -55,6 +55,8 @@ def _crash_on(monkeypatch, victim: Path, how: str = "crash") -> None:
         if os.path.realpath(path) == os.path.realpath(victim):
             if how == "hang":
                 time.sleep(30)
+            while how == "spin":  # a reader looping on a corrupted count
+                pass
             os.kill(os.getpid(), signal.SIGSEGV)
         return real(path)
 
@@ -104,6 +106,21 @@ def test_a_reader_that_hangs_on_a_sublayer_times_out(tmp_path, monkeypatch):
     paths = _chain(tmp_path, ("usdc", "usdc"))
     _crash_on(monkeypatch, paths[1], how="hang")
     monkeypatch.setattr(stage_mod, "PROBE_TIMEOUT", 0.5)
+    with pytest.raises(stage_mod.UsdInputError, match=r"l0\.usdc: reading it did not finish "
+                       r"in 0\.5 s \(a damaged \.usdc\?\)"):
+        stage_mod.open_stage(paths[0])
+
+
+def test_a_reader_that_loops_is_stopped_by_its_cpu_time(tmp_path, monkeypatch):
+    """The probe's time is the child's CPU time (RLIMIT_CPU): a looping reader ends by
+    SIGXCPU, not by the wall-clock backstop (which a loaded machine or a tracer needs), and
+    is refused like a reader that ran out of time."""
+    paths = _chain(tmp_path, ("usdc", "usdc"))
+    _crash_on(monkeypatch, paths[1], how="spin")
+    monkeypatch.setattr(stage_mod, "PROBE_TIMEOUT", 0.5)
+    monkeypatch.setattr(stage_mod, "PROBE_WALL_FACTOR", 600.0)
+    status, _ = stage_mod._probe_forked([str(paths[0])])
+    assert status == signal.SIGXCPU
     with pytest.raises(stage_mod.UsdInputError, match=r"l0\.usdc: reading it did not finish "
                        r"in 0\.5 s \(a damaged \.usdc\?\)"):
         stage_mod.open_stage(paths[0])

@@ -1,6 +1,7 @@
 """Opening stages with clear errors, carrying metadata over, and atomic writes."""
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from collections.abc import Callable, Iterator
@@ -41,6 +42,10 @@ files given (reading the sample hand's files takes 0.1-0.3 s; a damaged file tha
 reader loop is refused after this, however it is damaged)."""
 PROBE_READ_RATE = 10e6
 """Bytes per second of crate file the probe's time allows for beyond :data:`PROBE_TIMEOUT`."""
+PROBE_WALL_FACTOR = 6.0
+"""The probe's time is CPU time (RLIMIT_CPU in the child: a loaded machine, or a tracer,
+does not make a healthy file look damaged); the wall clock waits this many times longer,
+for a child that is starved rather than looping."""
 PROBE_SPAWN_START = 10.0
 """Seconds more for a spawned probe (no fork): a fresh interpreter importing pxr (0.2-4 s
 measured, the longer on a loaded machine)."""
@@ -158,7 +163,7 @@ def probe_crate_files(shown: Path, paths: list[str]) -> set[str]:
     # in the forked child it would be built anew, at copy-on-write cost (~10 ms)
     Usd.SchemaRegistry()
     status, read = _probe_forked(paths) if hasattr(os, "fork") else _probe_spawned(paths)
-    if status == "timeout":
+    if status == "timeout" or status == signal.SIGXCPU:
         raise UsdInputError(f"{shown}: reading it did not finish in "
                             f"{round(probe_timeout(paths), 1):g} s (a damaged .usdc?)")
     if isinstance(status, Unreadable):
@@ -190,7 +195,8 @@ def _size(paths: list[str]) -> int:
 
 def _bound_child(paths: list[str]) -> None:
     """In the probe child: default signal handling (a signal ends it, as a crash the parent
-    reports; the parent's handlers would turn SIGTERM into KeyboardInterrupt here), and at
+    reports; the parent's handlers would turn SIGTERM into KeyboardInterrupt here), at most
+    :func:`probe_timeout` seconds of CPU (RLIMIT_CPU), and at
     most :data:`PROBE_MEMORY` (+ 16 x the files' size) of new data (RLIMIT_DATA, on top of
     what it inherited), so a corrupted count fails at once as an allocation error."""
     import resource
@@ -198,6 +204,11 @@ def _bound_child(paths: list[str]) -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    cpu = math.ceil(probe_timeout(paths))
+    try:  # its time: SIGXCPU once it has computed this long
+        resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu + 1))
+    except (ValueError, OSError):
+        pass
     try:
         with open("/proc/self/status") as f:
             data = next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmData:"))
@@ -256,7 +267,7 @@ def _probe_forked(paths: list[str]) -> tuple[int | str | Unreadable | None, set[
             os._exit(0)
     os.close(w)
     try:
-        reports = _wait_reading(pid, r, probe_timeout(paths))
+        reports = _wait_reading(pid, r, probe_timeout(paths) * PROBE_WALL_FACTOR)
     except BaseException:  # Ctrl-C while waiting: leave no child behind
         os.kill(pid, 9)
         os.waitpid(pid, 0)
@@ -322,7 +333,8 @@ def _probe_spawned(paths: list[str]) -> tuple[int | str | Unreadable | None, set
             "    os.write(1, _report(p, why))\n")
     try:
         proc = subprocess.run([sys.executable, "-c", code, *paths], capture_output=True,
-                              timeout=probe_timeout(paths) + PROBE_SPAWN_START, check=False,
+                              timeout=probe_timeout(paths) * PROBE_WALL_FACTOR + PROBE_SPAWN_START,
+                              check=False,
                               env=dict(os.environ))
     except subprocess.TimeoutExpired:
         return "timeout", set()
