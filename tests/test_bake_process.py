@@ -137,7 +137,7 @@ def test_volume_numpy_cubic_matches_reference(sample_rig, monkeypatch):
 
     monkeypatch.setattr(volume_module, "solve_cubic", spy)
     ref = _cone_coefficients(level, out.copy(), axis[vol.axis_rows[0]], origins, frames)
-    level.numpy(out, axis[vol.axis_rows[0]], origins, frames)
+    level.numpy(out, axis, vol.axis_rows[0], origins, frames)
     scale = np.abs(ref[0]).max()
     assert np.abs(captured["coef"][3]).max() == 0
     assert np.abs(ref[3]).max() < 1e-9 * scale  # the reference's own cubic term: rounding

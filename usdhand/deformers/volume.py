@@ -141,7 +141,7 @@ class _Level:
                 frames.astype(dt), gate, ramp, LATERAL, corners, self.tri_joint,
                 tri_weight, self.rest_terms[:, 0], *SCALE_LIMITS, NEWTON_STEPS)
             return
-        self.numpy(out, axis[axis_row], origins, frames)
+        self.numpy(out, axis, axis_row, origins, frames)
 
     def _edges(self, dtype) -> tuple:
         """The regions' edges as pairs of pair indices (2, E), i < j; the cone sums as sparse
@@ -164,57 +164,55 @@ class _Level:
                                shape=(len(self.ids), n_pairs)).astype(dtype)
         return np.stack([edges // n_pairs, edges % n_pairs]), blocks, joints
 
-    def numpy(self, out: np.ndarray, axis: np.ndarray, origins: np.ndarray,
-              frames: np.ndarray) -> None:
-        """The numpy path of :meth:`apply`, for the pairs' axis points ``axis`` (Q, 3, F).
+    def numpy(self, out: np.ndarray, axis: np.ndarray, axis_row: np.ndarray,
+              origins: np.ndarray, frames: np.ndarray) -> None:
+        """The numpy path of :meth:`apply`.
 
         The cone volumes are summed in each joint's frame (x, y, z = x cross y): the moves
         lie in the joint plane (x, y), so with corners A = (a_xy + beta m_a, a_z) the
         determinant is sum over the corners (cyclic) of a_z cross2(B_xy, C_xy), quadratic in
         beta (the cubic term is 0), and cross2 of an edge's two ends is computed once per
         edge and summed onto the opposite corners by one sparse product per block of edges
-        (a triangle's three edges are shared with its neighbours)."""
+        (a triangle's three edges are shared with its neighbours). Every array is one
+        contiguous (pairs or edges, F) plane per component, with each joint's axes repeated
+        onto its pairs, so every operation is a single flat loop over pairs x frames."""
         scatter, gate, ramp, ends, blocks, joint_sums = self.typed(out.dtype, numpy=True)
         dt = out.dtype
-        n_pairs, n_frames = len(self.vertex), out.shape[2]
-        here = out[self.vertex]  # (Q, 3, F)
+        counts = np.diff(self.bounds)
         axes = frames[self.ids].astype(dt)  # the joints' frames (J, 3, 3, F): x, y columns
-        centre = origins[self.ids].astype(dt)  # (J, 3, F)
-        move = np.empty_like(here)
-        comps = np.empty((n_pairs, 4, n_frames), dtype=dt)  # p's x and y, the move's x and y
-        pz = np.empty((n_pairs, n_frames), dtype=dt)
-        for j, (start, stop) in enumerate(zip(self.bounds[:-1], self.bounds[1:])):
-            # the pairs of joint j (contiguous), against its axes broadcast over them
-            x, y = axes[j, :, 0], axes[j, :, 1]  # (3, F)
-            z = np.stack(_cross(x, y))
-            h, a = here[start:stop].transpose(1, 0, 2), axis[start:stop].transpose(1, 0, 2)
-            hx, hy = _dot(h, x), _dot(h, y)
-            rx, ry = hx - _dot(a, x), hy - _dot(a, y)
-            g = gate[start:stop]
-            palmar = rx * smoothstep(rx / ramp[start:stop])
-            lateral = LATERAL * ry
-            move[start:stop] = g[:, :, None] * (lateral[:, None] * y + palmar[:, None] * x)
-            comps[start:stop, 0] = hx - _dot(centre[j], x)
-            comps[start:stop, 1] = hy - _dot(centre[j], y)
-            comps[start:stop, 2] = g * palmar
-            comps[start:stop, 3] = g * lateral
-            pz[start:stop] = _dot(h, z) - _dot(centre[j], z)
-        corner = np.zeros((n_pairs, 3 * n_frames), dtype=dt)
+        x, y = axes[:, :, 0].transpose(1, 0, 2), axes[:, :, 1].transpose(1, 0, 2)  # (3, J, F)
+        z = _cross(x, y)
+        centre = origins[self.ids].astype(dt).transpose(1, 0, 2)  # (3, J, F)
+
+        def per_pair(values: np.ndarray) -> np.ndarray:
+            """A joint's row (J, F) repeated onto each of its pairs (Q, F)."""
+            return np.repeat(values, counts, axis=0)
+
+        xq, yq, zq = ([per_pair(v[k]) for k in range(3)] for v in (x, y, z))
+        h = [out[self.vertex, k] for k in range(3)]  # the pairs' points, (Q, F) per component
+        a = [axis[axis_row, k] for k in range(3)]  # their sweep axis points
+        hx, hy = _dot(h, xq), _dot(h, yq)
+        rx, ry = hx - _dot(a, xq), hy - _dot(a, yq)
+        palmar = rx * smoothstep(rx / ramp)
+        lateral = LATERAL * ry
+        comps = (hx - per_pair(_dot(centre, x)), hy - per_pair(_dot(centre, y)),
+                 gate * palmar, gate * lateral)  # p's x and y, the move's x and y
+        pz = _dot(h, zq) - per_pair(_dot(centre, z))
+        corner = [np.zeros_like(pz) for _ in range(3)]
         for k, cones in enumerate(blocks):
             sl = slice(k * EDGE_BLOCK, k * EDGE_BLOCK + cones.shape[1])
-            a, b = comps[ends[0, sl]], comps[ends[1, sl]]  # the edges' two ends
-            e = np.empty((cones.shape[1], 3, n_frames), dtype=dt)
-            e[:, ::2] = a[:, ::2] * b[:, 1::2] - a[:, 1::2] * b[:, ::2]  # cross2 of p; of m
-            e[:, 1] = a[:, 2] * b[:, 1] - a[:, 3] * b[:, 0] + a[:, 0] * b[:, 3] - a[:, 1] * b[:, 2]
-            corner += cones @ e.reshape(len(e), 3 * n_frames)
-        terms = corner.reshape(n_pairs, 3, n_frames) * pz[:, None]
-        coef = np.zeros((4, len(self.ids), n_frames))  # the cubic's: 0 (moves in-plane)
-        coef[:3] = (joint_sums @ terms.reshape(n_pairs, -1)).reshape(
-            len(self.ids), 3, n_frames).transpose(1, 0, 2)
-        beta = solve_cubic(coef, self.rest_terms, SCALE_LIMITS)
-        move *= beta.astype(dt)[self.joint][:, None]  # (Q, 3, F)
-        summed = scatter @ move.reshape(n_pairs, 3 * n_frames)
-        out[self.moved] += np.asarray(summed).reshape(len(self.moved), 3, n_frames)
+            p, q = ([np.take(v, ends[end, sl], axis=0) for v in comps] for end in (0, 1))
+            corner[0] += cones @ (p[0] * q[1] - p[1] * q[0])  # cross2 of the points
+            corner[1] += cones @ (p[2] * q[1] - p[3] * q[0] + p[0] * q[3] - p[1] * q[2])
+            corner[2] += cones @ (p[2] * q[3] - p[3] * q[2])  # cross2 of the moves
+        coef = np.zeros((4, len(self.ids), out.shape[2]))  # the cubic's: 0 (moves in-plane)
+        for k in range(3):
+            coef[k] = joint_sums @ (corner[k] * pz)
+        beta = per_pair(solve_cubic(coef, self.rest_terms, SCALE_LIMITS).astype(dt))
+        for k in range(3):
+            move = gate * (lateral * yq[k] + palmar * xq[k])
+            move *= beta
+            out[self.moved, k] += scatter @ move
 
 
 class VolumeDeformer(Deformer):
