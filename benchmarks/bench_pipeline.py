@@ -29,6 +29,8 @@ and the rest of the figures.
 Threads are pinned as in ``bench_bake.py`` unless set beforehand: ``PXR_WORK_THREAD_LIMIT``,
 ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``MKL_NUM_THREADS`` = 1 for every process; the
 kernels are numpy (``USDHAND_NUMBA=0``, the default install) unless ``USDHAND_NUMBA`` is set.
+usdhand's modules are compiled to bytecode first (as installing the wheel does), so the timed
+processes do not pay compiling them when the checkout runs with ``PYTHONDONTWRITEBYTECODE``.
 No assertions: run it on demand.
 """
 from __future__ import annotations
@@ -112,6 +114,21 @@ def usdhand_command() -> list[str]:
     if found:
         return [found]
     return [sys.executable, "-c", "import sys; from usdhand.cli import main; sys.exit(main())"]
+
+
+def compile_bytecode() -> str:
+    """Compile usdhand's modules to bytecode, as ``pip install`` of the wheel does, so a
+    checkout run with ``PYTHONDONTWRITEBYTECODE`` (or from a read-only tree) does not pay the
+    compilation of every module in every timed process; returns what it did."""
+    import compileall
+    import importlib.util
+
+    folders = []
+    for name in ("usdhand", "usdhand.schemas", "usdhand.samples"):
+        spec = importlib.util.find_spec(name)
+        folders.extend(spec.submodule_search_locations or [])
+    ok = all(compileall.compile_dir(f, quiet=1) for f in folders)
+    return f"bytecode compiled in {', '.join(folders)}" if ok else "bytecode: compile failed"
 
 
 def run(cmd: list[str], out: Path) -> dict:
@@ -220,6 +237,7 @@ def main() -> None:
           + f"; USDHAND_NUMBA={os.environ['USDHAND_NUMBA']}; numpy {np.__version__}, "
           f"usd-core {'.'.join(map(str, Usd.GetVersion()))}; {os.cpu_count()} CPUs; "
           f"usdhand: {' '.join(usdhand_command())}")
+    print(compile_bytecode())
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.keep) if args.keep else Path(tmp)

@@ -140,7 +140,10 @@ class VertexNormals:
         norm = np.sqrt(np.einsum("knf,knf->nf", vn, vn))
         norm[norm == 0] = 1.0
         vn /= norm
-        return np.ascontiguousarray(vn.transpose(2, 1, 0))
+        out = np.empty(vn.shape[::-1], dtype=vn.dtype)  # (F, N, 3)
+        for k in range(3):  # one component at a time: a (N, F) plane into a strided column
+            out[:, :, k] = vn[k].T
+        return out
 
 
 def vertex_normals(points: np.ndarray, triangles: np.ndarray,
