@@ -1,16 +1,20 @@
 """Whole processes: ``usdhand bake`` against a UsdSkel baking process, start-up included.
 
-    .venv/bin/python benchmarks/bench_pipeline.py [--sizes 7500,30000] [--frames 1200]
+    .venv/bin/python benchmarks/bench_pipeline.py [--sizes 7500,30000,gltf:30000] [--frames 1200]
                                                   [--pairs 3] [--sources skel,angles]
-                                                  [--json PATH] [--keep DIR]
+                                                  [--gltf PATH] [--json PATH] [--keep DIR]
 
-For each size it makes, in a temporary folder, a UsdSkel hand asset (the sample hand at about
-that many vertices, exported as a UsdSkel-bound mesh with LBS weights from a rig of it) with
-a non-repeating SkelAnimation of F frames (every DOF wanders inside its limits on
-incommensurate sines), rigs that file once (``usdhand.rig_file``: the rig is an over in a new
-layer that sublayers the asset, so its skeleton binding and SkelAnimation stay bound), writes
-the same poses as ``hand:pose:angles`` in a layer over the rig, and then times as separate
-processes, in rounds of A B A' B (so A B A B ...):
+For each size it makes, in a temporary folder, a UsdSkel hand asset with a non-repeating
+SkelAnimation of F frames (every DOF wanders inside its limits on incommensurate sines). A
+plain size N is the sample hand at about N vertices, exported as a UsdSkel-bound mesh with LBS
+weights from a rig of it; ``gltf:N`` is the skinned glTF hand of ``--gltf`` (default:
+``webxr-generic-hand-right.glb`` in the test data folder, ``$USDHAND_TEST_DATA`` or
+``shared/data`` beside the checkout; the size is skipped when there is none) split flat to
+about N vertices (``subdivide.py``), its own skin weights blended onto the new points. The
+benchmark rigs that file once (``usdhand.rig_file``: the rig is an over in a new layer that
+sublayers the asset, so its skeleton binding and SkelAnimation stay bound), writes the same
+poses as ``hand:pose:angles`` in a layer over the rig, and then times as separate processes,
+in rounds of A B A' B (so A B A B ...):
 
 * (A) ``usdhand bake RIG -o OUT.usdc``: the poses read from the SkelAnimation;
 * (A') ``usdhand bake ANGLES -o OUT.usdc``: the same poses from ``hand:pose:angles``;
@@ -54,6 +58,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from pxr import Sdf, Usd  # noqa: E402
+from subdivide import split_for, subdivide  # noqa: E402
 from usdskel_baseline import write_usdskel_input  # noqa: E402
 
 import usdhand  # noqa: E402
@@ -80,16 +85,29 @@ def wandering_angles(table, frames: int, seed: int = 14) -> np.ndarray:
     return mid + half * wave
 
 
-def prepare(n: int, frames: int, folder: Path) -> dict:
-    """The UsdSkel asset, its rig and the angles layer for ``n`` vertices (files in
-    ``folder``); returns their paths and the rig's vertex count."""
-    base = folder / f"hand{n}"
-    asset = usdhand.make_sample_hand(n)
-    rig0 = usdhand.build_rig(asset)  # only for the asset's LBS weights and the animation
+def default_gltf() -> Path:
+    """The test data's skinned glTF hand: in ``$USDHAND_TEST_DATA`` when set, else in the
+    ``shared/data`` folder beside the checkout (the tests' convention)."""
+    env = os.environ.get("USDHAND_TEST_DATA")
+    folder = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "data"
+    return folder / "webxr-generic-hand-right.glb"
+
+
+def prepare(size: str, frames: int, folder: Path, gltf: Path) -> dict:
+    """The UsdSkel asset, its rig and the angles layer for ``size`` (``N`` or ``gltf:N``;
+    files in ``folder``); returns their paths and the rig's vertex count."""
+    kind, _, n = size.rpartition(":")
+    base = folder / f"hand{kind}{n}"
+    if kind == "gltf":
+        source = usdhand.load_hand(str(gltf))
+        asset = subdivide(source, split_for(source, int(n)))
+    else:
+        asset = usdhand.make_sample_hand(int(n))
+    rig0 = usdhand.build_rig(asset)  # for the sample hand's LBS weights and the animation
     times = np.arange(1, frames + 1, dtype=np.float64)
     angles = clamp_angles(rig0.dofs, wandering_angles(rig0.dofs, frames))
     skel = Path(f"{base}_skel.usdc")
-    write_usdskel_input(asset, rig0, angles, times, skel)
+    write_usdskel_input(asset, rig0, angles, times, skel, own_skin=kind == "gltf")
     rig = Path(f"{base}_rig.usdc")
     report = usdhand.rig_file(str(skel), str(rig))
     posed = Path(f"{base}_angles.usdc")
@@ -101,8 +119,8 @@ def prepare(n: int, frames: int, folder: Path) -> dict:
     out = Usd.Stage.Open(layer)
     write_pose(out.OverridePrim(prim.GetPath()), angles, times)
     layer.Save()
-    return {"vertices": report.rig.n_points, "skel": skel, "rig": rig, "angles": posed,
-            "out": Path(f"{base}_out.usdc")}
+    return {"hand": kind or "sample", "vertices": report.rig.n_points, "skel": skel,
+            "rig": rig, "angles": posed, "out": Path(f"{base}_out.usdc")}
 
 
 def usdhand_command() -> list[str]:
@@ -179,7 +197,8 @@ def summarize(case: dict, frames: int, measured: dict) -> dict:
         return [min(vals), max(vals)] if vals else None
 
     sample = next(r["stdout"] for s in SOURCES for r in runs.get(s, []))
-    row = {"vertices": case["vertices"], "frames": frames, "pairs": len(runs["usdskel"]),
+    row = {"hand": case.get("hand", "sample"), "vertices": case["vertices"], "frames": frames,
+           "pairs": len(runs["usdskel"]),
            "usdhand_wall_s": med("skel", "wall"), "usdhand_angles_wall_s": med("angles", "wall"),
            "usdskel_wall_s": med("usdskel", "wall"),
            "ratio_wall": {s: float(np.median(r["wall"])) for s, r in ratios.items()},
@@ -196,7 +215,7 @@ def summarize(case: dict, frames: int, measured: dict) -> dict:
 
 
 def print_rows(rows: list[dict]) -> None:
-    print(f"{'vertices':>8} {'frames':>6} {'command':<24} {'wall s':>7} {'range':>13} "
+    print(f"{'hand':<6} {'vertices':>8} {'frames':>6} {'command':<24} {'wall s':>7} {'range':>13} "
           f"{'cpu s':>7} {'range':>13} {'RSS MiB':>8} {'wall/B':>7} {'range':>11} "
           f"{'cpu/B':>6}")
     names = {"skel": "A  usdhand (SkelAnim)", "angles": "A' usdhand (angles)",
@@ -214,7 +233,7 @@ def print_rows(rows: list[dict]) -> None:
                      f"{r['ratio_wall_ranges'][key][0]:>5.2f}-"
                      f"{r['ratio_wall_ranges'][key][1]:<5.2f} {r['ratio_cpu'][key]:>6.2f}"
                      if key in r["ratio_wall"] else "")
-            print(f"{r['vertices']:>8,} {r['frames']:>6} {names[key]:<24} {w:>7.2f} "
+            print(f"{r['hand']:<6} {r['vertices']:>8,} {r['frames']:>6} {names[key]:<24} {w:>7.2f} "
                   f"{rng['wall'][0]:>6.2f}-{rng['wall'][1]:<6.2f} {c:>7.2f} "
                   f"{rng['cpu'][0]:>6.2f}-{rng['cpu'][1]:<6.2f} "
                   f"{r['peak_rss_mib'][key]:>8.0f} {ratio}")
@@ -222,7 +241,10 @@ def print_rows(rows: list[dict]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default="7500,30000", help="sample-hand vertex counts")
+    ap.add_argument("--sizes", default="7500,30000,gltf:30000",
+                    help="vertex counts: N for the sample hand, gltf:N for the --gltf hand")
+    ap.add_argument("--gltf", type=Path, default=default_gltf(),
+                    help="the skinned glTF hand of the gltf:N sizes")
     ap.add_argument("--frames", type=int, default=1200)
     ap.add_argument("--pairs", type=int, default=3, help="A/B pairs per source (>= 3)")
     ap.add_argument("--sources", default="skel,angles",
@@ -242,14 +264,17 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.keep) if args.keep else Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
-        for n in (int(s) for s in args.sizes.split(",")):
-            case_file = folder / f"hand{n}_{args.frames}.json"
+        for size in (s for s in args.sizes.split(",") if s):
+            if size.startswith("gltf:") and not args.gltf.is_file():
+                print(f"{size}: skipped, no glTF hand at {args.gltf}")
+                continue
+            case_file = folder / f"hand{size.replace(':', '')}_{args.frames}.json"
             if case_file.exists():
-                case = {k: Path(v) if k != "vertices" else v
+                case = {k: Path(v) if k not in ("vertices", "hand") else v
                         for k, v in json.loads(case_file.read_text()).items()}
             else:
                 t0 = time.perf_counter()
-                case = prepare(n, args.frames, folder)
+                case = prepare(size, args.frames, folder, args.gltf)
                 print(f"prepared {case['vertices']:,} vertices x {args.frames} frames in "
                       f"{time.perf_counter() - t0:.0f} s", flush=True)
                 case_file.write_text(json.dumps({k: str(v) if isinstance(v, Path) else v

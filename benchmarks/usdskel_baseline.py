@@ -15,10 +15,10 @@ from pathlib import Path
 from pxr import Gf, Sdf, Usd, UsdSkel
 
 
-def write_usdskel_input(asset, rig, angles, times, path: Path) -> None:
+def write_usdskel_input(asset, rig, angles, times, path: Path, own_skin: bool = False) -> None:
     """The asset as a UsdSkel-bound mesh with a SkelAnimation of the rig's pose ``angles``
-    (F, 24) at ``times``; LBS weights = the rig's sweep weights given to the joint of the
-    key nearest each bound t (4 influences)."""
+    (F, 24) at ``times``; LBS weights: the asset's own with ``own_skin``, else the rig's sweep
+    weights given to the joint of the key nearest each bound t (4 influences)."""
     import numpy as np
     from pxr import Vt
 
@@ -27,7 +27,8 @@ def write_usdskel_input(asset, rig, angles, times, path: Path) -> None:
     from usdhand.usd.assetio import bone_frames, joint_paths, new_stage_for
     from usdhand.usd.skinning import row_matrices
 
-    asset.skin_indices, asset.skin_weights = joint_skin_weights(rig)
+    if not own_skin or asset.skin_indices is None:
+        asset.skin_indices, asset.skin_weights = joint_skin_weights(rig)
     stage = new_stage_for(asset, path)
     stage.SetStartTimeCode(float(times[0]))
     stage.SetEndTimeCode(float(times[-1]))
