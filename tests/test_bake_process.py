@@ -127,7 +127,7 @@ def test_volume_numpy_cubic_matches_reference(sample_rig, monkeypatch):
     axis = np.ascontiguousarray(vol.axis(fb.rotations, fb.translations, fb).transpose(1, 2, 0))
     level = vol.levels[0]
     captured = {}
-    import usdhand.deformers.volume as volume_module
+    import usdhand.kernels.volume_level as volume_module
 
     real = volume_module.solve_cubic
 
@@ -137,7 +137,8 @@ def test_volume_numpy_cubic_matches_reference(sample_rig, monkeypatch):
 
     monkeypatch.setattr(volume_module, "solve_cubic", spy)
     ref = _cone_coefficients(level, out.copy(), axis[vol.axis_rows[0]], origins, frames)
-    level.numpy(out, axis[vol.axis_rows[0]], origins, frames)
+    volume_module.numpy_body(
+        volume_module.LevelBatch(out, axis, vol.axis_rows[0], origins, frames), level)
     scale = np.abs(ref[0]).max()
     assert np.abs(captured["coef"][3]).max() == 0
     assert np.abs(ref[3]).max() < 1e-9 * scale  # the reference's own cubic term: rounding

@@ -8,9 +8,10 @@ from scipy.spatial.transform import Rotation
 
 from usdhand.deformers.stack import DeformerStack
 from usdhand.geometry.falloff import smoothstep
-from usdhand.geometry.joint_planes import JointPlanes, fold_clamp, joint_gate, joint_pairs
+from usdhand.geometry.joint_planes import JointPlanes, joint_gate, joint_pairs
 from usdhand.geometry.measure import welded_mesh
 from usdhand.geometry.mesh import face_normals
+from usdhand.kernels.fold_rule import fold_clamp
 from usdhand.rig.pose import angles_from_mapping
 from usdhand.rig.presets import FIST, preset_angles
 

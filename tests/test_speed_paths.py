@@ -1,8 +1,8 @@
 """The fast paths (issue 6) against the reference evaluations they replace.
 
 - the sweep stage's sparse sampled operator vs eq. (1) evaluated exactly in float64;
-- the batched normals (numpy and, when installed, numba) vs per-frame float64 normals;
-- the compiled fold and volume kernels (numba, when installed) vs the numpy stages;
+- the batched normals (numpy, and the backend that runs) vs per-frame float64 normals
+  (numba against numpy, kernel by kernel: tests/test_kernels.py);
 - the streamed (chunked, incremental-save) .usdc bake vs the in-memory layer path, and vs
   the deformer and normals evaluated directly;
 - the bake deforming in a forked child (usdhand.usd.ahead) vs in-process: the same bytes.
@@ -19,10 +19,10 @@ from pxr import Usd, UsdGeom
 import usdhand
 from usdhand.deformers.stack import DeformerStack
 from usdhand.deformers.sweep import SweepBlend
-from usdhand.geometry import kernels
 from usdhand.geometry.mesh import VertexNormals, face_normals, vertex_face_matrix, weld
 from usdhand.geometry.sweep import orientation_at, reconstruct_rest
-from usdhand.rig.pose import clamp_angles, pose_keys, pose_skeleton
+from usdhand.kernels import vertex_normals
+from usdhand.rig.pose import clamp_angles, pose_skeleton
 from usdhand.rig.presets import preset_angles
 from usdhand.usd import ahead
 
@@ -161,90 +161,8 @@ def test_batched_normals_match_reference(glb_rig, glb_asset, dtype):
     vn = VertexNormals(tris, glb_rig.n_points, seam, dtype)
     layout = np.ascontiguousarray(pts.transpose(1, 2, 0), dtype=dtype)
     tol = 1e-5 if dtype == np.float32 else 1e-10
-    np.testing.assert_allclose(vn.numpy(layout), ref, atol=tol)
+    np.testing.assert_allclose(vertex_normals.numpy_body(layout, vn.sums()), ref, atol=tol)
     np.testing.assert_allclose(vn(layout), ref, atol=tol)
-
-
-@pytest.mark.skipif(not kernels.installed(), reason="numba not installed (optional extra)")
-def test_numba_and_numpy_normals_agree(sample_rig, sample_asset, monkeypatch):
-    monkeypatch.setenv("USDHAND_NUMBA", "1")
-    assert kernels.backend() == "numba"
-    seam, _ = weld(sample_rig.rest_points)
-    vn = VertexNormals(sample_asset.triangles, sample_rig.n_points, seam, np.float32)
-    pts = DeformerStack(sample_rig).evaluate(
-        clamp_angles(sample_rig.dofs, preset_angles("grasp", 4)))
-    layout = np.ascontiguousarray(pts.transpose(1, 2, 0), dtype=np.float32)
-    np.testing.assert_allclose(vn(layout), vn.numpy(layout), atol=1e-5)
-
-
-@pytest.mark.skipif(not kernels.installed(), reason="numba not installed (optional extra)")
-def test_compiled_sparse_product_matches_scipy(sample_rig, monkeypatch):
-    """The sweep stage's own operator, with its empty rows, and a random one."""
-    import scipy.sparse as sp
-
-    op = SweepBlend(sample_rig.sweeps, sample_rig.parents, sample_rig.bind_t,
-                    sample_rig.bind_tdh, sample_rig.weights, dtype=np.float32).operator
-    rng = np.random.default_rng(3)
-    x = rng.standard_normal((op.shape[1], 48)).astype(np.float32)
-    cases = [(op, x, 1), (op, x, 8),  # its entries come in groups of 8 (one per pair)
-             (sp.random(300, 90, density=0.05, format="csr", random_state=4),
-              rng.standard_normal((90, 7)), 1)]
-    for matrix, x, block in cases:
-        monkeypatch.setenv("USDHAND_NUMBA", "0")
-        ref = kernels.sparse_dense(matrix, x)
-        monkeypatch.setenv("USDHAND_NUMBA", "1")
-        got = kernels.sparse_dense(matrix, x, block)
-        assert got.dtype == ref.dtype and got.shape == ref.shape
-        scale = np.abs(ref).max()
-        assert scale > 0
-        tol = 1e-6 if x.dtype == np.float32 else 1e-12
-        np.testing.assert_allclose(got, ref, atol=tol * scale)
-
-
-@pytest.mark.skipif(not kernels.installed(), reason="numba not installed (optional extra)")
-@pytest.mark.filterwarnings("ignore:.*outside its limits")
-@pytest.mark.parametrize("preset", ["fist", "grasp", "wave"])
-def test_compiled_posing_matches_numpy(rig, preset, monkeypatch):
-    """Skeleton, sweep keys and the sampled sweep motions: numba against numpy, in float64.
-    (The slerp basis itself may differ where a key pair does not turn: its axis is then
-    arbitrary, and multiplied by sin 0.)"""
-    blend = SweepBlend(rig.sweeps, rig.parents, rig.bind_t, rig.bind_tdh, rig.weights)
-    angles = clamp_angles(rig.dofs, preset_angles(preset, 8))
-    got = {}
-    for flag in ("0", "1"):
-        monkeypatch.setenv("USDHAND_NUMBA", flag)
-        rot, trans = pose_skeleton(rig, angles)
-        pos, frames = pose_keys(blend.keys, rig.parents, rot, trans)
-        got[flag] = (rot, trans, pos, frames, blend.motions(rot, trans))
-    for ref, fast in zip(got["0"], got["1"]):
-        assert ref.shape == fast.shape
-        np.testing.assert_allclose(fast, ref, atol=1e-12 * max(1.0, np.abs(ref).max()))
-    rot = got["1"][0]
-    np.testing.assert_allclose(np.swapaxes(rot, -1, -2) @ rot, np.broadcast_to(np.eye(3),
-                               rot.shape), atol=1e-12)
-    assert np.abs(rot - np.eye(3)).max() > 0.1  # the pose really turns the bones
-
-
-KERNEL_TOLERANCE = 1e-6
-"""Max difference between the numba and numpy stacks, in hand lengths (measured: 1e-7 at the
-fist on the 7,500-vertex sample hand; the kernels sum the cone volumes in another order)."""
-
-
-@pytest.mark.skipif(not kernels.installed(), reason="numba not installed (optional extra)")
-@pytest.mark.filterwarnings("ignore:.*outside its limits")
-@pytest.mark.parametrize("preset", ["fist", "grasp"])
-def test_numba_and_numpy_stages_agree(rig, preset, monkeypatch):
-    angles = clamp_angles(rig.dofs, preset_angles(preset, 6))
-    stack = DeformerStack(rig)
-    monkeypatch.setenv("USDHAND_NUMBA", "0")
-    ref = stack.evaluate(angles)
-    monkeypatch.setenv("USDHAND_NUMBA", "1")
-    got = stack.evaluate(angles)
-    length = rig.frame.length
-    assert np.abs(got - ref).max() <= KERNEL_TOLERANCE * length
-    # and the two kernel stages did move the skin in these poses
-    before = DeformerStack(rig, ["sweep", "palm", "crease"]).evaluate(angles)
-    assert np.abs(got - before).max() > 1e-3 * length
 
 
 def _samples(path):
@@ -368,43 +286,6 @@ def test_ahead_child_starts_at_construction_and_stops_when_left(tmp_path, monkey
     assert got == [[0, 0, 0], [1, 1, 1], [2, 2, 2]]
     assert items.pid is None  # reaped
 
-
-
-@pytest.mark.skipif(not kernels.installed(), reason="numba not installed (optional extra)")
-def test_kernel_choice_env_and_long_bakes(tmp_path, sample_asset, monkeypatch):
-    """USDHAND_NUMBA=1/0 decides; without it the kernels run only in a bake of
-    kernels.AUTO_WORK vertex-frames or more (the normals, computed in the writing process,
-    show which path ran)."""
-    monkeypatch.delenv("USDHAND_NUMBA", raising=False)
-    assert not kernels.available()
-    with kernels.preferred():
-        assert kernels.available()
-        monkeypatch.setenv("USDHAND_NUMBA", "0")
-        assert not kernels.available()
-    monkeypatch.setenv("USDHAND_NUMBA", "1")
-    assert kernels.available()
-
-    src = tmp_path / "hand.usdc"
-    usdhand.write_sample(sample_asset, str(src))
-    usdhand.rig_file(str(src), str(tmp_path / "rig.usdc"))
-    usdhand.animate_file(str(tmp_path / "rig.usdc"), "fist", str(tmp_path / "fist.usdc"),
-                         frames="1:4")
-    calls = []
-    compiled = kernels.vertex_normals_kernel
-
-    def counting():
-        calls.append(1)
-        return compiled()
-
-    monkeypatch.setattr(kernels, "vertex_normals_kernel", counting)
-    monkeypatch.setattr(kernels, "AUTO_WORK", 4 * sample_asset.points.shape[0])  # this bake
-    for env, expect in (("", True), ("0", False)):
-        calls.clear()
-        monkeypatch.setenv("USDHAND_NUMBA", env)
-        out = tmp_path / f"baked{env or 'auto'}.usdc"
-        report = usdhand.bake(str(tmp_path / "fist.usdc"), str(out))
-        assert bool(calls) == expect
-        assert report.kernels == ("numba" if expect else "numpy")
 
 
 def test_vec3f_array_copies_exactly():

@@ -13,7 +13,6 @@ import numpy as np
 import scipy.sparse as sp
 
 from usdhand.deformers.base import Deformer, FrameBatch
-from usdhand.geometry import kernels
 from usdhand.geometry.bspline import interpolating_spline
 from usdhand.geometry.sweep import (
     BoundSweep,
@@ -23,6 +22,7 @@ from usdhand.geometry.sweep import (
     orientation_segments,
     rotated_offsets,
 )
+from usdhand.kernels.sparse_dense import sparse_dense
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.pose import concatenated_keys, pose_keys
 
@@ -164,7 +164,7 @@ class SweepBlend:
             x = batch.once(self.motions_key,
                            lambda: self.motions(rotations, translations, batch))
         x = x.reshape(4 * self.n_samples, 3 * frames)
-        y = kernels.sparse_dense(self.operator, x, block=self.block)
+        y = sparse_dense(self.operator, x, block=self.block)
         return y.reshape(self.n_points, 3, frames).transpose(2, 0, 1)
 
     def exact(self, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:

@@ -13,11 +13,12 @@ Done literally, that projection has two faults this module removes:
   the joint (at rest, in space), so the rule never switches on or off abruptly;
 * it has a kink where the projection starts, and piles every folded vertex onto one flat
   wall. Instead the signed depth u of a vertex past the plane (u > 0: wrong side) is mapped
-  by the monotone, C1 function :func:`fold_clamp`, which leaves u <= -eps alone and takes
-  everything above it asymptotically to the plane (never past it). Monotone in u means the
-  order of vertices along the plane normal is kept: a band of folded skin stays a band and no
-  triangle turns over. A vertex that lies within the band (or past the plane) already at rest
-  gets its rest depth as allowance, so the rule changes nothing at rest.
+  by the monotone, C1 function :func:`~usdhand.kernels.fold_rule.fold_clamp`, which leaves
+  u <= -eps alone and takes everything above it asymptotically to the plane (never past it).
+  Monotone in u means the order of vertices along the plane normal is kept: a band of folded
+  skin stays a band and no triangle turns over. A vertex that lies within the band (or past
+  the plane) already at rest gets its rest depth as allowance, so the rule changes nothing at
+  rest.
 
 Everything here is pure numpy on frames-last arrays (N, 3, F), the deformer's layout.
 """
@@ -28,20 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from usdhand.geometry import kernels
 from usdhand.geometry.falloff import smoothstep
-
-
-def fold_clamp(u: np.ndarray, eps: np.ndarray) -> np.ndarray:
-    """The depth past a joint plane after the fold rule: u for u <= -eps, else
-    -eps exp(-(u + eps) / eps), which is C1 at -eps, increasing, and < 0 for every u.
-
-    ``u`` is the signed distance to the wrong side (> 0: past the plane), ``eps`` > 0 the
-    width of the band over which the projection blends in (broadcast with ``u``)."""
-    inside = u > -eps
-    safe = np.where(inside, u, -eps)
-    return np.where(inside, -eps * np.exp(-(safe + eps) / eps), u)
-
+from usdhand.kernels import fold_rule
 
 GATE_RADIUS = (1.5, 2.5)
 """The spatial gate is 1 within 1.5 joint radii of the joint (at rest) and 0 beyond 2.5."""
@@ -125,10 +114,12 @@ class JointPlanes:
         return cls(cat[0].astype(np.int64), np.concatenate(plane).astype(np.int64)
                    if parts else np.zeros(0, np.int64), *cat[1:])
 
-    def _arrays(self, dtype) -> tuple:
+    def pairs(self, dtype) -> fold_rule.FoldPairs:
+        """The pairs in ``dtype`` (cached), as the fold rule reads them."""
         if dtype not in self._typed:
-            self._typed[dtype] = (self._scatter.astype(dtype),) + tuple(
-                a[:, None].astype(dtype) for a in (self.side, self.eps, self.gate, self.allow))
+            self._typed[dtype] = fold_rule.FoldPairs(
+                self.vertex, self.plane, self.moved, self._scatter.astype(dtype), *(
+                    a[:, None].astype(dtype) for a in (self.side, self.eps, self.gate, self.allow)))
         return self._typed[dtype]
 
     def depths(self, points: np.ndarray, origins: np.ndarray, normals: np.ndarray
@@ -136,36 +127,10 @@ class JointPlanes:
         """Signed depth u (P, F) of every pair past its plane (> 0: on the wrong side), for
         frames-last ``points`` (N, 3, F) and planes through ``origins`` (J, 3, F) with unit
         distal ``normals`` (J, 3, F)."""
-        side = self._arrays(points.dtype)[1]
-        level = np.einsum("jcf,jcf->jf", origins, normals)  # each plane's offset n . o
-        along = np.einsum("pcf,pcf->pf", points[self.vertex], normals[self.plane])
-        return -side * (along - level[self.plane])
+        return fold_rule.depths(points, origins, normals, self.pairs(points.dtype))
 
     def apply(self, points: np.ndarray, origins: np.ndarray, normals: np.ndarray) -> None:
-        """Apply the fold rule to frames-last ``points`` (N, 3, F) in place (arguments as
-        for :meth:`depths`). Only pairs within their band in some frame of the batch are
-        moved (the rest move by exactly 0)."""
-        if not len(self.vertex):
-            return
-        if kernels.available():
-            dt = points.dtype
-            _, side, eps, gate, allow = self._arrays(dt)
-            kernels.fold_planes_kernel()(points, origins, normals, self.vertex, self.plane,
-                                         side[:, 0], gate[:, 0], eps[:, 0], allow[:, 0])
-            return
-        self.numpy(points, origins, normals)
-
-    def numpy(self, points: np.ndarray, origins: np.ndarray, normals: np.ndarray) -> None:
-        """The numpy path of :meth:`apply`."""
-        scatter, side, eps, gate, allow = self._arrays(points.dtype)
-        u = self.depths(points, origins, normals) - allow
-        active = np.nonzero(np.any(u > -eps, axis=1))[0]
-        if not len(active):
-            return
-        u = u[active]
-        du = (fold_clamp(u, eps[active]) - u) * gate[active]
-        # u changes by du along -side n
-        pair_moves = (-side[active] * du)[:, None, :] * normals[self.plane[active]]
-        f = points.shape[2]
-        moves = scatter[:, active] @ pair_moves.reshape(len(active), 3 * f)
-        points[self.moved] += np.asarray(moves).reshape(len(self.moved), 3, f)
+        """Apply the fold rule (:mod:`usdhand.kernels.fold_rule`) to frames-last ``points``
+        (N, 3, F) in place (arguments as for :meth:`depths`)."""
+        if len(self.vertex):
+            fold_rule.fold(points, origins, normals, self.pairs(points.dtype))

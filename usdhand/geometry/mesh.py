@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from usdhand.geometry import kernels
+from usdhand.kernels import vertex_normals as normals_kernel
 
 
 def triangulate(face_counts: np.ndarray, face_indices: np.ndarray) -> np.ndarray:
@@ -65,8 +65,8 @@ class VertexNormals:
     Face normals are cross products of edge vectors; one sparse (N, T) matrix sums them onto
     the vertices, with ``seam`` duplicates (the ``unique_index`` of :func:`weld`) already
     merged into it so that they share one normal. Works on the frames-innermost layout
-    (N, 3, F), where every operation runs over whole rows of frames. With numba (opt-in,
-    :mod:`usdhand.geometry.kernels`) the same sums run as one compiled loop.
+    (N, 3, F), where every operation runs over whole rows of frames. The sums are
+    :mod:`usdhand.kernels.vertex_normals` (with numba, opt-in, one compiled loop).
     """
 
     def __init__(self, triangles: np.ndarray, n_vertices: int,
@@ -78,6 +78,8 @@ class VertexNormals:
         self.tri_rows = np.ascontiguousarray(triangles)
         self.n_vertices = n_vertices
         self.group = np.arange(n_vertices) if seam is None else np.asarray(seam, np.int64)
+        self.faces = normals_kernel.Faces(self.tri_rows, self.group,
+                                          int(self.group.max()) + 1 if self.group.size else 0)
         self.dtype = dtype
         self._incidence: sp.csr_matrix | None = None
         self._edges: sp.csr_matrix | None = None
@@ -97,16 +99,16 @@ class VertexNormals:
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Normals (F, N, 3), C-contiguous (one frame per row, as USD stores them), of
         points (N, 3, F)."""
-        if kernels.available():
-            return kernels.vertex_normals_kernel()(np.ascontiguousarray(points), self.tri_rows,
-                                                   self.group, int(self.group.max()) + 1)
-        return self.numpy(points)
+        return normals_kernel.unit_normals(points, self.faces, self.sums)
+
+    def sums(self) -> normals_kernel.Sums:
+        """The sparse operators of the numpy sums (built on first use)."""
+        return normals_kernel.Sums(self.edges, self.incidence)
 
     def prepared(self) -> VertexNormals:
         """Build the sparse matrices now rather than on first use (unless the compiled loop,
         which needs none, runs); returns self."""
-        if not kernels.available():
-            _ = self.incidence, self.edges
+        normals_kernel.prepare(self.sums)
         return self
 
     @property
@@ -122,25 +124,6 @@ class VertexNormals:
             self._edges = sp.csr_matrix((vals.astype(self.dtype), (rows, cols)),
                                         shape=(2 * t, self.n_vertices))
         return self._edges
-
-    def numpy(self, points: np.ndarray) -> np.ndarray:
-        """The numpy path of :meth:`__call__`."""
-        coords = np.ascontiguousarray(points.transpose(1, 0, 2), dtype=self.dtype)  # (3, N, F)
-        t = self.triangles.shape[1]
-        e = [self.edges @ coords[k] for k in range(3)]  # (2T, F): b - a over c - a
-        b, c = [x[:t] for x in e], [x[t:] for x in e]
-        vn = np.empty_like(coords)
-        fn = np.empty_like(b[0])
-        tmp = np.empty_like(fn)
-        for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):  # face normals, one axis each
-            np.multiply(b[i], c[j], out=fn)
-            np.multiply(b[j], c[i], out=tmp)
-            fn -= tmp
-            vn[k] = self.incidence @ fn
-        norm = np.sqrt(np.einsum("knf,knf->nf", vn, vn))
-        norm[norm == 0] = 1.0
-        vn /= norm
-        return np.ascontiguousarray(vn.transpose(2, 1, 0))
 
 
 def vertex_normals(points: np.ndarray, triangles: np.ndarray,

@@ -15,9 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from usdhand.geometry import kernels
 from usdhand.geometry.bspline import interpolating_spline, interpolation_operator
-from usdhand.geometry.rotations import axis_angle, rodrigues, rotvecs, skew
+from usdhand.geometry.rotations import axis_angle, rodrigues, rotvecs
+from usdhand.kernels.posing import slerp_basis
+from usdhand.kernels.sampled_rotations import sampled_rotations
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -28,26 +29,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
     out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
     return out
-
-
-def slerp_basis(key_frames: np.ndarray, left: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The slerp from key ``left`` to the next, in Rodrigues form (section 2.2).
-
-    Between keys a and b the orientation curve is R_a exp(s w), w = log(R_a^T R_b) (shortest
-    arc), i.e. R_a + sin(s|w|) R_a [n]x + (1 - cos(s|w|)) R_a [n]x^2. Returns R_a, R_a [n]x,
-    R_a [n]x^2 (..., P, 3, 3) and |w| (..., P) for key frames (..., K, 3, 3).
-    """
-    if key_frames.ndim == 4 and kernels.available():  # a batch of frames (F, K, 3, 3)
-        shape = (len(key_frames), len(left))
-        outs = [np.empty(shape + (3, 3)) for _ in range(3)] + [np.empty(shape)]
-        kernels.pose_module().slerp_basis_kernel(
-            np.ascontiguousarray(key_frames, np.float64), np.asarray(left, np.int64), *outs)
-        return tuple(outs)
-    frames_a = key_frames[..., left, :, :]
-    axis, angle = axis_angle(np.swapaxes(frames_a, -1, -2) @ key_frames[..., left + 1, :, :])
-    k = skew(axis)
-    a1 = frames_a @ k
-    return frames_a, a1, a1 @ k, angle
 
 
 def orientation_segments(params: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -220,26 +201,14 @@ class SweepSamples:
 
         Inputs are every sweep's posed keys, concatenated: positions (F, K, 3), frames
         (F, K, 3, 3). The orientation curve between keys a and b is R_a exp(s w) with
-        w = log(R_a^T R_b); its three Rodrigues matrices (:func:`slerp_basis`) are formed once
-        per key pair and frame, so a sample costs two multiply-adds.
+        w = log(R_a^T R_b); its three Rodrigues matrices
+        (:func:`~usdhand.kernels.posing.slerp_basis`) are formed once per key pair and
+        frame, so a sample costs two multiply-adds
+        (:func:`~usdhand.kernels.sampled_rotations.sampled_rotations`).
         """
         frames = len(key_frames)
-        left, a1, a2, angle = slerp_basis(key_frames, self.pair_left)
         out = np.empty((len(self), 4, 3, frames), dtype=dtype)
-        if kernels.available():
-            kernels.sample_rotations_kernel()(left, a1, a2, angle, self.pair, self.fraction, out)
-        else:
-            basis = np.stack([left, a1, a2], axis=1)            # (F, 3, P, i, c)
-            basis = np.ascontiguousarray(basis.transpose(2, 1, 4, 3, 0), dtype=dtype)
-            phi = (angle[:, self.pair] * self.fraction).T       # (Q, F)
-            sin = np.sin(phi).astype(dtype)[:, None, None, :]
-            vers = (1.0 - np.cos(phi)).astype(dtype)[:, None, None, :]
-            b = basis[self.pair]                                # (Q, 3, c, i, F)
-            rot = out[:, :3]
-            np.multiply(b[:, 1], sin, out=rot)
-            rot += b[:, 0]
-            b[:, 2] *= vers
-            rot += b[:, 2]
+        sampled_rotations(slerp_basis(key_frames, self.pair_left), self.pair, self.fraction, out)
         pos = self.position_operator @ key_positions.transpose(1, 2, 0).reshape(
             key_positions.shape[1], -1)
         out[:, 3] = pos.reshape(len(self), 3, frames)

@@ -7,9 +7,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from usdhand.errors import UserError
-from usdhand.geometry import kernels
-from usdhand.geometry.kinematics import forward_kinematics, local_rotations
-from usdhand.geometry.rotations import slerp_matrices
+from usdhand.kernels.posing import Bones, Keys, Skeleton, posed_bones, posed_keys
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.skeleton import DOF_NAMES, DofTable
 
@@ -116,26 +114,17 @@ def clamp_angles(table: DofTable, angles: np.ndarray,
     return clamped
 
 
-def pose_skeleton(rig, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Forward kinematics for clamped angles (F, 24) -> joint rotations, translations."""
+def pose_skeleton(rig, angles: np.ndarray) -> Bones:
+    """Forward kinematics for clamped angles (F, 24) -> joint rotations, translations
+    (:func:`usdhand.kernels.posing.posed_bones`)."""
     frames, nj = len(angles), len(rig.joint_names)
     flex = np.zeros((frames, nj))
     abd = np.zeros((frames, nj))
     t = rig.dofs
     np.add.at(flex, (slice(None), t.joints[t.is_flex]), angles[:, t.is_flex])
     np.add.at(abd, (slice(None), t.joints[~t.is_flex]), angles[:, ~t.is_flex])
-    if kernels.available():
-        rot, trans = np.empty((frames, nj, 3, 3)), np.empty((frames, nj, 3))
-        kernels.pose_module().skeleton_kernel(
-            np.asarray(rig.parents, np.int64), _f64(rig.joint_positions), _f64(rig.axes.flex),
-            _f64(rig.axes.abd), np.radians(flex), np.radians(abd), rot, trans)
-        return rot, trans
-    local = local_rotations(rig.axes.flex, rig.axes.abd, flex, abd)
-    return forward_kinematics(rig.parents, rig.joint_positions, local)
-
-
-def _f64(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.float64)
+    return posed_bones(Skeleton(rig.parents, rig.joint_positions, rig.axes.flex, rig.axes.abd),
+                       flex, abd)
 
 
 def concatenated_keys(sweeps: Sequence[SweepKeys]) -> SweepKeys:
@@ -151,26 +140,8 @@ def pose_keys(keys: SweepKeys, parents: np.ndarray, rot: np.ndarray,
     """Posed key positions (F, K, 3) and frames (F, K, 3, 3) of one sweep.
 
     A key moves with the bone of ``keys.joints``; a joint key's frame takes ``blend`` of that
-    joint's own rotation (slerp between the parent bone's and the joint's bone rotation).
+    joint's own rotation (slerp between the parent bone's and the joint's bone rotation;
+    :func:`usdhand.kernels.posing.posed_keys`).
     """
-    frames = rot.shape[0]
-    if kernels.available():
-        n = len(keys.joints)
-        pos, out = np.empty((frames, n, 3)), np.empty((frames, n, 3, 3))
-        kernels.pose_module().keys_kernel(
-            _f64(rot), _f64(trans), np.asarray(keys.joints, np.int64),
-            np.asarray(parents, np.int64), _f64(keys.positions), _f64(keys.frames),
-            _f64(keys.blend), pos, out)
-        return pos, out
-    eye = np.broadcast_to(np.eye(3), (frames, 1, 3, 3))
-    rot_ext = np.concatenate([rot, eye], axis=1)  # index -1 -> identity (forearm)
-    trans_ext = np.concatenate([trans, np.zeros((frames, 1, 3))], axis=1)
-    r = keys.joints
-    rk = rot_ext[:, r]
-    pos = np.einsum("fkij,kj->fki", rk, keys.positions) + trans_ext[:, r]
-    half = keys.blend != 1.0
-    if np.any(half):
-        parent = np.where(r[half] >= 0, parents[np.maximum(r[half], 0)], -1)
-        rk = rk.copy()
-        rk[:, half] = slerp_matrices(rot_ext[:, parent], rk[:, half], keys.blend[half])
-    return pos, rk @ keys.frames
+    return posed_keys(Keys(keys.joints, keys.positions, keys.frames, keys.blend, parents),
+                      Bones(rot, trans))

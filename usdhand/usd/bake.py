@@ -17,8 +17,8 @@ from pxr import Sdf, Usd, UsdGeom
 
 from usdhand.deformers.stack import BATCH, DeformerStack
 from usdhand.frames import MAX_FRAMES, check_frame_range
-from usdhand.geometry import kernels
 from usdhand.geometry.mesh import VertexNormals, triangulate, weld
+from usdhand.kernels import backend as kernels
 from usdhand.rig.pose import clamp_angles
 from usdhand.usd.ahead import Ahead, deforming_processes
 from usdhand.usd.guides import (
