@@ -8,7 +8,7 @@ interleaved round by round: (a) the deformer alone, per stage (every stage of th
 stack, plus the posing of the skeleton, on one thread) and for the whole stack (on
 ``deform_threads()`` threads and on one); (b) ``usdhand.bake`` to a .usdc layer (points +
 normals + extent, written), as it runs by default (deforming in a forked child process while
-the main one computes normals and writes, usdhand.usd.ahead) and with
+the main one computes normals and writes, usdhand.ahead) and with
 ``USDHAND_BAKE_PROCESSES=1`` (everything in one process, one thread); (c)
 ``UsdSkel.BakeSkinning`` of the same mesh, skeleton and animation (a SkelAnimation of the
 rig's posed joints, LBS weights = the rig's sweep weights given to the joint of the key
@@ -53,12 +53,12 @@ from pxr import Sdf, Usd  # noqa: E402
 from usdskel_baseline import usdskel_bake, write_usdskel_input  # noqa: E402
 
 import usdhand  # noqa: E402
-from usdhand.deformers.base import FrameBatch  # noqa: E402
+from usdhand.stages.base import FrameBatch  # noqa: E402
 from usdhand.deformers.stack import BATCH, DeformerStack, deform_threads  # noqa: E402
 from usdhand.geometry import kernels  # noqa: E402
 from usdhand.rig.pose import clamp_angles, pose_skeleton  # noqa: E402
 from usdhand.rig.presets import preset_angles  # noqa: E402
-from usdhand.usd import ahead  # noqa: E402
+from usdhand import ahead  # noqa: E402
 from usdhand.usd.vtarray import vec3f_array  # noqa: E402
 
 

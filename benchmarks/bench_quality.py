@@ -17,8 +17,9 @@ import numpy as np
 
 import usdhand
 from usdhand.geometry.intersect import candidate_pairs, self_intersections
-from usdhand.quality import QualityMeter, quality_report
+from usdhand.metrics import QualityMeter, quality_report
 from usdhand.rig.presets import FIST
+from usdhand.deformers.stack import deform
 
 GLB = Path(__file__).resolve().parents[2] / "shared" / "data" / "webxr-generic-hand-right.glb"
 
@@ -36,7 +37,7 @@ def measure(name: str, asset, rounds: int) -> None:
     rig = usdhand.build_rig(asset)
     setup = _median_seconds(lambda: QualityMeter(rig, asset.triangles), rounds)
     meter = QualityMeter(rig, asset.triangles)
-    posed = rig.deform(FIST)[0]
+    posed = deform(rig, FIST)[0]
     welded = meter.mesh.points(posed)
     tris = meter.mesh.triangles
     broad = _median_seconds(lambda: candidate_pairs(welded, tris), rounds)

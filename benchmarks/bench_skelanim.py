@@ -6,7 +6,7 @@
 The sample hand as a UsdSkel asset (bench_bake's ``write_usdskel_input``: a SkelAnimation of
 the rig's posed joints, 25 joints, a noisy fist), rigged with ``usdhand.rig_file``; and the
 same rig posed by ``hand:pose:angles`` written from the same angles. It prints ms per frame
-(min and median over ``--rounds``) of the parts of ``usdhand.usd.pose.skel_animation_angles``:
+(min and median over ``--rounds``) of the parts of ``usdhand.usd.poseio.skel_animation_angles``:
 
 * ``setup``: the skeleton, the joint maps, the DOF frames (once per read);
 * ``usd: rotations``: one ``rotations`` read per time (an attribute query);
@@ -45,7 +45,7 @@ import usdhand  # noqa: E402
 from usdhand.geometry.rotations import euler_xy  # noqa: E402
 from usdhand.rig.pose import clamp_angles  # noqa: E402
 from usdhand.rig.presets import preset_angles  # noqa: E402
-from usdhand.usd import pose as P  # noqa: E402
+from usdhand.usd import poseio as P  # noqa: E402
 
 
 def build(folder: Path, vertices: int, frames: int) -> tuple[Path, Path]:

@@ -24,11 +24,11 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
 import numpy as np  # noqa: E402
 
 import usdhand  # noqa: E402
-from usdhand.deformers.skinning import rig_skin_weights  # noqa: E402
+from usdhand.deformers.skin_stages import rig_skin_weights  # noqa: E402
 from usdhand.deformers.stack import DeformerStack  # noqa: E402
 from usdhand.rig.pose import clamp_angles, pose_skeleton  # noqa: E402
 from usdhand.rig.presets import preset_angles  # noqa: E402
-from usdhand.usd.skinning import usdskel_skin_points  # noqa: E402
+from usdhand.usd.usdskel_skinning import usdskel_skin_points  # noqa: E402
 
 GLB = Path(__file__).resolve().parents[2] / "shared" / "data" / "webxr-generic-hand-right.glb"
 

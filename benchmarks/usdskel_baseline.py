@@ -25,7 +25,7 @@ def write_usdskel_input(asset, rig, angles, times, path: Path) -> None:
     from usdhand.rig.pose import pose_skeleton
     from usdhand.rig.weights import joint_skin_weights
     from usdhand.usd.assetio import bone_frames, joint_paths, new_stage_for
-    from usdhand.usd.skinning import row_matrices
+    from usdhand.usd.usdskel_skinning import row_matrices
 
     asset.skin_indices, asset.skin_weights = joint_skin_weights(rig)
     stage = new_stage_for(asset, path)

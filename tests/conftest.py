@@ -184,7 +184,7 @@ def finger_vertex_mask(rig, finger: str) -> np.ndarray:
     """Vertices that are unambiguously on ``finger``, found from geometry alone: past the
     webs (three quarters along the proximal phalanx) and nearer that digit's axis than any
     other's."""
-    from usdhand.io.asset import FINGERS
+    from usdhand.anatomy import FINGERS
     from usdhand.rig.weights import axis_distances, finger_coordinates
 
     k = FINGERS.index(finger)

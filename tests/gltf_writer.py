@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset
+from usdhand.io.asset import HandAsset
+from usdhand.anatomy import FINGERS, JOINT_NAMES
 
 WEBXR = {
     "wrist": "wrist", "thumb_cmc": "thumb-metacarpal", "thumb_mp": "thumb-phalanx-proximal",

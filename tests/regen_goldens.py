@@ -53,6 +53,7 @@ def pose(name: str) -> np.ndarray:
 
 def render_cases(asset, rig) -> dict[str, np.ndarray]:
     """Every golden case as (H, W, 3) uint8, keyed by its file stem."""
+    from usdhand.deformers.stack import deform
     from usdhand.geometry.mesh import triangulate, weld
     from usdhand.render.colors import vertex_colors
     from usdhand.render.scene import AZIMUTH, Framing, HandRenderer
@@ -62,11 +63,11 @@ def render_cases(asset, rig) -> dict[str, np.ndarray]:
     out = {}
     with HandRenderer(tris, SIZE, weld(rig.rest_points)[0]) as r:
         for name in ("rest", "fist", "grasp"):
-            pts = rig.deform(pose(name))[0]
+            pts = deform(rig, pose(name))[0]
             r.set_hand(pts)
             out[name], _ = r.render(Framing.of(pts, asset.up_axis))
         fist_angles = pose("fist")
-        fist = rig.deform(fist_angles)[0]
+        fist = deform(rig, fist_angles)[0]
         framing = Framing.of(fist, asset.up_axis)
         r.set_hand(fist)
         for i in range(TURNTABLE):
@@ -107,7 +108,7 @@ def _cpu() -> str:
 
 def regenerate() -> None:
     import usdhand
-    from usdhand.render.images import write_image
+    from usdhand.io.images import write_image
 
     asset = usdhand.make_sample_hand(VERTICES, "right")
     rig = usdhand.build_rig(asset)

@@ -15,7 +15,8 @@ from usdhand.deformers.stack import DeformerStack
 from usdhand.rig.build import build_rig
 from usdhand.rig.pose import PoseError, angles_array
 from usdhand.rig.skeleton import DOF_NAMES
-from usdhand.rig.validate import RigError
+from usdhand.errors import RigError
+from usdhand.deformers.stack import deform
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +61,7 @@ BAD = {
 def test_deform_refuses_bad_angles_naming_dof_and_frame(rig, case):
     angles, message = BAD[case]
     with pytest.raises(PoseError, match=message) as err:
-        rig.deform(angles)
+        deform(rig, angles)
     assert "\n" not in str(err.value)
 
 
@@ -77,22 +78,22 @@ def test_good_poses_deform_to_finite_points_in_every_form(rig):
     full = np.zeros(len(DOF_NAMES))
     full[DOF_NAMES.index("index_mp_flex")] = 60.0
     full[DOF_NAMES.index("thumb_ip_flex")] = 20.0
-    a = rig.deform(pose)
+    a = deform(rig, pose)
     for other in (full, full[None], full.tolist(), full.astype(np.float32),
                   np.round(full).astype(np.int64)[None]):
-        b = rig.deform(other)
+        b = deform(rig, other)
         assert b.shape == (1, rig.n_points, 3)
         np.testing.assert_allclose(b, a, atol=1e-9 * rig.frame.length)
     assert np.all(np.isfinite(a))
     moved = np.linalg.norm(a[0] - rig.rest_points, axis=1).max()
     assert moved > 0.05 * rig.frame.length  # the index finger folded
-    assert rig.deform(np.zeros((0, 24))).shape == (0, rig.n_points, 3)
+    assert deform(rig, np.zeros((0, 24))).shape == (0, rig.n_points, 3)
 
 
 def test_out_of_limit_angles_still_clamp_with_a_warning(rig):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        pts = rig.deform({"index_pip_flex": 400.0})
+        pts = deform(rig, {"index_pip_flex": 400.0})
     assert np.all(np.isfinite(pts))
     assert any("index_pip_flex = 400.00 deg at frame index 0" in str(w.message)
                for w in caught)

@@ -19,7 +19,7 @@ import pytest
 from pxr import Sdf
 
 import usdhand
-from usdhand import interrupt
+from usdhand.fileio import interrupt
 from usdhand.cli import main
 from usdhand.diagnostics import LineFilter
 from usdhand.errors import OutputError
@@ -281,8 +281,8 @@ def test_a_failed_usd_write_names_the_output(tmp_path):
 
 def test_a_bug_is_exit_3_not_2(capsys, files, tmp_path):
     """A deformer stage that fails with a plain exception (a bug, not the user's input)."""
-    from usdhand.deformers.base import Deformer
-    from usdhand.deformers.registry import _registry, register
+    from usdhand.stages.base import Deformer
+    from usdhand.stages.registry import _registry, register
 
     class Broken(Deformer):
         name = "brokenForTest"
@@ -356,7 +356,7 @@ class SelfTerm:
             os.kill(os.getpid(), signal.SIGTERM)
         return None
 sys.meta_path.insert(0, SelfTerm())
-import usdhand.interrupt as it
+import usdhand.fileio.interrupt as it
 _install = it.install
 def install():
     prev = _install()
@@ -391,7 +391,7 @@ def long_anim(files, tmp_path_factory) -> Path:
 DELAYS = (0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.7, 0.9, 1.2)
 INTERRUPTED = {130, -signal.SIGTERM} | ({-signal.SIGINT} if sys.version_info >= (3, 12) else set())
 """Exit 130; or death by the SIGTERM itself (it came before main() installed its handlers);
-on CPython 3.12+ also death by SIGINT (see :func:`usdhand.interrupt.forget_unhandled_mark`)."""
+on CPython 3.12+ also death by SIGINT (see :func:`usdhand.fileio.interrupt.forget_unhandled_mark`)."""
 
 
 def test_sigterm_at_start_up_never_replaces_the_output(long_anim, tmp_path):

@@ -459,9 +459,9 @@ def test_strict_mode_confines_usd_to_the_folder_tree(usd_hand, tree, capsys, mon
 
 # --- crease files, masks and joint maps named on the command line --------------------------
 
-LOADERS = {"mask.png": "from usdhand.io.crease_files import load_crease_source as f; "
+LOADERS = {"mask.png": "from usdhand.rig.crease_files import load_crease_source as f; "
                         "f(sys.argv[1], 1.0)",
-           "creases.json": "from usdhand.io.crease_files import load_crease_source as f; "
+           "creases.json": "from usdhand.rig.crease_files import load_crease_source as f; "
                            "f(sys.argv[1], 1.0)",
            "map.json": "from usdhand.io.jointmap import load_joint_map as f; f(sys.argv[1])"}
 

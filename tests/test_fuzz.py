@@ -31,10 +31,12 @@ from usdhand.cli import main
 from usdhand.geometry.bspline import interpolation_operator
 from usdhand.rig.pose import PoseError
 from usdhand.rig.skeleton import DOF_NAMES
-from usdhand.usd.pose import read_pose
-from usdhand.usd.rigio import RigError, read_rig
+from usdhand.usd.poseio import read_pose
+from usdhand.usd.rig_check import read_rig
+from usdhand.errors import RigError
 from usdhand.usd.stage import UsdInputError
-from usdhand.usd.validate import ATTRIBUTES
+from usdhand.usd.rig_check import ATTRIBUTES
+from usdhand.deformers.stack import deform
 
 MESH = "/Hand/SampleHand"
 CLEAN_ERRORS = (RigError, UsdInputError, PoseError)
@@ -124,9 +126,9 @@ def test_random_poses_give_finite_bounded_points(rig, bound_terms, data):
     :func:`displacement_bound` of the pose (relative to rest), and vertices driven only by
     joints at rest stay exactly where they are."""
     angles = data.draw(pose_strategy(rig))
-    pts = rig.deform(angles[None], deformers=BOUNDED)[0]
+    pts = deform(rig, angles[None], deformers=BOUNDED)[0]
     assert np.all(np.isfinite(pts))
-    assert np.all(np.isfinite(rig.deform(angles[None])[0]))  # the default stack too
+    assert np.all(np.isfinite(deform(rig, angles[None])[0]))  # the default stack too
     moved = np.linalg.norm(pts - rig.rest_points, axis=1)
     bound = displacement_bound(rig, bound_terms, angles)
     tol = 1e-6 * rig.frame.length
@@ -143,13 +145,13 @@ def test_deformation_is_continuous_in_the_angles(rig, bound_terms, data):
     step = np.array(data.draw(st.lists(st.floats(-0.1, 0.1), min_size=len(DOF_NAMES),
                                        max_size=len(DOF_NAMES))))
     poses = np.stack([angles, np.clip(angles + step, rig.dofs.lower, rig.dofs.upper)])
-    a, b = rig.deform(poses, deformers=BOUNDED)
+    a, b = deform(rig, poses, deformers=BOUNDED)
     moved = np.linalg.norm(b - a, axis=1)
     bound = displacement_bound(rig, bound_terms, np.full(len(DOF_NAMES), 0.1))
     assert np.all(moved <= bound + 1e-6 * rig.frame.length)
     assert bound.max() <= 0.1 * rig.frame.length  # 0.1 deg never moves a vertex 10% of L
     # the fold stages add moves that are continuous too (no jump where a rule switches on)
-    fa, fb = rig.deform(poses)
+    fa, fb = deform(rig, poses)
     assert np.all(np.isfinite(fb))
     assert np.linalg.norm(fb - fa, axis=1).max() <= FOLD_LIPSCHITZ * bound.max() + \
         1e-6 * rig.frame.length
@@ -255,7 +257,7 @@ def _deform_finite(prim, r) -> None:
     angles = read_pose(prim, [1.0, 4.0], r)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # clamping warnings
-        pts = r.deform(angles)
+        pts = deform(r, angles)
     assert np.all(np.isfinite(pts)), "an accepted rig produced NaN points"
 
 

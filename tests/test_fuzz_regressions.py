@@ -26,8 +26,8 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 import usdhand
 from usdhand.cli import main
-from usdhand.rig.validate import InvalidRigError
-from usdhand.usd.rigio import read_rig
+from usdhand.rig.rig_rules import InvalidRigError
+from usdhand.usd.rig_check import read_rig
 
 MESH = "/Hand/SampleHand"
 

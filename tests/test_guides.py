@@ -8,7 +8,7 @@ from pxr import Usd, UsdGeom
 
 import usdhand
 from usdhand.geometry.mesh import triangulate
-from usdhand.io.asset import FINGERS
+from usdhand.anatomy import FINGERS
 from usdhand.usd.guides import CURVE_SAMPLES, GUIDE_KINDS, guide_points, guides_path, weight_colors
 
 
@@ -167,7 +167,7 @@ def test_baked_palm_guides_follow_the_palm(demo_dir):
         crease = np.array(UsdGeom.PointBased(prims["creaseCurves"]).GetPointsAttr().Get(t))
         assert cKDTree(skin).query(crease)[0].max() < 0.1 * w, t
     # the bake's guides (from the stack's own sweep output) equal a fresh evaluation
-    from usdhand.usd.pose import read_pose
+    from usdhand.usd.poseio import read_pose
 
     last = frames[-1]
     fresh = guide_points(rig, read_pose(mesh.GetPrim(), [last], rig))

@@ -11,7 +11,7 @@ import pytest
 
 import usdhand
 from usdhand.cli import main
-from usdhand.io.asset import FINGERS
+from usdhand.anatomy import FINGERS
 from usdhand.rig.build import build_rig
 from usdhand.rig.fit import (
     ENCLOSED_FRACTION,
@@ -22,7 +22,7 @@ from usdhand.rig.fit import (
     validate_fit,
 )
 from usdhand.rig.skeleton import hand_frame
-from usdhand.rig.validate import RigError
+from usdhand.errors import RigError
 
 
 def grid_box(lo, hi, n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -19,6 +19,7 @@ from usdhand.rig.creases import (
 from usdhand.rig.model import DEFAULT_STACK
 from usdhand.rig.palm import palm_collapse
 from usdhand.rig.presets import FIST
+from usdhand.deformers.stack import deform
 
 PALM_STACK = ["sweep", "palm", "crease"]
 """The stages these tests measure (the fold stages after them are tested in test_folds)."""
@@ -52,7 +53,7 @@ def test_default_stack_has_palm_and_crease(hand):
 
 def test_rest_pose_reproduces_rest_mesh_with_all_stages(hand):
     rig, _ = hand
-    rest = rig.deform({})[0]
+    rest = deform(rig, {})[0]
     assert np.abs(rest - rig.rest_points).max() <= 1e-5 * rig.frame.length
 
 
@@ -60,8 +61,8 @@ def test_index_mp_bulges_the_palm_near_the_index_base_only(hand):
     rig, _ = hand
     w, n = rig.frame.palm_width, rig.frame.palm_normal
     top = rig.dofs.upper[rig.dofs.index("index_mp_flex")]
-    sweep = rig.deform({"index_mp_flex": top}, ["sweep"])[0][rig.palm.vertices]
-    full = rig.deform({"index_mp_flex": top}, ["sweep", "palm"])[0][rig.palm.vertices]
+    sweep = deform(rig, {"index_mp_flex": top}, ["sweep"])[0][rig.palm.vertices]
+    full = deform(rig, {"index_mp_flex": top}, ["sweep", "palm"])[0][rig.palm.vertices]
     u, v = rig.palm.uv.T
     solid = rig.palm.blend > 0.5
     near_index = solid & (u < 0.3) & (v > 0.75)
@@ -77,8 +78,8 @@ def test_palm_stage_keeps_the_fist_palm_from_collapsing(hand):
     60% of its rest length) and the palm does not swell; with the palm surface the distal palm
     bulges (thicker by 3% or more of its rest thickness), folds less, and no triangle flips."""
     rig, tris = hand
-    sweep = palm_collapse(rig, tris, rig.deform(FIST, ["sweep"])[0])
-    palm = palm_collapse(rig, tris, rig.deform(FIST, ["sweep", "palm"])[0])
+    sweep = palm_collapse(rig, tris, deform(rig, FIST, ["sweep"])[0])
+    palm = palm_collapse(rig, tris, deform(rig, FIST, ["sweep", "palm"])[0])
     print(f"palm collapse, sweep only: {sweep}; with palm: {palm}")
     assert sweep.crumple < 0.6
     assert palm.crumple >= sweep.crumple + 0.03
@@ -104,8 +105,8 @@ def test_no_seam_at_the_palm_border(hand):
     fist) differ by at most 1.5 between neighbouring edges, except where the sweep-only
     result itself already has such a ratio (its own MP fold, against rest)."""
     rig, tris = hand
-    sweep = rig.deform(FIST, ["sweep"])[0]
-    full = rig.deform(FIST, PALM_STACK)[0]
+    sweep = deform(rig, FIST, ["sweep"])[0]
+    full = deform(rig, FIST, PALM_STACK)[0]
     blend = np.zeros(rig.n_points)
     blend[rig.palm.vertices] = rig.palm.blend
     e = _edges(tris)
@@ -151,8 +152,8 @@ def test_crease_depth_is_equation_4(hand):
     assert len(sample) > 5
     np.testing.assert_allclose(got[sample], expected[sample], rtol=1e-6)
     assert np.all(got[expected == 0] == 0)
-    before = rig.deform(pose, ["sweep", "palm"])[0]
-    after = rig.deform(pose, PALM_STACK)[0]
+    before = deform(rig, pose, ["sweep", "palm"])[0]
+    after = deform(rig, pose, PALM_STACK)[0]
     moved = np.linalg.norm(after - before, axis=1)[palm.vertices]
     np.testing.assert_allclose(moved, expected, rtol=0, atol=2e-6 * rig.frame.length)
 
@@ -164,8 +165,8 @@ def test_creases_are_flat_at_rest_and_follow_their_joints(hand):
                                 np.zeros((1, 5)), creases.mp_max) == 0)
     by_name = {c.name: c for c in creases.curves}
     thumb = {"thumb_mp_flex": rig.dofs.upper[rig.dofs.index("thumb_mp_flex")]}
-    depth = np.linalg.norm(rig.deform(thumb, PALM_STACK)[0]
-                           - rig.deform(thumb, ["sweep", "palm"])[0],
+    depth = np.linalg.norm(deform(rig, thumb, PALM_STACK)[0]
+                           - deform(rig, thumb, ["sweep", "palm"])[0],
                            axis=1)[palm.vertices]
 
     def crease_depth(name):
@@ -184,9 +185,9 @@ def test_left_hand_palm_mirrors_the_right(sample_left_asset, sample_rig):
     from usdhand.rig.build import build_rig
 
     left = build_rig(sample_left_asset)
-    assert np.abs(left.deform({})[0] - left.rest_points).max() <= 1e-5 * left.frame.length
+    assert np.abs(deform(left, {})[0] - left.rest_points).max() <= 1e-5 * left.frame.length
     top = left.dofs.upper[left.dofs.index("index_mp_flex")]
-    rise = [((r.deform({"index_mp_flex": top})[0] - r.deform({"index_mp_flex": top},
+    rise = [((deform(r, {"index_mp_flex": top})[0] - deform(r, {"index_mp_flex": top},
                                                              ["sweep"])[0])
              @ r.frame.palm_normal)[r.palm.vertices].max() for r in (left, sample_rig)]
     assert rise[0] == pytest.approx(rise[1], rel=0.02)

@@ -12,8 +12,9 @@ from pxr import Usd, UsdGeom
 from usdhand.cli import main
 from usdhand.rig.creases import crease_profile, polyline_distance
 from usdhand.rig.model import DEFAULT_STACK
-from usdhand.usd.bake import find_rigged_mesh
-from usdhand.usd.rigio import read_rig
+from usdhand.usd.rigio import find_rigged_mesh
+from usdhand.usd.rig_check import read_rig
+from usdhand.deformers.stack import deform
 
 SAMPLE_CREASES = ROOT / "samples" / "creases.json"
 
@@ -43,7 +44,7 @@ def test_palm_and_creases_round_trip_through_usd(rigged, sample_rig):
                                                 "distalTransverse"]
     assert creases.source == "default"
     # float32 storage keeps the rest pose exact to the project's tolerance
-    rest = rig.deform({})[0]
+    rest = deform(rig, {})[0]
     assert np.abs(rest - rig.rest_points).max() <= 1e-5 * rig.frame.length
     mesh = find_rigged_mesh(stage)
     for name in ("hand:palmBlend", "hand:creaseDepth"):

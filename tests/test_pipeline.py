@@ -12,6 +12,7 @@ from pxr import Usd, UsdGeom
 
 import usdhand
 from usdhand.cli import main
+from usdhand.deformers.stack import deform
 
 
 def test_demo_bakes_one_sample_per_frame(demo_dir):
@@ -120,7 +121,7 @@ def test_rig_round_trip_through_usd_keeps_the_rest_pose(demo_dir):
     stage = Usd.Stage.Open(str(demo_dir / "hand_rigged.usda"))
     mesh = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)][0]
     rig = usdhand.read_rig(mesh)
-    assert np.abs(rig.deform({})[0] - rig.rest_points).max() <= 1e-5 * rig.frame.length
+    assert np.abs(deform(rig, {})[0] - rig.rest_points).max() <= 1e-5 * rig.frame.length
 
 
 def test_readme_example_runs(tmp_path):
@@ -140,7 +141,7 @@ def test_joint_map_names_an_unknown_skeleton(glb_asset, tmp_path):
 
     from pxr import UsdSkel
 
-    from usdhand.io.asset import JOINT_NAMES
+    from usdhand.anatomy import JOINT_NAMES
     from usdhand.usd.authoring import write_sample
 
     src = tmp_path / "odd.usda"
@@ -159,4 +160,4 @@ def test_joint_map_names_an_unknown_skeleton(glb_asset, tmp_path):
     rigged = Usd.Stage.Open(str(out))
     rig = usdhand.read_rig([p for p in rigged.Traverse() if p.IsA(UsdGeom.Mesh)][0])
     assert rig.source_joints[JOINT_NAMES.index("index_mp")].endswith("J06")
-    assert np.abs(rig.deform({})[0] - rig.rest_points).max() <= 1e-5 * rig.frame.length
+    assert np.abs(deform(rig, {})[0] - rig.rest_points).max() <= 1e-5 * rig.frame.length

@@ -14,8 +14,8 @@ from test_measure import cube, uv_sphere
 from usdhand.cli import main
 from usdhand.geometry.measure import PartVolumes, welded_mesh
 from usdhand.geometry.rotations import axis_angle_matrices
-from usdhand.io.asset import FINGERS
-from usdhand.quality import QualityMeter, parse_poses, parse_stacks, quality_report
+from usdhand.anatomy import FINGERS
+from usdhand.metrics import QualityMeter, parse_poses, parse_stacks, quality_report
 from usdhand.rig.bones import BONE_INDEX, BONES, bone_graph, is_fold, triangle_bones, vertex_bones
 from usdhand.rig.skeleton import JOINT_INDEX
 
@@ -148,7 +148,7 @@ def test_report_rows_rest_and_fist(coarse):
 
 
 def test_parse_poses_and_stacks(monkeypatch):
-    from usdhand.deformers import registry
+    from usdhand.stages import registry
 
     assert parse_poses(None) == ["rest", "fist", "grasp"]
     assert parse_poses("fist, point") == ["fist", "point"]
@@ -245,7 +245,7 @@ def test_json_rows_have_no_nan(coarse):
 
 
 def test_open_mesh_has_no_volume_change(coarse):
-    from usdhand.quality import format_table
+    from usdhand.metrics import format_table
 
     rig, tris = coarse
     meter = QualityMeter(rig, tris[:-3])  # a hole: the welded mesh is not closed

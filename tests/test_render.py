@@ -12,10 +12,11 @@ from conftest import finger_vertex_mask
 
 from usdhand.cli import main
 from usdhand.render.compare import Thresholds, compare_arrays, compare_images
-from usdhand.render.images import read_image, write_image
+from usdhand.io.images import read_image, write_image
 from usdhand.render.job import coverage_of
 from usdhand.render.scene import Framing, up_vector
 from usdhand.rig.skeleton import DOF_NAMES
+from usdhand.deformers.stack import deform
 
 GOLDEN = regen_goldens.GOLDEN
 GOLDEN_THRESHOLDS = regen_goldens.thresholds()
@@ -69,7 +70,7 @@ def _fist_with(rig, asset, angles=None):
     from usdhand.render.scene import HandRenderer
 
     a = regen_goldens.pose("fist") if angles is None else angles
-    pts = rig.deform(a)[0]
+    pts = deform(rig, a)[0]
     with HandRenderer(triangulate(asset.face_counts, asset.face_indices), regen_goldens.SIZE,
                       weld(rig.rest_points)[0]) as r:
         r.set_hand(pts)

@@ -11,6 +11,7 @@ import pytest
 from usdhand.cli import main
 from usdhand.render.antialias import fxaa
 from usdhand.render.compare import Thresholds, compare_arrays
+from usdhand.deformers.stack import deform
 
 
 def _half_plane(size: int, supersample: int = 1) -> np.ndarray:
@@ -50,7 +51,7 @@ def test_fxaa_leaves_flat_and_smooth_images_alone():
 def _fist(sample_asset, sample_rig):
     from usdhand.geometry.mesh import triangulate, weld
 
-    pts = sample_rig.deform({"index_mp_flex": 70.0, "middle_mp_flex": 70.0})[0]
+    pts = deform(sample_rig, {"index_mp_flex": 70.0, "middle_mp_flex": 70.0})[0]
     return (triangulate(sample_asset.face_counts, sample_asset.face_indices),
             weld(sample_rig.rest_points)[0], pts, sample_asset.up_axis)
 
@@ -58,7 +59,7 @@ def _fist(sample_asset, sample_rig):
 def test_tuned_renderer_with_4_samples_is_pyrenders_own(sample_asset, sample_rig):
     """The subclass with 4 samples draws pyrender 0.1.45's fixed 4x pipeline pixel for pixel,
     and its coverage is pyrender's depth > 0."""
-    from usdhand.render.gl import pyrender
+    from usdhand.render.glplatform import pyrender
     from usdhand.render.scene import Framing, HandRenderer
 
     tris, seam, pts, up = _fist(sample_asset, sample_rig)
@@ -77,7 +78,7 @@ def test_tuned_renderer_with_4_samples_is_pyrenders_own(sample_asset, sample_rig
 def test_fixed_light_counts_follow_the_scene(sample_asset, sample_rig):
     """The mesh program with constant light counts lights like pyrender's own, also after a
     light is added (a new program for the new counts)."""
-    from usdhand.render.gl import pyrender
+    from usdhand.render.glplatform import pyrender
     from usdhand.render.offscreen import FixedLightsProgram
     from usdhand.render.scene import Framing, HandRenderer
 

@@ -6,11 +6,12 @@ import pytest
 from conftest import GLB_RIGS, finger_vertex_mask
 
 from usdhand.geometry.rotations import axis_angle_matrices
-from usdhand.io.asset import FINGERS, JOINT_NAMES, joint_parents
+from usdhand.anatomy import FINGERS, JOINT_NAMES, joint_parents
 from usdhand.rig.build import build_rig
 from usdhand.rig.pose import pose_keys, pose_skeleton
 from usdhand.rig.presets import FIST
 from usdhand.rig.skeleton import DOF_NAMES, JOINT_INDEX
+from usdhand.deformers.stack import deform
 
 RIGS = ["sample_rig", *GLB_RIGS, "left_rig"]
 
@@ -26,7 +27,7 @@ def rig(request):
 
 
 def test_rest_pose_reproduces_rest_mesh(rig):
-    points = rig.deform({})[0]
+    points = deform(rig, {})[0]
     err = np.abs(points - rig.rest_points).max()
     assert err <= 1e-5 * rig.frame.length
 
@@ -87,7 +88,7 @@ def test_flexing_one_joint_moves_only_its_finger(rig, finger):
     tests/test_palm.py)."""
     # the thumb's MP range may be short of 60 degrees on a hand that rests with it flexed
     dof = "thumb_ip_flex" if finger == "thumb" else f"{finger}_mp_flex"
-    points = rig.deform({dof: 60.0}, ["sweep"])[0]
+    points = deform(rig, {dof: 60.0}, ["sweep"])[0]
     k = FINGERS.index(finger)
     still = rig.weights[:, k] == 0
     assert np.abs(points[still] - rig.rest_points[still]).max() <= 1e-6 * rig.frame.length
@@ -127,7 +128,7 @@ def test_fist_bends_every_finger_toward_the_palm(rig):
         mp, pip = JOINT_INDEX[f"{f}_mp"], JOINT_INDEX[f"{f}_pip"]
         length = np.linalg.norm(rig.joint_positions[pip] - rig.joint_positions[mp])
         assert (posed_joints[pip] - posed_joints[mp]).dot(n) > 0.7 * length, f
-    points = rig.deform(_fist_angles())[0]
+    points = deform(rig, _fist_angles())[0]
     for f in FINGERS[1:]:
         mask = finger_vertex_mask(rig, f)
         moved = (points[mask] - rig.rest_points[mask]) @ n
@@ -144,12 +145,12 @@ def _polyline_distance(p, chain_points):
 
 
 def test_fist_keeps_finger_vertices_on_their_finger(rig):
-    from usdhand.io.asset import chain
+    from usdhand.anatomy import chain
 
     R, t = pose_skeleton(rig, _fist_angles())
     posed_joints = np.einsum("jab,jb->ja", R[0], rig.joint_positions) + t[0]
     # the volume stage widens the fold regions on purpose (tested in test_folds)
-    points = rig.deform(_fist_angles(), ["sweep", "palm", "crease", "selfIntersection"])[0]
+    points = deform(rig, _fist_angles(), ["sweep", "palm", "crease", "selfIntersection"])[0]
     for k, f in enumerate(FINGERS):
         mask = finger_vertex_mask(rig, f)
         assert np.all(np.argmax(rig.weights[mask], axis=1) == k)
@@ -162,8 +163,8 @@ def test_fist_keeps_finger_vertices_on_their_finger(rig):
 def test_left_hand_is_the_mirror_of_the_right(sample_rig, left_rig):
     assert sample_rig.frame.side == "right" and left_rig.frame.side == "left"
     mirror = np.array([-1.0, 1.0, 1.0])
-    right = sample_rig.deform(_fist_angles())[0]
-    left = left_rig.deform(_fist_angles())[0]
+    right = deform(sample_rig, _fist_angles())[0]
+    left = deform(left_rig, _fist_angles())[0]
     np.testing.assert_allclose(left, right * mirror, atol=1e-6 * sample_rig.frame.length)
 
 

@@ -7,7 +7,8 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from usdhand.geometry.mesh import edges, face_normals, is_closed_manifold, signed_volume
-from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset
+from usdhand.io.asset import HandAsset
+from usdhand.anatomy import FINGERS, JOINT_NAMES
 from usdhand.io.sample import make_sample_hand
 
 J = {n: i for i, n in enumerate(JOINT_NAMES)}

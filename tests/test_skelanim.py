@@ -12,8 +12,9 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 import usdhand
 from usdhand.rig.pose import PoseError, pose_skeleton
 from usdhand.rig.skeleton import DOF_NAMES
-from usdhand.usd.pose import pose_times, read_pose, write_pose
-from usdhand.usd.skinning import row_matrices
+from usdhand.usd.poseio import pose_times, read_pose, write_pose
+from usdhand.usd.usdskel_skinning import row_matrices
+from usdhand.deformers.stack import deform
 
 
 def _angles(frames: int) -> np.ndarray:
@@ -301,7 +302,7 @@ def test_geom_bind_transform_rotates_the_mesh_away_from_the_skeleton(tmp_path):
     usdhand.bake(out, str(tmp_path / "baked.usdc"))
     baked = Usd.Stage.Open(str(tmp_path / "baked.usdc"))
     points = UsdGeom.Mesh(_mesh_prim(baked)).GetPointsAttr()
-    expect = rig.deform(angles)
+    expect = deform(rig, angles)
     for f in range(len(angles)):
         assert np.abs(np.array(points.Get(f + 1)) - expect[f]).max() <= 1e-4 * rig.frame.length
 
@@ -424,7 +425,7 @@ def test_skel_animation_drives_the_bake(glb_path, tmp_path):
     out = Usd.Stage.Open(baked)
     assert_valid_usd(out)
     mesh = UsdGeom.Mesh([p for p in out.Traverse() if p.IsA(UsdGeom.Mesh)][0])
-    expect = rig.deform(angles)
+    expect = deform(rig, angles)
     for f in range(len(angles)):
         got = np.array(mesh.GetPointsAttr().Get(f + 1))
         assert np.abs(got - expect[f]).max() <= 1e-4 * rig.frame.length

@@ -14,15 +14,15 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 from scipy.spatial.transform import Rotation
 
 from usdhand.cli import main
-from usdhand.deformers.registry import available
-from usdhand.deformers.skinning import rig_skin_weights
+from usdhand.stages.registry import available
+from usdhand.deformers.skin_stages import rig_skin_weights
 from usdhand.deformers.stack import DeformerStack
-from usdhand.geometry.skinning import dqs, lbs
+from usdhand.geometry.blend_skinning import dqs, lbs
 from usdhand.rig.pose import clamp_angles, pose_skeleton
 from usdhand.rig.presets import preset_angles
 from usdhand.rig.weights import joint_skin_weights
-from usdhand.usd.rigio import read_rig
-from usdhand.usd.skinning import usdskel_skin_points
+from usdhand.usd.rig_check import read_rig
+from usdhand.usd.usdskel_skinning import usdskel_skin_points
 
 KERNELS = {"lbs": lbs, "dqs": dqs}
 
@@ -111,8 +111,8 @@ def test_stages_are_entry_points():
     from importlib.metadata import entry_points
 
     names = {ep.name: ep.value for ep in entry_points(group="usdhand.deformers")}
-    assert names["lbs"] == "usdhand.deformers.skinning:LbsDeformer"
-    assert names["dqs"] == "usdhand.deformers.skinning:DqsDeformer"
+    assert names["lbs"] == "usdhand.deformers.skin_stages:LbsDeformer"
+    assert names["dqs"] == "usdhand.deformers.skin_stages:DqsDeformer"
     assert {"lbs", "dqs"} <= set(available())
 
 
@@ -169,7 +169,7 @@ def test_bake_glb_matches_usdskel(glb_files, tmp_path, method):
     prim = _mesh(stage)
     rig = read_rig(prim)
     assert rig.skin_indices is not None
-    from usdhand.usd.pose import pose_times, read_pose
+    from usdhand.usd.poseio import pose_times, read_pose
 
     times = pose_times(prim)
     angles = read_pose(prim, times, rig)
@@ -263,7 +263,7 @@ def test_info_names_the_skin_weights(glb_files, capsys):
 
 PLUGIN = '''
 import numpy as np
-from usdhand.deformers.base import Deformer, FrameBatch
+from usdhand.stages.base import Deformer, FrameBatch
 
 
 class Lift(Deformer):

@@ -5,7 +5,7 @@
 - the compiled fold and volume kernels (numba, when installed) vs the numpy stages;
 - the streamed (chunked, incremental-save) .usdc bake vs the in-memory layer path, and vs
   the deformer and normals evaluated directly;
-- the bake deforming in a forked child (usdhand.usd.ahead) vs in-process: the same bytes.
+- the bake deforming in a forked child (usdhand.ahead) vs in-process: the same bytes.
 """
 from __future__ import annotations
 
@@ -18,13 +18,13 @@ from pxr import Usd, UsdGeom
 
 import usdhand
 from usdhand.deformers.stack import DeformerStack
-from usdhand.deformers.sweep import SweepBlend
+from usdhand.deformers.sweep_stage import SweepBlend
 from usdhand.geometry import kernels
 from usdhand.geometry.mesh import VertexNormals, face_normals, vertex_face_matrix, weld
 from usdhand.geometry.sweep import orientation_at, reconstruct_rest
 from usdhand.rig.pose import clamp_angles, pose_keys, pose_skeleton
 from usdhand.rig.presets import preset_angles
-from usdhand.usd import ahead
+from usdhand import ahead
 
 POSED_TOLERANCE = 1e-3
 """Max deviation of the sampled sweep from exact eq. (1), in hand lengths, over the presets
@@ -273,8 +273,8 @@ def test_streamed_bake_equals_in_memory_bake(tmp_path, sample_asset, sample_rig)
             np.testing.assert_array_equal(streamed[name][t], memory[name][t])
     assert stage.GetRootLayer().subLayerPaths[0] == "./fist.usdc"
     # and both hold what the deformer and the normals give directly
-    from usdhand.usd.bake import find_rigged_mesh
-    from usdhand.usd.rigio import read_rig
+    from usdhand.usd.rigio import find_rigged_mesh
+    from usdhand.usd.rig_check import read_rig
 
     rig_stage = Usd.Stage.Open(str(tmp_path / "rig.usdc"))
     rig = read_rig(find_rigged_mesh(rig_stage))
@@ -291,7 +291,7 @@ def test_streamed_bake_equals_in_memory_bake(tmp_path, sample_asset, sample_rig)
 
 
 def test_forked_bake_is_byte_identical_to_in_process(tmp_path, sample_asset, monkeypatch):
-    """The bake's deforming child process (usdhand.usd.ahead) changes nothing in the file."""
+    """The bake's deforming child process (usdhand.ahead) changes nothing in the file."""
     src = tmp_path / "hand.usdc"
     usdhand.write_sample(sample_asset, str(src))
     usdhand.rig_file(str(src), str(tmp_path / "rig.usdc"))

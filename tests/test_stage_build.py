@@ -10,7 +10,7 @@ import pytest
 from conftest import GLB_RIGS
 
 from usdhand.deformers.joints import RADIUS_SPAN, FoldJoints
-from usdhand.deformers.sweep import SweepBlend
+from usdhand.deformers.sweep_stage import SweepBlend
 from usdhand.deformers.volume import VolumeDeformer
 from usdhand.geometry.bspline import interpolating_spline
 from usdhand.geometry.falloff import smoothstep

@@ -11,9 +11,11 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 import usdhand
 from usdhand.cli import main
-from usdhand.rig import validate as rv
-from usdhand.usd import validate as uv
-from usdhand.usd.rigio import RigError, read_rig
+from usdhand.io.mesh_rules import validate_mesh
+from usdhand.rig import rig_rules as rv
+from usdhand.usd import rig_check as uv
+from usdhand.usd.rig_check import read_rig
+from usdhand.errors import RigError
 
 MESH = "/Hand/SampleHand"
 
@@ -171,11 +173,11 @@ def test_adding_a_rule_is_adding_an_object(rig, files, monkeypatch):
 def test_mesh_rules(rig):
     tri = np.array([[0, 1, 2], [0, 0, 3], [1, 2, 4], [1, 2, 5], [2, 1, 6]])
     pts = np.random.default_rng(0).normal(size=(7, 3))
-    rules = {p.rule: p.severity for p in rv.validate_mesh(pts, tri)}
+    rules = {p.rule: p.severity for p in validate_mesh(pts, tri)}
     assert rules == {"degenerateTriangles": "warning", "nonManifoldEdges": "warning"}
-    assert [p.rule for p in rv.validate_mesh(pts, tri + 5)] == ["topologyValid"]
+    assert [p.rule for p in validate_mesh(pts, tri + 5)] == ["topologyValid"]
     pts[2, 1] = np.nan
-    assert rv.validate_mesh(pts, tri)[0].rule == "pointsFinite"
+    assert validate_mesh(pts, tri)[0].rule == "pointsFinite"
 
 
 # --- the USD attributes ---------------------------------------------------------------------

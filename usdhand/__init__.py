@@ -10,7 +10,7 @@ Python API (see README)::
     import usdhand
     asset = usdhand.load_hand("hand.glb")          # or usdhand.make_sample_hand()
     rig = usdhand.build_rig(asset)
-    points = rig.deform({"index_mp_flex": 60.0})   # (frames, vertices, 3)
+    points = usdhand.deform(rig, {"index_mp_flex": 60.0})   # (frames, vertices, 3)
     usdhand.rig_file("hand.glb", "rigged.usda")
     usdhand.animate_file("rigged.usda", "fist", "fist.usda")
     usdhand.bake("fist.usda", "fist_baked.usdc")
@@ -30,15 +30,17 @@ _PUBLIC = {
     # hands
     "HandAsset": "usdhand.io.asset", "load_hand": "usdhand.io.loaders",
     "make_sample_hand": "usdhand.io.sample",
+    # posing
+    "deform": "usdhand.deformers.stack",
     # rigs
     "HandRig": "usdhand.rig.model", "build_rig": "usdhand.rig.build",
-    "DOF_NAMES": "usdhand.rig.skeleton", "read_rig": "usdhand.usd.rigio",
+    "DOF_NAMES": "usdhand.rig.skeleton", "read_rig": "usdhand.usd.rig_check",
     "write_rig": "usdhand.usd.rigio",
     # files (the CLI verbs)
     "write_sample": "usdhand.usd.authoring", "rig_file": "usdhand.usd.authoring",
     "animate_file": "usdhand.usd.authoring", "bake": "usdhand.usd.bake",
     # extension
-    "register_deformer": ("usdhand.deformers.registry", "register"),
+    "register_deformer": ("usdhand.stages.registry", "register"),
 }
 """Public name -> module holding it (or (module, name there))."""
 
@@ -60,7 +62,8 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # the names as static tools see them
-    from usdhand.deformers.registry import register as register_deformer  # noqa: F401
+    from usdhand.deformers.stack import deform  # noqa: F401
+    from usdhand.stages.registry import register as register_deformer  # noqa: F401
     from usdhand.io.asset import HandAsset  # noqa: F401
     from usdhand.io.loaders import load_hand  # noqa: F401
     from usdhand.io.sample import make_sample_hand  # noqa: F401
@@ -69,4 +72,5 @@ if TYPE_CHECKING:  # the names as static tools see them
     from usdhand.rig.skeleton import DOF_NAMES  # noqa: F401
     from usdhand.usd.authoring import animate_file, rig_file, write_sample  # noqa: F401
     from usdhand.usd.bake import bake  # noqa: F401
-    from usdhand.usd.rigio import read_rig, write_rig  # noqa: F401
+    from usdhand.usd.rigio import write_rig  # noqa: F401
+    from usdhand.usd.rig_check import read_rig  # noqa: F401

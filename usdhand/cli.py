@@ -14,7 +14,7 @@ import traceback
 import warnings
 from pathlib import Path
 
-from usdhand import interrupt
+from usdhand.fileio import interrupt
 from usdhand.diagnostics import filtered_stderr
 from usdhand.frames import MAX_FRAMES
 
@@ -66,7 +66,8 @@ def _cmd_animate(args) -> int:
 
 
 def _cmd_bake(args) -> int:
-    from usdhand.usd.bake import bake, terminal_progress
+    from usdhand.usd.bake import bake
+    from usdhand.diagnostics import terminal_progress
 
     stack = [s.strip() for s in args.deformers.split(",") if s.strip()] if args.deformers \
         else None
@@ -89,8 +90,8 @@ def _cmd_info(args) -> int:
 def _cmd_quality(args) -> int:
     import json
 
-    from usdhand.quality import format_table
-    from usdhand.usd.bake import terminal_progress
+    from usdhand.metrics import format_table
+    from usdhand.diagnostics import terminal_progress
     from usdhand.usd.quality import quality_file
 
     rows = quality_file(args.input, args.poses, args.deformers, args.prim,
@@ -102,7 +103,7 @@ def _cmd_quality(args) -> int:
 
 def _cmd_render(args) -> int:
     from usdhand.render.job import parse_size, render_file
-    from usdhand.usd.bake import terminal_progress
+    from usdhand.diagnostics import terminal_progress
 
     report = render_file(args.input, args.output, frames=args.frames, turntable=args.turntable,
                          size=parse_size(args.size), fmt=args.format, sheet=args.sheet,
@@ -316,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run one verb; returns the exit code (0 ok, 1 a check failed, 2 the user's mistake,
     3 a bug in usdhand, 130 interrupted).
 
-    SIGINT and SIGTERM are handled from the first instruction on (:mod:`usdhand.interrupt`:
+    SIGINT and SIGTERM are handled from the first instruction on (:mod:`usdhand.fileio.interrupt`:
     recorded, so a signal swallowed during a pxr import still stops the verb and no output
     is renamed into place once one has arrived)."""
     previous = args = None

@@ -13,7 +13,7 @@ read by a thread, and ``sys.stderr`` a stream that filters the same way, so
   dropped); the errors usdhand reports itself are already one error line;
 * the known noise lines (posix_madvise, no to_python converter, the
   PXR_WORK_THREAD_LIMIT banner) are dropped;
-* once a signal has been received (:mod:`usdhand.interrupt`), only usdhand's own lines
+* once a signal has been received (:mod:`usdhand.fileio.interrupt`), only usdhand's own lines
   pass (a signal landing in pxr's module loader makes it print tracebacks);
 * everything else passes unchanged, as it comes: a line is held back only while it could
   still turn out to be one of the above (progress lines, which end in no newline, are not).
@@ -33,7 +33,7 @@ import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-from usdhand import interrupt
+from usdhand.fileio import interrupt
 
 _TF_CODES = ("Warning", "Runtime Error", "Coding Error", "Fatal Error", "Error", "Status")
 _TF_PREFIXES = tuple(f"{c}{t}: " for c in _TF_CODES for t in ("", " (secondary thread)"))
@@ -267,3 +267,17 @@ def _pump(fd: int, stop: threading.Event, target, lock: threading.Lock,
     with lock:
         filt.feed(decode(b"", final=True))
         filt.close()
+
+
+def terminal_progress(label: str) -> Callable[[int, int], None] | None:
+    """A progress printer for stderr when it is a terminal, else None."""
+    if not sys.stderr.isatty():
+        return None
+
+    def show(done: int, total: int) -> None:
+        sys.stderr.write(f"\r{label}: {done}/{total} frames")
+        if done == total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    return show

@@ -16,6 +16,10 @@ class OutputError(UserError):
     The message names the output."""
 
 
+class RigError(UserError):
+    """A rig that cannot be used; the message names the prim or attribute."""
+
+
 def is_user_error(exc: BaseException) -> bool:
     """True for the errors a user can cause: :class:`UserError` (every input error usdhand
     raises: ``UsdInputError``, ``RigError``, ``PoseError``, ``GltfError``, ``CreaseError``,

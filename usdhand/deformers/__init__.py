@@ -1,5 +1,1 @@
-"""Deformer stages and their registry (entry-point group ``usdhand.deformers``)."""
-from usdhand.deformers.base import Deformer, FrameBatch
-from usdhand.deformers.registry import available, get, register
-
-__all__ = ["Deformer", "FrameBatch", "available", "get", "register"]
+"""The deformer stages (the interface and registry: :mod:`usdhand.stages`) and the stack."""

@@ -8,8 +8,8 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
-from usdhand.deformers import registry
-from usdhand.deformers.base import FrameBatch, frames_last
+from usdhand.stages import registry
+from usdhand.stages.base import FrameBatch, frames_last
 from usdhand.errors import UserError
 from usdhand.rig.pose import clamp_angles, pose_angles, pose_skeleton
 
@@ -130,3 +130,12 @@ class DeformerStack:
         for sl, pts in self.batches(angles, times):
             out[sl] = pts
         return out
+
+
+def deform(rig, angles: np.ndarray | Mapping[str, float],
+           deformers: list[str] | None = None) -> np.ndarray:
+    """Deformed points of ``rig`` for one pose (dict of DOF degrees) or a batch (F, 24) of
+    degrees in ``rig.dofs.names`` order -> (F, N, 3), by the stages ``deformers`` (default:
+    the rig's own stack). Angles that are not finite numbers of that shape raise
+    :class:`~usdhand.rig.pose.PoseError` naming the DOF and the frame."""
+    return DeformerStack(rig, deformers).evaluate(angles, where="deform")

@@ -26,9 +26,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.deformers.base import Deformer, FrameBatch, frames_last
+from usdhand.stages.base import Deformer, FrameBatch, frames_last
 from usdhand.deformers.joints import FoldJoints
-from usdhand.deformers.sweep import SweepBlend
+from usdhand.deformers.sweep_stage import SweepBlend
 from usdhand.errors import UserError
 from usdhand.geometry import kernels
 from usdhand.geometry.falloff import smoothstep

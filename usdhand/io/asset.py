@@ -9,24 +9,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from usdhand.anatomy import JOINT_NAMES
 from usdhand.errors import UserError
-
-FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
-"""The five digits, in sweep order (thumb first)."""
-
-THUMB_JOINTS: tuple[str, ...] = ("cmc", "mp", "ip", "tip")
-FINGER_JOINTS: tuple[str, ...] = ("cmc", "mp", "pip", "dip", "tip")
-
-
-def chain(finger: str) -> tuple[str, ...]:
-    """Canonical joint names of one digit, proximal to distal (wrist excluded)."""
-    parts = THUMB_JOINTS if finger == "thumb" else FINGER_JOINTS
-    return tuple(f"{finger}_{p}" for p in parts)
-
-
-JOINT_NAMES: tuple[str, ...] = ("wrist",) + tuple(j for f in FINGERS for j in chain(f))
-"""The 25 canonical joints (paper Fig. 2 plus the fingertip ends), parents before children."""
-
+from usdhand.geometry.mesh import triangulate
 
 TRANSFORM_RANGE = 1e6
 """Importers refuse rest transforms as out of range beyond this: a translation farther than
@@ -46,18 +31,6 @@ def check_transform(m: np.ndarray, what: str, size: float) -> None:
         raise UserError(f"{what} translation out of range ({move:.3g} > "
                         f"{TRANSFORM_RANGE * size:.3g}, {TRANSFORM_RANGE:g} x the hand's "
                         "size)")
-
-
-def joint_parents() -> np.ndarray:
-    """Parent index of each canonical joint (-1 for the wrist)."""
-    index = {n: i for i, n in enumerate(JOINT_NAMES)}
-    parents = np.full(len(JOINT_NAMES), -1, dtype=np.int64)
-    for f in FINGERS:
-        prev = "wrist"
-        for j in chain(f):
-            parents[index[j]] = index[prev]
-            prev = j
-    return parents
 
 
 @dataclass
@@ -101,6 +74,4 @@ class HandAsset:
     @property
     def triangles(self) -> np.ndarray:
         """(T, 3) fan triangulation of the polygon faces."""
-        from usdhand.geometry.mesh import triangulate
-
         return triangulate(self.face_counts, self.face_indices)

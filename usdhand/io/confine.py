@@ -25,7 +25,7 @@ import urllib.parse
 from pathlib import Path
 
 from usdhand.errors import UserError
-from usdhand.outputs import file_kind
+from usdhand.fileio.outputs import file_kind
 
 __all__ = ["ConfinementError", "ROOTS_ENV", "read_regular", "resolve_inside",
            "trusted_roots"]

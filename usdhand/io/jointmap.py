@@ -1,7 +1,7 @@
 """Mapping an input skeleton's joint names to the canonical hand joints (no pxr here).
 
 Every importer (glTF/GLB, UsdSkel) names its joints differently; the rig only knows the 25
-canonical joints of :data:`usdhand.io.asset.JOINT_NAMES` (``wrist``, ``thumb_cmc`` ...
+canonical joints of :data:`usdhand.anatomy.JOINT_NAMES` (``wrist``, ``thumb_cmc`` ...
 ``little_tip``). :func:`match_joints` finds them in a list of source names.
 
 How names are matched
@@ -61,7 +61,7 @@ A JSON object from canonical joint names to the input's joint names::
       "thumb_tip": "ThumbEnd"
     }
 
-* Keys must be canonical names (:data:`usdhand.io.asset.JOINT_NAMES`); an unknown key is an
+* Keys must be canonical names (:data:`usdhand.anatomy.JOINT_NAMES`); an unknown key is an
   error naming the file and the key.
 * A value is either a **full joint path** (exact, case-sensitive, as the file spells it: a
   UsdSkel joint token, or the glTF node path ``Parent/Child``) or a **joint name** (matched on the
@@ -78,7 +78,8 @@ import re
 from pathlib import Path
 
 from usdhand.errors import UserError
-from usdhand.io.asset import FINGERS, JOINT_NAMES
+from usdhand.anatomy import FINGERS, JOINT_NAMES
+from usdhand.io.confine import read_regular
 
 __all__ = [
     "DEFAULT_ALIASES",
@@ -334,8 +335,6 @@ def missing_joints(mapping: dict[str, int]) -> list[str]:
 
 def load_joint_map(path) -> dict[str, str]:
     """Read a joint-map JSON file (format in the module doc) into ``{canonical: source}``."""
-    from usdhand.io.confine import read_regular
-
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such file")

@@ -20,6 +20,7 @@ from typing import Callable
 
 from usdhand.errors import UserError
 from usdhand.io.asset import HandAsset
+from usdhand.io.mesh_rules import check_asset
 
 __all__ = ["LOADERS", "load_hand", "register_loader", "supported_extensions"]
 
@@ -64,7 +65,7 @@ def load_hand(path, prim_path: str | None = None, joint_map=None) -> HandAsset:
     Raises ``FileNotFoundError("<path>: no such file")`` for a missing file and ValueError
     naming the file for an unsupported extension, an unreadable file or non-finite points;
     degenerate triangles and non-manifold edges give a warning
-    (:func:`usdhand.rig.validate.check_asset`).
+    (:func:`usdhand.rig.rig_rules.check_asset`).
     """
     p = Path(path)
     if not p.exists():
@@ -76,7 +77,6 @@ def load_hand(path, prim_path: str | None = None, joint_map=None) -> HandAsset:
                         f"supported: {', '.join(supported_extensions())}")
     if not p.is_file():
         raise UserError(f"{p}: not a file")
-    from usdhand.rig.validate import check_asset
 
     asset = loader(p, prim_path=prim_path, joint_map=joint_map)
     check_asset(asset, str(p))  # NaN points are errors; degenerate faces only warn

@@ -70,7 +70,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from usdhand.errors import UserError
-from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset, chain
+from usdhand.io.asset import HandAsset
+from usdhand.anatomy import FINGERS, JOINT_NAMES, chain
 
 __all__ = ["make_sample_hand", "MIN_VERTICES", "MAX_VERTICES"]
 

@@ -38,9 +38,11 @@ from pathlib import Path
 import numpy as np
 
 from usdhand.errors import UserError
-from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset, chain, check_transform
+from usdhand.io.asset import HandAsset, check_transform
+from usdhand.anatomy import FINGERS, JOINT_NAMES, chain
 from usdhand.io.gltf import compact_weights
 from usdhand.io.jointmap import detect_side, load_joint_map, match_joints, missing_joints
+from usdhand.io.mesh_rules import index_range_problem
 
 __all__ = ["find_hand_mesh", "read_usdskel"]
 
@@ -335,7 +337,6 @@ def read_usdskel(path, prim_path: str | None = None,
         where = {t.strip("/"): i for i, t in enumerate(tokens)}
         local = (np.arange(len(tokens)) if order is None
                  else np.array([where.get(t.strip("/"), -1) for t in order], dtype=np.int64))
-        from usdhand.rig.validate import index_range_problem
 
         if bad := index_range_problem(ji, len(local), "joints"):
             raise UserError(f"{path}: {mesh_path} jointIndices: {bad}")

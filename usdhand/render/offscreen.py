@@ -28,7 +28,7 @@ import os
 
 import numpy as np
 
-from usdhand.render.gl import pyrender
+from usdhand.render.glplatform import pyrender
 
 _pr = pyrender()  # PYOPENGL_PLATFORM and the numpy shim before OpenGL is first imported
 import OpenGL.contextdata  # noqa: E402 - after the platform is chosen

@@ -16,7 +16,8 @@ import numpy as np
 from usdhand.errors import UserError
 from usdhand.geometry.mesh import vertex_face_matrix, vertex_normals
 from usdhand.render.antialias import fxaa
-from usdhand.render.gl import DEFAULT_SAMPLES, offscreen_renderer, pyrender
+from usdhand.render.gl import DEFAULT_SAMPLES, offscreen_renderer
+from usdhand.render.glplatform import pyrender
 
 BACKGROUND = np.array([0.20, 0.21, 0.24])
 """Clear colour (linear 0..1): dark blue-grey, far from any skin or weight colour."""

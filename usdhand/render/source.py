@@ -13,11 +13,13 @@ from usdhand.frames import MAX_FRAMES
 from usdhand.geometry.mesh import triangulate, weld
 from usdhand.render.scene import GuideGeometry, spheres, tubes
 from usdhand.rig.model import HandRig
-from usdhand.usd.bake import find_rigged_mesh, parse_frames
+from usdhand.usd.poseio import parse_frames
+from usdhand.usd.rigio import find_rigged_mesh
 from usdhand.usd.guides import guide_kinds, guide_points
-from usdhand.usd.pose import pose_times, read_pose
+from usdhand.usd.poseio import pose_times, read_pose
 from usdhand.usd.stage import UsdInputError, open_stage
-from usdhand.usd.validate import check_rig_prim
+from usdhand.usd.rig_check import check_rig_prim
+from usdhand.deformers.stack import deform
 
 REST = None
 """The time of an unanimated stage: its default (rest) values."""
@@ -93,7 +95,7 @@ class RenderSource:
         if self.baked or times == [REST]:
             local = np.stack([self._local_points(t) for t in times])
         else:
-            local = self.rig.deform(self.angles(times))
+            local = deform(self.rig, self.angles(times))
         if not np.all(np.isfinite(local)):
             raise UsdInputError(f"{self.prim.GetPath()}: points are not finite; nothing drawn")
         return np.stack([_apply(self._world(t), p) for t, p in zip(times, local)])

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.io.asset import FINGERS
+from usdhand.anatomy import FINGERS
 
 PHALANGES = {"thumb": ("proximal", "distal"), "finger": ("proximal", "middle", "distal")}
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from usdhand.errors import UserError
 from usdhand.geometry.falloff import smoothstep
-from usdhand.io.asset import FINGERS
+from usdhand.anatomy import FINGERS
 
 MP_DOFS: tuple[str, ...] = tuple(f"{f}_mp_flex" for f in FINGERS)
 """The MP flexion DOFs of eq. (4), in sweep order (thumb, index, middle, ring, little)."""

@@ -16,9 +16,11 @@ from collections.abc import Iterable, Iterator
 
 import numpy as np
 
-from usdhand.io.asset import FINGERS, chain
+from usdhand.anatomy import FINGERS, chain
 from usdhand.rig.skeleton import JOINT_INDEX, HandFrame
-from usdhand.rig.validate import Problem, RigError, Rule, errors
+from usdhand.problems import Problem, Rule, errors
+from usdhand.errors import RigError
+from usdhand.geometry.raycast import pair_hits
 
 BOUNDS_MARGIN = 0.1
 """How far (in hand lengths, wrist to middle tip) a joint may lie outside the mesh's bounding
@@ -134,8 +136,6 @@ class TriangleSpheres:
         triangles whose bounding sphere it passes through, in the bone's units (the bone
         from 0 to 1), so neither the mesh's density nor its scale changes the cost or the
         result."""
-        from usdhand.geometry.raycast import pair_hits
-
         length = float(np.linalg.norm(b - a))
         if length <= 0:
             return 0.0

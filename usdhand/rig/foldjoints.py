@@ -12,7 +12,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from usdhand.io.asset import chain
+from usdhand.anatomy import chain
 
 RADIUS_SPAN = 0.25
 """A joint's radius is the median rest distance from the joint of the vertices bound mostly

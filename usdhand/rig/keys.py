@@ -15,8 +15,9 @@ import numpy as np
 
 from usdhand.errors import UserError
 from usdhand.geometry.rotations import frame_from_axes, slerp_matrices
-from usdhand.io.asset import chain
+from usdhand.anatomy import chain
 from usdhand.rig.skeleton import JOINT_INDEX, JointAxes
+from usdhand.geometry.bspline import chord_length_params
 
 KEY_RATIO = 0.45
 """Key offset as a fraction of the shorter bone at a joint (sweep-lessons: 0.45 folds least)."""
@@ -45,8 +46,6 @@ class SweepKeys:
 def sweep_keys(finger: str, joints: np.ndarray, axes: JointAxes, hand_length: float,
                ratio: float = KEY_RATIO, cap: float = KEY_CAP) -> SweepKeys:
     """Rest keys of the sweep from the wrist through ``finger`` to its tip."""
-    from usdhand.geometry.bspline import chord_length_params
-
     names = ("wrist",) + chain(finger)
     ids = [JOINT_INDEX[n] for n in names]
     p = joints[ids]

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from usdhand.io.asset import FINGERS
+from usdhand.anatomy import FINGERS
 from usdhand.rig.creases import CreaseRig
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.palm import PalmRig
@@ -71,12 +71,3 @@ class HandRig:
 
     def sweep(self, name: str) -> SweepKeys:
         return self.sweeps[self.sweep_names.index(name)]
-
-    def deform(self, angles: np.ndarray | dict[str, float],
-               deformers: list[str] | None = None) -> np.ndarray:
-        """Deformed points for one pose (dict of DOF degrees) or a batch (F, 24) of degrees in
-        ``dofs.names`` order -> (F, N, 3). Angles that are not finite numbers of that shape
-        raise :class:`~usdhand.rig.pose.PoseError` naming the DOF and the frame."""
-        from usdhand.deformers.stack import DeformerStack
-
-        return DeformerStack(self, deformers).evaluate(angles, where="deform")

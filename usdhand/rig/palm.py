@@ -29,7 +29,7 @@ chosen, by measurement, as large as the border of the palm region allows without
 step (tests/test_palm.py, the seam test).
 
 Palm vertices are bound (u, v, offset) by foot-point projection (eq. 2) and reconstructed on
-the posed surface (eq. 3); see :mod:`usdhand.deformers.palm`.
+the posed surface (eq. 3); see :mod:`usdhand.deformers.palm_stage`.
 """
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ from usdhand.geometry.falloff import smoothstep
 from usdhand.geometry.mesh import edges, face_normals
 from usdhand.geometry.raycast import first_hits
 from usdhand.geometry.surface import SplineSurface, foot_points, surface_frames
-from usdhand.io.asset import FINGERS
+from usdhand.anatomy import FINGERS
 from usdhand.rig.skeleton import JOINT_INDEX, HandFrame
 
 ROWS: tuple[float, ...] = (0.0, 0.4, 0.7, 0.88, 1.0)

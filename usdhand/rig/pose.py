@@ -29,7 +29,7 @@ def angles_array(dofs: Sequence[str], values, where: str = "pose",
     non-finite values are :class:`PoseError` naming ``where``, the DOF and the frame (its
     time when ``times`` are given) (DESIGN.md). The one check of every pose read: the API's
     arrays and dicts (:func:`pose_angles`) and the files the CLI reads
-    (:func:`usdhand.usd.pose.read_pose`).
+    (:func:`usdhand.usd.poseio.read_pose`).
     """
     dofs = list(dofs)
     unknown = [str(d) for d in dofs if d not in DOF_NAMES]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdhand.errors import UserError
-from usdhand.io.asset import FINGERS
+from usdhand.anatomy import FINGERS
 from usdhand.rig.skeleton import DOF_NAMES
 
 FOUR = FINGERS[1:]

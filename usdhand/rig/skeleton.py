@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from usdhand.errors import UserError
-from usdhand.io.asset import FINGERS, JOINT_NAMES, chain, joint_parents
+from usdhand.anatomy import FINGERS, JOINT_NAMES, chain, joint_parents
 
 JOINT_INDEX = {n: i for i, n in enumerate(JOINT_NAMES)}
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdhand.geometry.falloff import smoothstep
-from usdhand.io.asset import FINGERS, chain
+from usdhand.anatomy import FINGERS, chain
 from usdhand.rig.skeleton import JOINT_INDEX
 
 PALM_POWER = 2.0

@@ -26,7 +26,8 @@ import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
 from usdhand.errors import UserError
-from usdhand.io.asset import JOINT_NAMES, HandAsset, chain, joint_parents
+from usdhand.io.asset import HandAsset
+from usdhand.anatomy import JOINT_NAMES, chain, joint_parents
 
 __all__ = ["bone_frames", "joint_paths", "new_stage_for", "write_asset"]
 

@@ -9,7 +9,8 @@ import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
 from usdhand.frames import MAX_FRAMES, check_frame_range
-from usdhand.io.asset import JOINT_NAMES, HandAsset
+from usdhand.io.asset import HandAsset
+from usdhand.anatomy import JOINT_NAMES
 from usdhand.io.usdskel import find_hand_mesh
 from usdhand.rig.build import build_rig
 from usdhand.rig.creases import DEFAULT_MASK_DEPTH_MM
@@ -17,10 +18,11 @@ from usdhand.rig.model import HandRig
 from usdhand.rig.pose import clamp_angles
 from usdhand.rig.presets import preset_angles
 from usdhand.usd.assetio import new_stage_for
-from usdhand.usd.bake import find_rigged_mesh
+from usdhand.usd.rigio import find_rigged_mesh
 from usdhand.usd.guides import write_guides
-from usdhand.usd.pose import write_pose
-from usdhand.usd.rigio import read_rig, write_rig
+from usdhand.usd.poseio import write_pose
+from usdhand.usd.rigio import write_rig
+from usdhand.usd.rig_check import read_rig
 from usdhand.usd.stage import (
     USD_EXTENSIONS,
     UsdInputError,
@@ -30,6 +32,10 @@ from usdhand.usd.stage import (
     new_layer_over,
     open_stage,
 )
+from usdhand.io.jointmap import load_joint_map
+from usdhand.io.loaders import load_hand
+from usdhand.rig.crease_files import load_crease_source
+from usdhand.rig.crease_files import template_image
 
 FPS = 24.0
 
@@ -83,10 +89,6 @@ def rig_file(input_path: str, output: str, weights: str | None = None,
     ``creases``: a JSON crease file or a painted mask image of the palm's (u, v) square
     (depth ``crease_depth_mm``); default: the crease set in ``samples/creases.json``.
     """
-    from usdhand.io.crease_files import load_crease_source
-    from usdhand.io.jointmap import load_joint_map
-    from usdhand.io.loaders import load_hand
-
     overrides = load_joint_map(joint_map) if joint_map else None
     suffix = Path(input_path).suffix.lower()
     if suffix in USD_EXTENSIONS:
@@ -180,8 +182,7 @@ def write_crease_template(input_path: str, output: str, size: int = 1024,
                           prim_path: str | None = None) -> Path:
     """Write the palm's (u, v) square of a rigged mesh as an image (PNG or EXR) to paint
     creases on."""
-    from usdhand.io.crease_files import template_image
-    from usdhand.render.images import write_image
+    from usdhand.io.images import write_image
 
     stage = open_stage(input_path)
     check_output_path(output, [input_path, *layer_paths(stage)])

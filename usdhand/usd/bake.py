@@ -20,14 +20,14 @@ from usdhand.frames import MAX_FRAMES, check_frame_range
 from usdhand.geometry import kernels
 from usdhand.geometry.mesh import VertexNormals, triangulate, weld
 from usdhand.rig.pose import clamp_angles
-from usdhand.usd.ahead import Ahead, deforming_processes
+from usdhand.ahead import Ahead, deforming_processes
 from usdhand.usd.guides import (
     guide_points,
     guide_targets,
     present_guide_kinds,
     write_guide_samples,
 )
-from usdhand.usd.pose import pose_times, read_pose
+from usdhand.usd.poseio import pose_times, read_pose
 from usdhand.usd.rigio import has_rig
 from usdhand.usd.stage import (
     UsdInputError,
@@ -39,59 +39,8 @@ from usdhand.usd.stage import (
     relative_sublayers,
     write_atomically,
 )
-from usdhand.usd.validate import check_rig_prim
+from usdhand.usd.rig_check import check_rig_prim
 from usdhand.usd.vtarray import vec3f_array
-
-
-def find_rigged_mesh(stage: Usd.Stage, prim_path: str | None = None) -> Usd.Prim:
-    """The rigged mesh prim: ``prim_path`` or the only mesh carrying HandRigAPI."""
-    src = stage.GetRootLayer().identifier
-    if prim_path:
-        prim = stage.GetPrimAtPath(prim_path)
-        if not prim or not prim.IsA(UsdGeom.Mesh):
-            raise UsdInputError(f"{src}: no UsdGeom.Mesh at {prim_path}")
-        return prim
-    rigged = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and has_rig(p)]
-    if not rigged:
-        raise UsdInputError(f"{src}: no mesh with a HandRigAPI rig (run `usdhand rig` first)")
-    if len(rigged) > 1:
-        paths = ", ".join(str(p.GetPath()) for p in rigged)
-        raise UsdInputError(f"{src}: several rigged meshes ({paths}); choose one with --prim")
-    return rigged[0]
-
-
-def parse_frames(spec: str | None, stage: Usd.Stage, prim: Usd.Prim,
-                 max_frames: int = MAX_FRAMES) -> list[float]:
-    """Frames to bake: ``A:B`` (inclusive, integer steps) or every frame of the pose range;
-    at most ``max_frames`` (checked before the list is built, :mod:`usdhand.frames`)."""
-    src = stage.GetRootLayer().identifier
-    authored = pose_times(prim)
-    if stage.HasAuthoredTimeCodeRange():
-        lo, hi = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-        where = f"{src}: the stage's time range"
-    elif authored:
-        lo, hi = min(authored), max(authored)
-        where = f"{src}: the time range of {prim.GetPath()}'s pose samples"
-    else:
-        lo = hi = None
-    if spec is None:
-        if lo is None:
-            raise UsdInputError(f"{src}: {prim.GetPath()} has no pose time samples to bake "
-                                "(run `usdhand animate`, or pass --frames)")
-        a, b = lo, hi
-    else:
-        try:
-            a_s, b_s = spec.split(":")
-            a, b = float(a_s), float(b_s)
-        except ValueError:
-            raise UsdInputError(f"--frames {spec!r}: expected A:B, e.g. 1:48") from None
-        if not (np.isfinite(a) and np.isfinite(b)) or b < a:
-            raise UsdInputError(f"--frames {spec!r}: need finite A <= B")
-        if lo is not None and (a < lo or b > hi):
-            raise UsdInputError(f"--frames {spec}: outside the stage's range {lo:g}:{hi:g}")
-        where = f"{src}: --frames"
-    check_frame_range(a, b, where, max_frames)
-    return [float(t) for t in np.arange(a, b + 0.5, 1.0)] if b > a else [float(a)]
 
 
 @dataclass
@@ -134,7 +83,7 @@ def bake(input_path: str, output_path: str, frames: str | None = None,
         Vt array, :func:`~usdhand.usd.vtarray.vec3f_array`); when the mesh has normals, the
         points (N, 3, F) too, frames innermost, for them; the extents (F, 2, 3); all float32
         C-contiguous; the guides' points; batches ``share``, ``share + shares``, ... only.
-        Pure numpy: with 2+ CPUs it runs in forked processes (:mod:`usdhand.usd.ahead`)
+        Pure numpy: with 2+ CPUs it runs in forked processes (:mod:`usdhand.ahead`)
         while this one computes normals and writes."""
         keep = ("sweep",) if with_guides else ()
         for sl, fb, outputs in stack.steps(angles, times, keep=keep, share=(share, shares)):
@@ -253,17 +202,3 @@ def _normals_target(mesh: UsdGeom.Mesh) -> tuple[str | None, bool]:
     if attr.HasAuthoredValue():
         return attr.GetName(), mesh.GetNormalsInterpolation() == UsdGeom.Tokens.faceVarying
     return None, False
-
-
-def terminal_progress(label: str) -> Callable[[int, int], None] | None:
-    """A progress printer for stderr when it is a terminal, else None."""
-    if not sys.stderr.isatty():
-        return None
-
-    def show(done: int, total: int) -> None:
-        sys.stderr.write(f"\r{label}: {done}/{total} frames")
-        if done == total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-    return show

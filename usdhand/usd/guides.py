@@ -26,7 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
-from usdhand.deformers.base import FrameBatch, frames_last
+from usdhand.stages.base import FrameBatch, frames_last
 from usdhand.geometry.bspline import interpolation_operator
 from usdhand.geometry.mesh import extent
 from usdhand.rig.model import HandRig
@@ -140,7 +140,7 @@ def _per_rig(rig: HandRig, name: str, compute: Callable[[], object]):
 
 def _host_sweep(rig: HandRig):
     """The sweeps evaluated at the palm's host-triangle vertices, and the corner index."""
-    from usdhand.deformers.sweep import SweepBlend
+    from usdhand.deformers.sweep_stage import SweepBlend
 
     host = rig.palm.host_triangles
     ids, where = np.unique(host, return_inverse=True)
@@ -149,7 +149,7 @@ def _host_sweep(rig: HandRig):
 
 
 def _posed_palm_grid(rig: HandRig):
-    from usdhand.deformers.palm import PosedPalmGrid
+    from usdhand.deformers.palm_stage import PosedPalmGrid
 
     return PosedPalmGrid(rig)
 

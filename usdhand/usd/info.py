@@ -14,8 +14,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from pxr import Usd, UsdGeom
 
-from usdhand.rig.validate import ERROR, Problem
-from usdhand.usd.validate import ATTRIBUTES, validate_and_read
+from usdhand.problems import ERROR, Problem
+from usdhand.usd.rig_check import ATTRIBUTES, validate_and_read
+from usdhand.stages.registry import available
+from usdhand.usd.poseio import pose_times
+from usdhand.usd.rigio import find_rigged_mesh
+from usdhand.usd.stage import open_stage
 
 Section = Callable[[Usd.Prim, object], list[str]]
 
@@ -126,16 +130,12 @@ def skin_section(prim, rig) -> list[str]:
 
 
 def deformers_section(prim, rig) -> list[str]:
-    from usdhand.deformers.registry import available
-
     stack = prim.GetAttribute("hand:deformers").Get()
     return [f"stack: {', '.join(stack) if stack else '(none)'}",
             f"available: {', '.join(available())}"]
 
 
 def frames_section(prim, rig) -> list[str]:
-    from usdhand.usd.pose import pose_times
-
     stage = prim.GetStage()
     angles = prim.GetAttribute("hand:pose:angles")
     src = "hand:pose:angles" if angles and angles.GetNumTimeSamples() else "SkelAnimation"
@@ -205,9 +205,6 @@ class RigInfo:
 
 def rig_info(input_path: str, prim_path: str | None = None) -> RigInfo:
     """Summarize and validate the rigged mesh of ``input_path`` (see :data:`SECTIONS`)."""
-    from usdhand.usd.bake import find_rigged_mesh
-    from usdhand.usd.stage import open_stage
-
     stage = open_stage(input_path)
     prim = find_rigged_mesh(stage, prim_path)
     problems, rig = validate_and_read(prim)

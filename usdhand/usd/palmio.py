@@ -10,10 +10,10 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
 from usdhand.geometry.surface import SplineSurface
-from usdhand.io.asset import JOINT_NAMES
+from usdhand.anatomy import JOINT_NAMES
 from usdhand.rig.creases import Crease, CreaseRig
 from usdhand.rig.palm import PalmRig
-from usdhand.rig.validate import RigError
+from usdhand.errors import RigError
 
 T = Sdf.ValueTypeNames
 

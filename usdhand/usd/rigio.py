@@ -9,17 +9,19 @@ from __future__ import annotations
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
+from usdhand.geometry.bspline import chord_length_params
+from usdhand.geometry.mesh import triangulate
+from usdhand.geometry.rotations import matrices_to_quats, quats_to_matrices
+
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.model import SCHEMA_VERSION, HandRig
 from usdhand.rig.skeleton import JOINT_INDEX, DofTable, HandFrame, JointAxes, dof_joint
-from usdhand.rig.validate import RigError
+from usdhand.errors import RigError
 from usdhand.usd.palmio import read_palm, write_palm
 from usdhand.usd.schema import SCHEMA_NAME
+from usdhand.usd.stage import UsdInputError
 
 T = Sdf.ValueTypeNames
-
-__all__ = ["RigError", "has_rig", "read_rig", "write_rig"]
-
 
 def _set(prim: Usd.Prim, name: str, type_name, value) -> None:
     prim.CreateAttribute(name, type_name, custom=False,
@@ -64,8 +66,6 @@ def write_rig(prim: Usd.Prim, rig: HandRig) -> None:
          Vt.FloatArray([float(b) for s in sw for b in s.blend]))
     _set(prim, "hand:sweep:keyRestPositions", T.Point3dArray,
          _vec3d(np.concatenate([s.positions for s in sw])))
-    from usdhand.geometry.rotations import matrices_to_quats
-
     quats = matrices_to_quats(np.concatenate([s.frames for s in sw]))
     _set(prim, "hand:sweep:keyRestOrientations", T.QuatdArray,
          Vt.QuatdArray([Gf.Quatd(float(q[0]), Gf.Vec3d(*map(float, q[1:]))) for q in quats]))
@@ -104,10 +104,25 @@ def has_rig(prim: Usd.Prim) -> bool:
     return prim.HasAPI(SCHEMA_NAME) or prim.HasAttribute("hand:sweep:keyCounts")
 
 
+def find_rigged_mesh(stage: Usd.Stage, prim_path: str | None = None) -> Usd.Prim:
+    """The rigged mesh prim: ``prim_path`` or the only mesh carrying HandRigAPI."""
+    src = stage.GetRootLayer().identifier
+    if prim_path:
+        prim = stage.GetPrimAtPath(prim_path)
+        if not prim or not prim.IsA(UsdGeom.Mesh):
+            raise UsdInputError(f"{src}: no UsdGeom.Mesh at {prim_path}")
+        return prim
+    rigged = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and has_rig(p)]
+    if not rigged:
+        raise UsdInputError(f"{src}: no mesh with a HandRigAPI rig (run `usdhand rig` first)")
+    if len(rigged) > 1:
+        paths = ", ".join(str(p.GetPath()) for p in rigged)
+        raise UsdInputError(f"{src}: several rigged meshes ({paths}); choose one with --prim")
+    return rigged[0]
+
+
 def _triangles(prim: Usd.Prim) -> np.ndarray | None:
     """The mesh's faces, fan-triangulated (None when it has none authored)."""
-    from usdhand.geometry.mesh import triangulate
-
     mesh = UsdGeom.Mesh(prim)
     counts = mesh.GetFaceVertexCountsAttr().Get()
     indices = mesh.GetFaceVertexIndicesAttr().Get()
@@ -116,20 +131,9 @@ def _triangles(prim: Usd.Prim) -> np.ndarray | None:
     return triangulate(np.asarray(counts), np.asarray(indices))
 
 
-def read_rig(prim: Usd.Prim, validate: bool = True) -> HandRig:
-    """Rebuild the :class:`HandRig` stored on a mesh prim (its rest points: the default).
-
-    With ``validate`` (the default) every attribute and rig rule of
-    :mod:`usdhand.usd.validate` runs first, so corrupted data raises a :class:`RigError`
-    naming the attribute instead of producing a broken rig.
-    """
-    if validate:
-        from usdhand.usd.validate import check_rig_prim
-
-        return check_rig_prim(prim)
-    from usdhand.geometry.bspline import chord_length_params
-    from usdhand.geometry.rotations import quats_to_matrices
-
+def read_unchecked(prim: Usd.Prim) -> HandRig:
+    """The :class:`HandRig` stored on a mesh prim (its rest points: the default), as stored:
+    no rule runs (:func:`usdhand.usd.rig_check.read_rig` validates first)."""
     path = prim.GetPath()
     if not has_rig(prim):
         raise RigError(f"{path}: no HandRigAPI rig on this prim (run `usdhand rig` first)")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from usdhand.deformers.base import Deformer, FrameBatch
+from usdhand.stages.base import Deformer, FrameBatch
 from usdhand.geometry import kernels
 from usdhand.geometry.bspline import interpolating_spline
 from usdhand.geometry.sweep import (

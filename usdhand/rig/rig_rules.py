@@ -1,4 +1,4 @@
-"""Validation of a :class:`HandRig` and its mesh: one small rule object per check (no pxr).
+"""Validation of a :class:`HandRig`: one small rule object per check (no pxr).
 
 In the style of OpenUSD's validators: each rule has a name and a one-line description and
 yields every :class:`Problem` it finds; :func:`validate_rig` runs a list of rules and collects
@@ -6,7 +6,8 @@ all problems at once instead of stopping at the first. Problems name the ``hand:
 the offending field is stored in (:mod:`usdhand.usd.rigio`), so a message about a rig read
 from USD points the user at the attribute to look at.
 
-Adding a rule is adding an object to :data:`RIG_RULES` (or :data:`MESH_RULES`)::
+Adding a rule is adding an object to :data:`RIG_RULES` (mesh rules:
+:mod:`usdhand.io.mesh_rules`)::
 
     class PalmParamsInDomain(RigRule):
         name = "palmParamsInDomain"
@@ -20,19 +21,18 @@ Adding a rule is adding an object to :data:`RIG_RULES` (or :data:`MESH_RULES`)::
 """
 from __future__ import annotations
 
-import warnings
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
-from usdhand.errors import UserError
+from usdhand.anatomy import JOINT_NAMES
+from usdhand.errors import RigError
 from usdhand.geometry.bspline import interpolation_operator
-from usdhand.io.asset import JOINT_NAMES
+from usdhand.problems import Problem, Rule, bad_count, errors
+from usdhand.rig.foldjoints import fold_joint_keys, unbound_fold_joints
 from usdhand.rig.model import SCHEMA_VERSION
 from usdhand.rig.skeleton import DOF_NAMES
-
-ERROR, WARNING = "error", "warning"
+from usdhand.stages.registry import available
 
 WEIGHT_SUM_TOL = 1e-4
 """How far a vertex's sweep weights may sum from 1 (they are stored as float32)."""
@@ -40,10 +40,6 @@ ORTHONORMAL_TOL = 1e-4
 """How far a key frame may be from a rotation matrix (quaternions are stored as doubles)."""
 MIN_KEYS = 4
 """A cubic position curve needs at least four keys."""
-
-
-class RigError(UserError):
-    """A rig that cannot be used; the message names the prim or attribute."""
 
 
 class InvalidRigError(RigError):
@@ -56,59 +52,11 @@ class InvalidRigError(RigError):
         super().__init__(f"{where}: invalid rig: {self.problems[0]}{more}")
 
 
-@dataclass(frozen=True)
-class Problem:
-    """One finding of a rule: ``where`` (an attribute name, or prim path + attribute) and
-    what is wrong."""
-
-    rule: str
-    where: str
-    message: str
-    severity: str = ERROR
-
-    def __str__(self) -> str:
-        return f"{self.where}: {self.message}"
-
-    def at(self, prefix: str) -> Problem:
-        """The same problem located under ``prefix`` (e.g. the prim path)."""
-        return Problem(self.rule, f"{prefix}.{self.where}" if prefix else self.where,
-                       self.message, self.severity)
-
-
-class Rule:
-    """A check over one kind of object; subclasses set ``name``/``description`` and implement
-    ``check``, yielding problems made with :meth:`error` and :meth:`warning`."""
-
-    name: str = ""
-    description: str = ""
-
-    def error(self, where: str, message: str) -> Problem:
-        return Problem(self.name, where, message, ERROR)
-
-    def warning(self, where: str, message: str) -> Problem:
-        return Problem(self.name, where, message, WARNING)
-
-    def run(self, *args) -> list[Problem]:
-        """The rule's problems; an exception inside a rule is reported as a problem of that
-        rule (a malformed rig must never crash the validator)."""
-        try:
-            return list(self.check(*args))
-        except Exception as exc:  # noqa: BLE001 (any failure is a finding, not a crash)
-            return [self.error("(rule)", f"could not be checked ({type(exc).__name__}: {exc})")]
-
-    def check(self, *args) -> Iterator[Problem]:
-        raise NotImplementedError
-
-
 class RigRule(Rule):
     """A rule over a :class:`usdhand.rig.model.HandRig`."""
 
     def check(self, rig) -> Iterator[Problem]:
         raise NotImplementedError
-
-
-def _bad_count(a: np.ndarray) -> int:
-    return int(np.size(a) - np.count_nonzero(np.isfinite(a)))
 
 
 def _shape(a) -> tuple[int, ...]:
@@ -124,7 +72,7 @@ make the interpolation's divisions overflow to inf and NaN."""
 def _spaced(a) -> bool:
     """``a`` is 1-D, finite, with >= 2 values increasing by >= :data:`MIN_STEP` of the span."""
     a = np.asarray(a, dtype=np.float64)
-    if a.ndim != 1 or len(a) < 2 or _bad_count(a):
+    if a.ndim != 1 or len(a) < 2 or bad_count(a):
         return False
     span = a[-1] - a[0]
     return bool(span > 0 and np.all(np.diff(a) >= MIN_STEP * span))
@@ -149,7 +97,7 @@ class RestPointsFinite(RigRule):
         p = np.asarray(rig.rest_points)
         if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
             yield self.error("points", f"shape {_shape(p)}, expected (N, 3) with N > 0")
-        elif bad := _bad_count(p):
+        elif bad := bad_count(p):
             yield self.error("points", f"{bad} values are NaN or infinite")
 
 
@@ -177,7 +125,7 @@ class SkeletonValid(RigRule):
             a = np.asarray(a)
             if _shape(a) != (nj, 3):
                 yield self.error(attr, f"shape {_shape(a)}, expected ({nj}, 3)")
-            elif bad := _bad_count(a):
+            elif bad := bad_count(a):
                 yield self.error(attr, f"{bad} values are NaN or infinite")
             elif attr != "hand:jointRestPositions":
                 norm = np.linalg.norm(a, axis=1)
@@ -187,7 +135,7 @@ class SkeletonValid(RigRule):
                     yield self.error(attr, f"axis of {JOINT_NAMES[j]} has length "
                                      f"{norm[j]:.4g}, expected 1 (or 0: no such DOF)")
         rest = np.asarray(rig.axes.rest_flex_deg)
-        if _shape(rest) != (nj,) or _bad_count(rest):
+        if _shape(rest) != (nj,) or bad_count(rest):
             yield self.error("hand:jointRestFlex", f"expected {nj} finite angles")
 
 
@@ -200,7 +148,7 @@ class FrameValid(RigRule):
         for attr, v in (("hand:frame:origin", f.origin), ("hand:frame:fingerDirection",
                         f.finger_dir), ("hand:frame:radial", f.radial),
                         ("hand:frame:palmNormal", f.palm_normal)):
-            if _shape(v) != (3,) or _bad_count(np.asarray(v)):
+            if _shape(v) != (3,) or bad_count(np.asarray(v)):
                 yield self.error(attr, "expected 3 finite numbers")
         for attr, v in (("hand:frame:length", f.length), ("hand:frame:palmWidth",
                                                            f.palm_width)):
@@ -237,7 +185,7 @@ class LimitsSane(RigRule):
             if _shape(a) != (n,):
                 yield self.error(attr, f"{a.size} values for {n} DOFs")
                 return
-            if bad := _bad_count(a):
+            if bad := bad_count(a):
                 yield self.error(attr, f"{bad} values are NaN or infinite")
                 return
         wrong = [rig.dofs.names[i] for i in np.nonzero(~((lo <= 0) & (0 <= hi)
@@ -263,11 +211,11 @@ class SweepKeysValid(RigRule):
                 yield self.error("hand:sweep:keyCounts", f"{where} has {k} keys, needs "
                                  f">= {MIN_KEYS} (cubic curve)")
                 continue
-            if _shape(s.positions) != (k, 3) or _bad_count(s.positions):
+            if _shape(s.positions) != (k, 3) or bad_count(s.positions):
                 yield self.error("hand:sweep:keyRestPositions",
                                  f"{where}: expected {k} finite points")
             frames = np.asarray(s.frames)
-            if _shape(frames) != (k, 3, 3) or _bad_count(frames):
+            if _shape(frames) != (k, 3, 3) or bad_count(frames):
                 yield self.error("hand:sweep:keyRestOrientations",
                                  f"{where}: expected {k} finite rotations")
             else:
@@ -300,7 +248,7 @@ class BindingsValid(RigRule):
         t, tdh = np.asarray(rig.bind_t), np.asarray(rig.bind_tdh)
         if _shape(t) != (n, s):
             yield self.error("hand:binding:t", f"shape {_shape(t)}, expected ({n}, {s})")
-        elif bad := _bad_count(t):
+        elif bad := bad_count(t):
             yield self.error("hand:binding:t", f"{bad} values are NaN or infinite")
         elif t.size and (t.min() < -1e-6 or t.max() > 1 + 1e-6):
             yield self.error("hand:binding:t", f"values span [{t.min():.7g}, {t.max():.7g}], "
@@ -310,7 +258,7 @@ class BindingsValid(RigRule):
                              f"({n}, {s})")
             return
         for c, attr in enumerate(("hand:binding:theta", "hand:binding:d", "hand:binding:h")):
-            if bad := _bad_count(tdh[..., c]):
+            if bad := bad_count(tdh[..., c]):
                 yield self.error(attr, f"{bad} values are NaN or infinite")
         if np.any(tdh[..., 1] < 0):
             yield self.error("hand:binding:d", "negative distances")
@@ -322,13 +270,11 @@ class FoldJointsBound(RigRule):
                    "to its sweep near it, which the fold stages measure the skin by")
 
     def check(self, rig):
-        from usdhand.rig.foldjoints import fold_joint_keys, unbound_fold_joints
-
         n, s = rig.n_points, len(rig.sweeps)
         t, w = np.asarray(rig.bind_t), np.asarray(rig.weights)
-        if _shape(t) != (n, s) or _shape(w) != (n, s) or _bad_count(t) or _bad_count(w):
+        if _shape(t) != (n, s) or _shape(w) != (n, s) or bad_count(t) or bad_count(w):
             return  # bindingsValid and weightsNormalized report these
-        if any(len(k.params) < MIN_KEYS or _bad_count(k.params) for k in rig.sweeps):
+        if any(len(k.params) < MIN_KEYS or bad_count(k.params) for k in rig.sweeps):
             return  # sweepKeysValid reports these
         missing = unbound_fold_joints(rig)
         if missing:
@@ -352,7 +298,7 @@ class WeightsNormalized(RigRule):
         if _shape(w) != (n, s):
             yield self.error(attr, f"shape {_shape(w)}, expected ({n}, {s})")
             return
-        if bad := _bad_count(w):
+        if bad := bad_count(w):
             yield self.error(attr, f"{bad} values are NaN or infinite")
             return
         if np.any(w < 0):
@@ -369,8 +315,6 @@ class DeformersKnown(RigRule):
     description = "the deformer stack is non-empty and names registered stages"
 
     def check(self, rig):
-        from usdhand.deformers.registry import available
-
         known = available()
         if not rig.deformers:
             yield self.error("hand:deformers", "empty deformer stack")
@@ -398,7 +342,7 @@ class PalmValid(RigRule):
         if host.size and (host.min() < 0 or host.max() >= rig.n_points):
             yield self.error("hand:palm:hostTriangles", "indexes outside the mesh's points")
         bary = palm.host_barycentric
-        if _bad_count(bary) or np.abs(bary.sum(axis=1) - 1).max(initial=0) > 1e-6 \
+        if bad_count(bary) or np.abs(bary.sum(axis=1) - 1).max(initial=0) > 1e-6 \
                 or bary.min(initial=0) < -1e-9:
             yield self.error("hand:palm:hostBarycentrics", "not barycentric coordinates "
                              "(finite, >= 0, summing to 1)")
@@ -407,7 +351,7 @@ class PalmValid(RigRule):
             if not _spaced(params) or params[0] != 0 or params[-1] != 1:
                 yield self.error(f"hand:palm:{attr}Params", "must increase strictly from 0 to 1")
             if len(knots) != len(params) + s.degree + 1 or np.any(np.diff(knots) < 0) \
-                    or _bad_count(knots):
+                    or bad_count(knots):
                 yield self.error(f"hand:palm:{attr}Knots", f"{len(knots)} knots, expected a "
                                  f"non-decreasing vector of {len(params) + s.degree + 1}")
                 continue
@@ -419,15 +363,15 @@ class PalmValid(RigRule):
                 yield self.error(f"hand:palm:{attr}Knots", "not an interpolating knot vector "
                                  f"for hand:palm:{attr}Params ({exc})")
         uv = palm.uv
-        if _bad_count(uv) or uv.min(initial=0) < 0 or uv.max(initial=0) > 1:
+        if bad_count(uv) or uv.min(initial=0) < 0 or uv.max(initial=0) > 1:
             yield self.error("hand:palm:uv", "palm bindings must be finite and inside the "
                              "surface's domain [0, 1]^2")
-        if _bad_count(palm.offsets):
-            yield self.error("hand:palm:offsets", f"{_bad_count(palm.offsets)} non-finite values")
-        if _bad_count(palm.blend) or palm.blend.min(initial=0) < 0 \
+        if bad_count(palm.offsets):
+            yield self.error("hand:palm:offsets", f"{bad_count(palm.offsets)} non-finite values")
+        if bad_count(palm.blend) or palm.blend.min(initial=0) < 0 \
                 or palm.blend.max(initial=0) > 1:
             yield self.error("primvars:hand:palmBlend", "must be finite and within [0, 1]")
-        if _bad_count(palm.bulge_paths):
+        if bad_count(palm.bulge_paths):
             yield self.error("hand:palm:bulgePaths", "non-finite values")
         if not _spaced(palm.bulge_samples):
             yield self.error("hand:palm:bulgeSamples", "must be finite and increase strictly "
@@ -447,17 +391,17 @@ class CreasesValid(RigRule):
         if creases is None:
             return
         for c in creases.curves:
-            if _bad_count(c.points) or c.points.min(initial=0) < 0 or c.points.max(initial=0) > 1:
+            if bad_count(c.points) or c.points.min(initial=0) < 0 or c.points.max(initial=0) > 1:
                 yield self.error("hand:crease:points", f"crease {c.name}: (u, v) outside [0, 1]")
             if not (np.isfinite(c.width) and c.width > 0):
                 yield self.error("hand:crease:widths", f"crease {c.name}: width must be > 0")
             if not (np.isfinite(c.depth) and c.depth >= 0):
                 yield self.error("hand:crease:maxDepths", f"crease {c.name}: depth must be >= 0")
         d = creases.vertex_depth
-        if _bad_count(d) or d.min(initial=0) < 0:
+        if bad_count(d) or d.min(initial=0) < 0:
             yield self.error("primvars:hand:creaseDepth", "must be finite and >= 0")
         m = creases.mp_max
-        if _shape(m) != (5,) or _bad_count(m) or np.any(m <= 0):
+        if _shape(m) != (5,) or bad_count(m) or np.any(m <= 0):
             yield self.error("hand:crease:mpMaxAngles", "needs 5 positive MP maxima (degrees)")
 
 
@@ -499,7 +443,7 @@ class SkinWeightsValid(RigRule):
         if np.any(bad):
             yield self.error("hand:skin:jointIndices", f"{int(bad.sum())} indices outside "
                              f"[0, {len(rig.joint_names)}) (one per hand:joints entry)")
-        if nonfinite := _bad_count(w):
+        if nonfinite := bad_count(w):
             yield self.error("hand:skin:jointWeights", f"{nonfinite} values are NaN or infinite")
             return
         if np.any(w < 0):
@@ -524,128 +468,8 @@ def validate_rig(rig, rules: Iterable[RigRule] | None = None) -> list[Problem]:
     return [p for rule in (RIG_RULES if rules is None else rules) for p in rule.run(rig)]
 
 
-def errors(problems: Iterable[Problem]) -> list[Problem]:
-    return [p for p in problems if p.severity == ERROR]
-
-
 def check_rig(rig, where: str = "rig") -> None:
     """Raise :class:`InvalidRigError` listing every error :func:`validate_rig` finds."""
     found = errors(validate_rig(rig))
     if found:
         raise InvalidRigError(where, found)
-
-
-# --- the mesh: warnings, the method goes on ------------------------------------------------
-
-class MeshRule(Rule):
-    """A rule over a triangle mesh: ``check(points (N, 3), triangles (T, 3))``."""
-
-    def check(self, points, triangles) -> Iterator[Problem]:
-        raise NotImplementedError
-
-
-class DegenerateTriangles(MeshRule):
-    name = "degenerateTriangles"
-    description = "triangles of (near) zero area (repeated or collinear corners)"
-    REL_AREA = 1e-12
-    """Area below this times the squared bounding-box diagonal is degenerate."""
-
-    def check(self, points, triangles):
-        from usdhand.geometry.mesh import face_normals
-
-        if not len(triangles):
-            return
-        diag = float(np.linalg.norm(np.ptp(points, axis=0))) or 1.0
-        area = 0.5 * np.linalg.norm(face_normals(points, triangles), axis=1)
-        bad = np.nonzero(area <= self.REL_AREA * diag * diag)[0]
-        if len(bad):
-            yield self.warning("faceVertexIndices", f"{len(bad)} degenerate triangle(s) "
-                               f"(zero area, e.g. triangle {int(bad[0])}); they carry no normal, "
-                               "going on")
-
-
-class NonManifoldEdges(MeshRule):
-    name = "nonManifoldEdges"
-    description = "edges shared by more than two triangles"
-
-    def check(self, points, triangles):
-        from usdhand.geometry.measure import welded_mesh
-        from usdhand.geometry.mesh import edges
-
-        if not len(triangles):
-            return
-        # UV-seam duplicates (exactly coincident) are one vertex of the surface
-        e, counts = edges(welded_mesh(points, triangles, tol=0.0).triangles)
-        bad = counts > 2
-        if np.any(bad):
-            a, b = e[np.nonzero(bad)[0][0]]
-            yield self.warning("faceVertexIndices", f"{int(bad.sum())} non-manifold edge(s) "
-                               f"shared by more than two triangles (e.g. vertices {a}-{b}); "
-                               "going on")
-
-
-class PointsFinite(MeshRule):
-    name = "pointsFinite"
-    description = "the mesh points are finite"
-
-    def check(self, points, triangles):
-        if bad := _bad_count(points):
-            yield self.error("points", f"{bad} point coordinates are NaN or infinite")
-
-
-class TopologyValid(MeshRule):
-    name = "topologyValid"
-    description = "triangle indices refer to existing points"
-
-    def check(self, points, triangles):
-        if msg := index_range_problem(np.asarray(triangles), len(points)):
-            yield self.error("faceVertexIndices", msg)
-
-
-def index_range_problem(indices: np.ndarray, n: int, what: str = "points") -> str | None:
-    """Why ``indices`` do not all index ``n`` ``what`` (the first negative one, or the
-    largest one past the end), or None when they do."""
-    idx = np.asarray(indices).ravel()
-    if not idx.size:
-        return None
-    if idx.min() < 0:
-        i = int(np.argmax(idx < 0))
-        return f"index {int(idx[i])} (entry {i}) is negative"
-    if idx.max() >= n:
-        return f"indices reach {int(idx.max())} but there are {n} {what}"
-    return None
-
-
-MESH_RULES: list[MeshRule] = [PointsFinite(), TopologyValid(), DegenerateTriangles(),
-                              NonManifoldEdges()]
-"""Mesh checks: bad indices are errors; degenerate triangles and non-manifold edges warn."""
-
-
-def validate_mesh(points: np.ndarray, triangles: np.ndarray,
-                  rules: Iterable[MeshRule] | None = None) -> list[Problem]:
-    """Every problem the mesh rules find (topology errors first, then warnings)."""
-    pts = np.asarray(points, dtype=np.float64)
-    tri = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
-    out = []
-    for rule in (MESH_RULES if rules is None else rules):
-        found = rule.run(pts, tri)
-        out += found
-        if errors(found):
-            break  # later rules assume valid indices
-    return out
-
-
-def check_asset(asset, where: str) -> None:
-    """Before rigging an imported hand: raise :class:`RigError` on non-finite points or joints
-    or bad indices; warn (one line each) about degenerate triangles and non-manifold edges,
-    which the method tolerates."""
-    found = validate_mesh(asset.points, asset.triangles)
-    joints = np.asarray(asset.joint_positions, dtype=np.float64)
-    if _bad_count(joints):
-        found.append(Problem("jointsFinite", "joints", "rest joint positions contain NaN or "
-                             "infinite values"))
-    mesh = f"{where}: mesh {asset.name}"
-    if errors(found):
-        raise RigError(f"{mesh}: {errors(found)[0]}")
-    for p in found:
-        warnings.warn(f"{mesh}: {p.message}", stacklevel=2)

@@ -13,7 +13,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from usdhand.errors import UserError
-from usdhand.usd.stage import write_atomically
+from usdhand.fileio.atomic import write_atomically
 
 FORMATS = ("png", "exr")
 IMAGE_EXTENSIONS = (".png", ".exr", ".tif", ".tiff", ".jpg", ".jpeg", ".hdr", ".tga", ".bmp")

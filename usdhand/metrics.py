@@ -32,6 +32,8 @@ from usdhand.rig.bones import BONES, is_fold, triangle_bones, vertex_bones
 from usdhand.rig.palm import palm_collapse
 from usdhand.rig.pose import angles_from_mapping
 from usdhand.rig.presets import FIST, GRASP, OPEN, POINT
+from usdhand.deformers.stack import DeformerStack
+from usdhand.stages import registry
 
 POSES: dict[str, dict[str, float]] = {"rest": {}, "open": OPEN, "fist": FIST,
                                       "grasp": GRASP, "point": POINT}
@@ -90,8 +92,6 @@ def parse_stacks(spec: str | None, rig_stack: Sequence[str]) -> list[list[str]]:
     """``"sweep,palm,crease;lbs"`` -> stacks of stage names, every name checked against the
     registry (ValueError naming the known ones). Default: the rig's own stack, plus ``lbs``
     and ``dqs`` when they are registered."""
-    from usdhand.deformers import registry
-
     if spec is None:
         stacks = [list(rig_stack)] + [[b] for b in BASELINES if b in registry.available()]
     else:
@@ -150,8 +150,6 @@ def quality_report(rig, triangles: np.ndarray, poses: Sequence[str] = DEFAULT_PO
                    stacks: Sequence[Sequence[str]] | None = None,
                    progress: Callable[[int, int], None] | None = None) -> list[QualityRow]:
     """One :class:`QualityRow` per stack (default: :func:`parse_stacks`'s) and pose."""
-    from usdhand.deformers.stack import DeformerStack
-
     stacks = parse_stacks(None, rig.deformers) if stacks is None else [list(s) for s in stacks]
     meter = QualityMeter(rig, triangles)
     angles = np.concatenate([angles_from_mapping(POSES[p]) if POSES[p]

@@ -3,7 +3,7 @@
 Rules are small objects (:class:`PrimRule`), one per check, run in order by
 :func:`validate_rig_prim`, which collects every problem before anything is built from the
 data: first the attribute rules below (present, right type, right length, finite), then, when
-those pass, the rig is read and the pure rig rules of :mod:`usdhand.rig.validate` run on it.
+those pass, the rig is read and the pure rig rules of :mod:`usdhand.rig.rig_rules` run on it.
 :func:`check_rig_prim` is the raising wrapper every reader uses (``read_rig``, ``bake``,
 ``render``): an invalid rig never produces output. Add a rule by appending to
 :data:`PRIM_RULES`; add an attribute to :data:`ATTRIBUTES`.
@@ -16,20 +16,15 @@ from dataclasses import dataclass
 import numpy as np
 from pxr import Sdf, Tf, Usd
 
-from usdhand.rig.model import SCHEMA_VERSION
+from usdhand.rig.model import SCHEMA_VERSION, HandRig
 from usdhand.rig.skeleton import DOF_NAMES
-from usdhand.rig.validate import (
-    ERROR,
-    RIG_RULES,
-    InvalidRigError,
-    Problem,
-    RigError,
-    Rule,
-    errors,
-    index_range_problem,
-    validate_mesh,
-    validate_rig,
-)
+from usdhand.rig.rig_rules import RIG_RULES, InvalidRigError, validate_rig
+from usdhand.io.mesh_rules import index_range_problem, validate_mesh
+from usdhand.problems import ERROR, Problem, Rule, errors
+from usdhand.errors import RigError
+from usdhand.geometry.mesh import triangulate
+from usdhand.usd.poseio import pose_times
+from usdhand.usd.rigio import has_rig, read_unchecked
 
 T = Sdf.ValueTypeNames
 
@@ -283,8 +278,6 @@ class PoseSamplesPresent(PrimRule):
     def check(self, prim, context):
         if not context.get("needs_pose"):
             return
-        from usdhand.usd.pose import pose_times
-
         attr = prim.GetAttribute("hand:pose:angles")
         if not pose_times(prim) and not (attr and attr.HasAuthoredValue()):
             yield self.error("hand:pose:angles", "no pose time samples (run `usdhand "
@@ -353,8 +346,6 @@ def validate_and_read(prim: Usd.Prim, needs_pose: bool = False,
                       mesh: bool = True):
     """(problems, rig): as :func:`validate_rig_prim`, plus the rig when it could be read
     (None when an attribute rule found an error)."""
-    from usdhand.usd.rigio import has_rig, read_rig
-
     path = str(prim.GetPath())
     if not has_rig(prim):
         return [Problem("hasRig", path, "no HandRigAPI rig on this prim (run `usdhand rig` "
@@ -365,15 +356,13 @@ def validate_and_read(prim: Usd.Prim, needs_pose: bool = False,
     if errors(found):
         return [p.at(path) for p in found], None
     try:
-        rig = read_rig(prim, validate=False)
+        rig = read_unchecked(prim)
     except (ValueError, IndexError, TypeError, Tf.ErrorException) as exc:
         msg = " ".join(str(exc).split())
         return [p.at(path) for p in found] + \
             [Problem("readable", path, f"the rig cannot be read ({msg})")], None
     found += validate_rig(rig, RIG_RULES if rig_rules is None else rig_rules)
     if mesh and not errors(found):
-        from usdhand.geometry.mesh import triangulate
-
         found += validate_mesh(rig.rest_points, triangulate(
             np.asarray(_get(prim, "faceVertexCounts")), np.asarray(_get(prim,
                                                                         "faceVertexIndices"))))
@@ -392,6 +381,15 @@ def check_rig_prim(prim: Usd.Prim, needs_pose: bool = False):
     return rig
 
 
-__all__ = ["ATTRIBUTES", "PRIM_RULES", "AttributeSpec", "InvalidRigError", "PrimRule",
-           "RigError", "check_rig_prim", "lengths", "validate_and_read",
-           "validate_rig_prim"]
+
+def read_rig(prim: Usd.Prim, validate: bool = True) -> HandRig:
+    """Rebuild the :class:`HandRig` stored on a mesh prim (its rest points: the default).
+
+    With ``validate`` (the default) every attribute and rig rule of this module runs first,
+    so corrupted data raises a :class:`RigError` naming the attribute instead of producing a
+    broken rig; without, :func:`usdhand.usd.rigio.read_unchecked`.
+    """
+    return check_rig_prim(prim) if validate else read_unchecked(prim)
+
+__all__ = ["ATTRIBUTES", "PRIM_RULES", "AttributeSpec", "PrimRule", "check_rig_prim", "lengths",
+           "read_rig", "validate_and_read", "validate_rig_prim"]

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from pxr import Sdf, Usd, UsdSkel, Vt
 
+from usdhand.frames import MAX_FRAMES, check_frame_range
 from usdhand.geometry.rotations import (
     euler_xy,
     frame_from_axes,
@@ -18,6 +19,7 @@ from usdhand.geometry.rotations import (
 )
 from usdhand.rig.pose import PoseError, angles_array
 from usdhand.rig.skeleton import DOF_NAMES
+from usdhand.usd.stage import UsdInputError
 
 T = Sdf.ValueTypeNames
 
@@ -365,3 +367,37 @@ def _warn_non_rigid(anim: UsdSkel.Animation, anim_joints: list[str], skel_index:
     if found:
         warnings.warn(f"{anim.GetPath()}: {' and '.join(found)} ignored: the rig keeps its "
                       "own bones (only joint rotations pose it)", stacklevel=3)
+
+
+def parse_frames(spec: str | None, stage: Usd.Stage, prim: Usd.Prim,
+                 max_frames: int = MAX_FRAMES) -> list[float]:
+    """Frames to bake: ``A:B`` (inclusive, integer steps) or every frame of the pose range;
+    at most ``max_frames`` (checked before the list is built, :mod:`usdhand.frames`)."""
+    src = stage.GetRootLayer().identifier
+    authored = pose_times(prim)
+    if stage.HasAuthoredTimeCodeRange():
+        lo, hi = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+        where = f"{src}: the stage's time range"
+    elif authored:
+        lo, hi = min(authored), max(authored)
+        where = f"{src}: the time range of {prim.GetPath()}'s pose samples"
+    else:
+        lo = hi = None
+    if spec is None:
+        if lo is None:
+            raise UsdInputError(f"{src}: {prim.GetPath()} has no pose time samples to bake "
+                                "(run `usdhand animate`, or pass --frames)")
+        a, b = lo, hi
+    else:
+        try:
+            a_s, b_s = spec.split(":")
+            a, b = float(a_s), float(b_s)
+        except ValueError:
+            raise UsdInputError(f"--frames {spec!r}: expected A:B, e.g. 1:48") from None
+        if not (np.isfinite(a) and np.isfinite(b)) or b < a:
+            raise UsdInputError(f"--frames {spec!r}: need finite A <= B")
+        if lo is not None and (a < lo or b > hi):
+            raise UsdInputError(f"--frames {spec}: outside the stage's range {lo:g}:{hi:g}")
+        where = f"{src}: --frames"
+    check_frame_range(a, b, where, max_frames)
+    return [float(t) for t in np.arange(a, b + 0.5, 1.0)] if b > a else [float(a)]

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from importlib.metadata import entry_points
 
-from usdhand.deformers.base import Deformer
+from usdhand.stages.base import Deformer
 from usdhand.errors import UserError
 
 GROUP = "usdhand.deformers"
@@ -29,7 +29,7 @@ def _discover() -> dict:
 def register(name: str, cls: type[Deformer]) -> None:
     """Make a stage available under ``name`` (overrides an entry point of the same name)."""
     if not (isinstance(cls, type) and issubclass(cls, Deformer)):
-        raise TypeError(f"deformer {name!r} must be a subclass of usdhand.deformers.Deformer")
+        raise TypeError(f"deformer {name!r} must be a subclass of usdhand.stages.Deformer")
     _registry[name] = cls
 
 

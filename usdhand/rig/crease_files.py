@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from usdhand.errors import UserError
-from usdhand.outputs import file_kind
+from usdhand.fileio.outputs import file_kind
 from usdhand.rig.creases import DEFAULT_MASK_DEPTH_MM, Crease, CreaseError, load_creases
 
 JSON_SUFFIXES = (".json",)

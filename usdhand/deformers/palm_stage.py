@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.deformers.base import Deformer, FrameBatch, frames_last
+from usdhand.stages.base import Deformer, FrameBatch, frames_last
 from usdhand.errors import UserError
 from usdhand.geometry.bspline import interpolating_spline
 from usdhand.geometry.surface import offset_from_surface
-from usdhand.io.asset import JOINT_NAMES
+from usdhand.anatomy import JOINT_NAMES
 
 TANGENTIAL_TOL = 1e-6
 """Tangential residuals (palm widths) below this are left out of eq. (3)."""

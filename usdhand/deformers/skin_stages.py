@@ -14,8 +14,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from usdhand.deformers.base import Deformer, FrameBatch
-from usdhand.geometry.skinning import dqs, lbs
+from usdhand.stages.base import Deformer, FrameBatch
+from usdhand.geometry.blend_skinning import dqs, lbs
 from usdhand.rig.weights import joint_skin_weights
 
 

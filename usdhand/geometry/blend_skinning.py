@@ -36,7 +36,7 @@ def influence_matrix(indices: np.ndarray, weights: np.ndarray, columns: int,
 
 def _blend(w: sparse.csr_matrix, table: np.ndarray) -> np.ndarray:
     """W (N, C) @ table (F, C, D) -> (N, D, F): per vertex, each blended component over the
-    frames contiguous (the frames-last layout of :func:`usdhand.deformers.base.frames_last`)."""
+    frames contiguous (the frames-last layout of :func:`usdhand.stages.base.frames_last`)."""
     frames, cols, d = table.shape
     return (w @ table.transpose(1, 2, 0).reshape(cols, d * frames)).reshape(-1, d, frames)
 
