@@ -53,12 +53,12 @@ from pxr import Sdf, Usd  # noqa: E402
 from usdskel_baseline import usdskel_bake, write_usdskel_input  # noqa: E402
 
 import usdhand  # noqa: E402
-from usdhand.stages.base import FrameBatch  # noqa: E402
+from usdhand import ahead  # noqa: E402
 from usdhand.deformers.stack import BATCH, DeformerStack, deform_threads  # noqa: E402
 from usdhand.geometry import kernels  # noqa: E402
 from usdhand.rig.pose import clamp_angles, pose_skeleton  # noqa: E402
 from usdhand.rig.presets import preset_angles  # noqa: E402
-from usdhand import ahead  # noqa: E402
+from usdhand.stages.base import FrameBatch  # noqa: E402
 from usdhand.usd.vtarray import vec3f_array  # noqa: E402
 
 

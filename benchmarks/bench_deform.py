@@ -23,10 +23,10 @@ os.environ.setdefault("PXR_WORK_THREAD_LIMIT", "1")
 import numpy as np  # noqa: E402
 
 import usdhand  # noqa: E402
-from usdhand.stages.base import FrameBatch  # noqa: E402
 from usdhand.deformers.stack import BATCH, DeformerStack  # noqa: E402
 from usdhand.rig.pose import pose_skeleton  # noqa: E402
 from usdhand.rig.presets import preset_angles  # noqa: E402
+from usdhand.stages.base import FrameBatch  # noqa: E402
 
 GLB = Path(__file__).resolve().parents[2] / "shared" / "data" / "webxr-generic-hand-right.glb"
 

@@ -56,8 +56,8 @@ from usdskel_baseline import write_usdskel_input  # noqa: E402
 
 import usdhand  # noqa: E402
 from usdhand.rig.pose import clamp_angles  # noqa: E402
-from usdhand.usd.rigio import find_rigged_mesh  # noqa: E402
 from usdhand.usd.poseio import write_pose  # noqa: E402
+from usdhand.usd.rigio import find_rigged_mesh  # noqa: E402
 
 BASELINE = Path(__file__).with_name("usdskel_baseline.py")
 SOURCES = ("skel", "angles")

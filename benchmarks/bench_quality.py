@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 import usdhand
+from usdhand.deformers.stack import deform
 from usdhand.geometry.intersect import candidate_pairs, self_intersections
 from usdhand.metrics import QualityMeter, quality_report
 from usdhand.rig.presets import FIST
-from usdhand.deformers.stack import deform
 
 GLB = Path(__file__).resolve().parents[2] / "shared" / "data" / "webxr-generic-hand-right.glb"
 

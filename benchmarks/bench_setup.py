@@ -40,13 +40,12 @@ from pxr import Sdf  # noqa: E402
 
 import usdhand  # noqa: E402
 import usdhand.usd.bake as bake_module  # noqa: E402
-from usdhand.stages import registry  # noqa: E402
 from usdhand.ahead import Ahead  # noqa: E402
-from usdhand.usd.poseio import parse_frames  # noqa: E402
-from usdhand.usd.rigio import find_rigged_mesh  # noqa: E402
-from usdhand.usd.poseio import read_pose  # noqa: E402
-from usdhand.usd.stage import open_stage  # noqa: E402
+from usdhand.stages import registry  # noqa: E402
+from usdhand.usd.poseio import parse_frames, read_pose  # noqa: E402
 from usdhand.usd.rig_check import check_rig_prim  # noqa: E402
+from usdhand.usd.rigio import find_rigged_mesh  # noqa: E402
+from usdhand.usd.stage import open_stage  # noqa: E402
 
 FRAMES = 120
 

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from usdhand.io.asset import HandAsset
 from usdhand.anatomy import FINGERS, JOINT_NAMES
+from usdhand.io.asset import HandAsset
 
 WEBXR = {
     "wrist": "wrist", "thumb_cmc": "thumb-metacarpal", "thumb_mp": "thumb-phalanx-proximal",

@@ -11,12 +11,11 @@ import numpy as np
 import pytest
 
 import usdhand
-from usdhand.deformers.stack import DeformerStack
+from usdhand.deformers.stack import DeformerStack, deform
+from usdhand.errors import RigError
 from usdhand.rig.build import build_rig
 from usdhand.rig.pose import PoseError, angles_array
 from usdhand.rig.skeleton import DOF_NAMES
-from usdhand.errors import RigError
-from usdhand.deformers.stack import deform
 
 
 @pytest.fixture(scope="module")

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 import usdhand
-from usdhand.stages.base import FrameBatch
+from usdhand import ahead
 from usdhand.deformers.volume import LATERAL, VolumeDeformer
 from usdhand.geometry.falloff import smoothstep
 from usdhand.rig.pose import clamp_angles, pose_skeleton
 from usdhand.rig.presets import preset_angles
-from usdhand import ahead
+from usdhand.stages.base import FrameBatch
 
 
 @pytest.fixture(scope="module")

@@ -19,10 +19,10 @@ import pytest
 from pxr import Sdf
 
 import usdhand
-from usdhand.fileio import interrupt
 from usdhand.cli import main
 from usdhand.diagnostics import LineFilter
 from usdhand.errors import OutputError
+from usdhand.fileio import interrupt
 from usdhand.usd.stage import write_atomically
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -391,7 +391,8 @@ def long_anim(files, tmp_path_factory) -> Path:
 DELAYS = (0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.7, 0.9, 1.2)
 INTERRUPTED = {130, -signal.SIGTERM} | ({-signal.SIGINT} if sys.version_info >= (3, 12) else set())
 """Exit 130; or death by the SIGTERM itself (it came before main() installed its handlers);
-on CPython 3.12+ also death by SIGINT (see :func:`usdhand.fileio.interrupt.forget_unhandled_mark`)."""
+on CPython 3.12+ also death by SIGINT (see
+:func:`usdhand.fileio.interrupt.forget_unhandled_mark`)."""
 
 
 def test_sigterm_at_start_up_never_replaces_the_output(long_anim, tmp_path):

@@ -28,15 +28,14 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 import usdhand
 from usdhand.cli import main
+from usdhand.deformers.stack import deform
+from usdhand.errors import RigError
 from usdhand.geometry.bspline import interpolation_operator
 from usdhand.rig.pose import PoseError
 from usdhand.rig.skeleton import DOF_NAMES
 from usdhand.usd.poseio import read_pose
-from usdhand.usd.rig_check import read_rig
-from usdhand.errors import RigError
+from usdhand.usd.rig_check import ATTRIBUTES, read_rig
 from usdhand.usd.stage import UsdInputError
-from usdhand.usd.rig_check import ATTRIBUTES
-from usdhand.deformers.stack import deform
 
 MESH = "/Hand/SampleHand"
 CLEAN_ERRORS = (RigError, UsdInputError, PoseError)

@@ -7,8 +7,8 @@ from conftest import assert_valid_usd, finger_vertex_mask
 from pxr import Usd, UsdGeom
 
 import usdhand
-from usdhand.geometry.mesh import triangulate
 from usdhand.anatomy import FINGERS
+from usdhand.geometry.mesh import triangulate
 from usdhand.usd.guides import CURVE_SAMPLES, GUIDE_KINDS, guide_points, guides_path, weight_colors
 
 

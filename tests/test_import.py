@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from gltf_writer import GENERATED_VERTICES, WEBXR, doc_for, gltf_doc, pack, trs_world_positions
 
-from usdhand.io.asset import HandAsset
 from usdhand.anatomy import JOINT_NAMES, chain, joint_parents
+from usdhand.io.asset import HandAsset
 from usdhand.io.gltf import read_gltf
 from usdhand.io.jointmap import (
     DEFAULT_ALIASES,

@@ -32,8 +32,8 @@ from pxr import Usd
 
 import usdhand
 from usdhand.cli import main
-from usdhand.usd.stage import write_atomically
 from usdhand.fileio.atomic import remove_stale_temps, temp_prefix
+from usdhand.usd.stage import write_atomically
 
 FRAMES = 2000
 TIMEOUT = 120.0

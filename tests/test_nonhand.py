@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 import usdhand
-from usdhand.cli import main
 from usdhand.anatomy import FINGERS
+from usdhand.cli import main
+from usdhand.errors import RigError
 from usdhand.rig.build import build_rig
 from usdhand.rig.fit import (
     ENCLOSED_FRACTION,
@@ -22,7 +23,6 @@ from usdhand.rig.fit import (
     validate_fit,
 )
 from usdhand.rig.skeleton import hand_frame
-from usdhand.errors import RigError
 
 
 def grid_box(lo, hi, n: int) -> tuple[np.ndarray, np.ndarray]:

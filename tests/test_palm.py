@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from conftest import GLB_PREFIXES
 
+from usdhand.deformers.stack import deform
 from usdhand.geometry.surface import SplineSurface, foot_points
 from usdhand.rig.creases import (
     MP_DOFS,
@@ -19,7 +20,6 @@ from usdhand.rig.creases import (
 from usdhand.rig.model import DEFAULT_STACK
 from usdhand.rig.palm import palm_collapse
 from usdhand.rig.presets import FIST
-from usdhand.deformers.stack import deform
 
 PALM_STACK = ["sweep", "palm", "crease"]
 """The stages these tests measure (the fold stages after them are tested in test_folds)."""

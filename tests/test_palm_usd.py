@@ -10,11 +10,11 @@ from conftest import ROOT, assert_valid_usd
 from pxr import Usd, UsdGeom
 
 from usdhand.cli import main
+from usdhand.deformers.stack import deform
 from usdhand.rig.creases import crease_profile, polyline_distance
 from usdhand.rig.model import DEFAULT_STACK
-from usdhand.usd.rigio import find_rigged_mesh
 from usdhand.usd.rig_check import read_rig
-from usdhand.deformers.stack import deform
+from usdhand.usd.rigio import find_rigged_mesh
 
 SAMPLE_CREASES = ROOT / "samples" / "creases.json"
 

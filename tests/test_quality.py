@@ -11,10 +11,10 @@ import pytest
 from conftest import GLB_PREFIXES
 from test_measure import cube, uv_sphere
 
+from usdhand.anatomy import FINGERS
 from usdhand.cli import main
 from usdhand.geometry.measure import PartVolumes, welded_mesh
 from usdhand.geometry.rotations import axis_angle_matrices
-from usdhand.anatomy import FINGERS
 from usdhand.metrics import QualityMeter, parse_poses, parse_stacks, quality_report
 from usdhand.rig.bones import BONE_INDEX, BONES, bone_graph, is_fold, triangle_bones, vertex_bones
 from usdhand.rig.skeleton import JOINT_INDEX

@@ -11,12 +11,12 @@ import regen_goldens
 from conftest import finger_vertex_mask
 
 from usdhand.cli import main
-from usdhand.render.compare import Thresholds, compare_arrays, compare_images
+from usdhand.deformers.stack import deform
 from usdhand.io.images import read_image, write_image
+from usdhand.render.compare import Thresholds, compare_arrays, compare_images
 from usdhand.render.job import coverage_of
 from usdhand.render.scene import Framing, up_vector
 from usdhand.rig.skeleton import DOF_NAMES
-from usdhand.deformers.stack import deform
 
 GOLDEN = regen_goldens.GOLDEN
 GOLDEN_THRESHOLDS = regen_goldens.thresholds()

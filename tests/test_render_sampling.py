@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from usdhand.cli import main
+from usdhand.deformers.stack import deform
 from usdhand.render.antialias import fxaa
 from usdhand.render.compare import Thresholds, compare_arrays
-from usdhand.deformers.stack import deform
 
 
 def _half_plane(size: int, supersample: int = 1) -> np.ndarray:

@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 from conftest import GLB_RIGS, finger_vertex_mask
 
-from usdhand.geometry.rotations import axis_angle_matrices
 from usdhand.anatomy import FINGERS, JOINT_NAMES, joint_parents
+from usdhand.deformers.stack import deform
+from usdhand.geometry.rotations import axis_angle_matrices
 from usdhand.rig.build import build_rig
 from usdhand.rig.pose import pose_keys, pose_skeleton
 from usdhand.rig.presets import FIST
 from usdhand.rig.skeleton import DOF_NAMES, JOINT_INDEX
-from usdhand.deformers.stack import deform
 
 RIGS = ["sample_rig", *GLB_RIGS, "left_rig"]
 

@@ -6,9 +6,9 @@ import pytest
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from usdhand.anatomy import FINGERS, JOINT_NAMES
 from usdhand.geometry.mesh import edges, face_normals, is_closed_manifold, signed_volume
 from usdhand.io.asset import HandAsset
-from usdhand.anatomy import FINGERS, JOINT_NAMES
 from usdhand.io.sample import make_sample_hand
 
 J = {n: i for i, n in enumerate(JOINT_NAMES)}

@@ -10,11 +10,11 @@ from conftest import GLB_PREFIXES, assert_valid_usd
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 import usdhand
+from usdhand.deformers.stack import deform
 from usdhand.rig.pose import PoseError, pose_skeleton
 from usdhand.rig.skeleton import DOF_NAMES
 from usdhand.usd.poseio import pose_times, read_pose, write_pose
 from usdhand.usd.usdskel_skinning import row_matrices
-from usdhand.deformers.stack import deform
 
 
 def _angles(frames: int) -> np.ndarray:

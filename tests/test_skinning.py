@@ -14,13 +14,13 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 from scipy.spatial.transform import Rotation
 
 from usdhand.cli import main
-from usdhand.stages.registry import available
 from usdhand.deformers.skin_stages import rig_skin_weights
 from usdhand.deformers.stack import DeformerStack
 from usdhand.geometry.blend_skinning import dqs, lbs
 from usdhand.rig.pose import clamp_angles, pose_skeleton
 from usdhand.rig.presets import preset_angles
 from usdhand.rig.weights import joint_skin_weights
+from usdhand.stages.registry import available
 from usdhand.usd.rig_check import read_rig
 from usdhand.usd.usdskel_skinning import usdskel_skin_points
 

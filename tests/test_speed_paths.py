@@ -17,6 +17,7 @@ from conftest import GLB_RIGS
 from pxr import Usd, UsdGeom
 
 import usdhand
+from usdhand import ahead
 from usdhand.deformers.stack import DeformerStack
 from usdhand.deformers.sweep_stage import SweepBlend
 from usdhand.geometry import kernels
@@ -24,7 +25,6 @@ from usdhand.geometry.mesh import VertexNormals, face_normals, vertex_face_matri
 from usdhand.geometry.sweep import orientation_at, reconstruct_rest
 from usdhand.rig.pose import clamp_angles, pose_keys, pose_skeleton
 from usdhand.rig.presets import preset_angles
-from usdhand import ahead
 
 POSED_TOLERANCE = 1e-3
 """Max deviation of the sampled sweep from exact eq. (1), in hand lengths, over the presets
@@ -273,8 +273,8 @@ def test_streamed_bake_equals_in_memory_bake(tmp_path, sample_asset, sample_rig)
             np.testing.assert_array_equal(streamed[name][t], memory[name][t])
     assert stage.GetRootLayer().subLayerPaths[0] == "./fist.usdc"
     # and both hold what the deformer and the normals give directly
-    from usdhand.usd.rigio import find_rigged_mesh
     from usdhand.usd.rig_check import read_rig
+    from usdhand.usd.rigio import find_rigged_mesh
 
     rig_stage = Usd.Stage.Open(str(tmp_path / "rig.usdc"))
     rig = read_rig(find_rigged_mesh(rig_stage))

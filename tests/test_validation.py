@@ -11,11 +11,11 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 import usdhand
 from usdhand.cli import main
+from usdhand.errors import RigError
 from usdhand.io.mesh_rules import validate_mesh
 from usdhand.rig import rig_rules as rv
 from usdhand.usd import rig_check as uv
 from usdhand.usd.rig_check import read_rig
-from usdhand.errors import RigError
 
 MESH = "/Hand/SampleHand"
 

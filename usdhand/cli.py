@@ -14,8 +14,8 @@ import traceback
 import warnings
 from pathlib import Path
 
-from usdhand.fileio import interrupt
 from usdhand.diagnostics import filtered_stderr
+from usdhand.fileio import interrupt
 from usdhand.frames import MAX_FRAMES
 
 EXIT_OK, EXIT_CHECK, EXIT_INPUT, EXIT_BUG, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -66,8 +66,8 @@ def _cmd_animate(args) -> int:
 
 
 def _cmd_bake(args) -> int:
-    from usdhand.usd.bake import bake
     from usdhand.diagnostics import terminal_progress
+    from usdhand.usd.bake import bake
 
     stack = [s.strip() for s in args.deformers.split(",") if s.strip()] if args.deformers \
         else None
@@ -90,8 +90,8 @@ def _cmd_info(args) -> int:
 def _cmd_quality(args) -> int:
     import json
 
-    from usdhand.metrics import format_table
     from usdhand.diagnostics import terminal_progress
+    from usdhand.metrics import format_table
     from usdhand.usd.quality import quality_file
 
     rows = quality_file(args.input, args.poses, args.deformers, args.prim,
@@ -102,8 +102,8 @@ def _cmd_quality(args) -> int:
 
 
 def _cmd_render(args) -> int:
-    from usdhand.render.job import parse_size, render_file
     from usdhand.diagnostics import terminal_progress
+    from usdhand.render.job import parse_size, render_file
 
     report = render_file(args.input, args.output, frames=args.frames, turntable=args.turntable,
                          size=parse_size(args.size), fmt=args.format, sheet=args.sheet,

@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from usdhand.deformers.stack import DeformerStack
 from usdhand.errors import UserError
 from usdhand.geometry.intersect import self_intersections
 from usdhand.geometry.measure import PartVolumes, edge_ratios, welded_mesh
@@ -32,7 +33,6 @@ from usdhand.rig.bones import BONES, is_fold, triangle_bones, vertex_bones
 from usdhand.rig.palm import palm_collapse
 from usdhand.rig.pose import angles_from_mapping
 from usdhand.rig.presets import FIST, GRASP, OPEN, POINT
-from usdhand.deformers.stack import DeformerStack
 from usdhand.stages import registry
 
 POSES: dict[str, dict[str, float]] = {"rest": {}, "open": OPEN, "fist": FIST,

@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.stages.base import Deformer, FrameBatch, frames_last
 from usdhand.deformers.palm_stage import PosedPalmGrid, surface_rows
 from usdhand.errors import UserError
 from usdhand.geometry.surface import cross_components, unit_components
 from usdhand.rig.creases import MP_DOFS, working_depth
+from usdhand.stages.base import Deformer, FrameBatch, frames_last
 
 
 class CreaseDeformer(Deformer):

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usdhand.stages.base import FrameBatch
 from usdhand.deformers.sweep_stage import posed_sweep_keys
+from usdhand.errors import RigError
 from usdhand.geometry.joint_planes import joint_gate
 from usdhand.rig.foldjoints import RADIUS_SPAN, fold_joint_keys, fold_joint_name, joint_ring
-from usdhand.errors import RigError
+from usdhand.stages.base import FrameBatch
 
 __all__ = ["RADIUS_SPAN", "FoldJoint", "FoldJoints", "joint_radius"]
 

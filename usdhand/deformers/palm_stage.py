@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.stages.base import Deformer, FrameBatch, frames_last
+from usdhand.anatomy import JOINT_NAMES
 from usdhand.errors import UserError
 from usdhand.geometry.bspline import interpolating_spline
 from usdhand.geometry.surface import offset_from_surface
-from usdhand.anatomy import JOINT_NAMES
+from usdhand.stages.base import Deformer, FrameBatch, frames_last
 
 TANGENTIAL_TOL = 1e-6
 """Tangential residuals (palm widths) below this are left out of eq. (3)."""

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.stages.base import Deformer, FrameBatch, frames_last
 from usdhand.deformers.joints import FoldJoints
 from usdhand.geometry.joint_planes import JointPlanes, joint_pairs
+from usdhand.stages.base import Deformer, FrameBatch, frames_last
 
 
 class SelfIntersectionDeformer(Deformer):

@@ -14,9 +14,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from usdhand.stages.base import Deformer, FrameBatch
 from usdhand.geometry.blend_skinning import dqs, lbs
 from usdhand.rig.weights import joint_skin_weights
+from usdhand.stages.base import Deformer, FrameBatch
 
 
 def rig_skin_weights(rig) -> tuple[np.ndarray, np.ndarray]:

@@ -8,10 +8,10 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
-from usdhand.stages import registry
-from usdhand.stages.base import FrameBatch, frames_last
 from usdhand.errors import UserError
 from usdhand.rig.pose import clamp_angles, pose_angles, pose_skeleton
+from usdhand.stages import registry
+from usdhand.stages.base import FrameBatch, frames_last
 
 BATCH = 16
 """Frames evaluated together: enough to amortize numpy overhead, small enough for memory."""

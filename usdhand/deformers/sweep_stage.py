@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from usdhand.stages.base import Deformer, FrameBatch
 from usdhand.geometry import kernels
 from usdhand.geometry.bspline import interpolating_spline
 from usdhand.geometry.sweep import (
@@ -25,6 +24,7 @@ from usdhand.geometry.sweep import (
 )
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.pose import concatenated_keys, pose_keys
+from usdhand.stages.base import Deformer, FrameBatch
 
 SAMPLES_PER_SEGMENT = 8
 """Orientation/position samples per key segment. The hat interpolation between them is exact

@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.stages.base import Deformer, FrameBatch, frames_last
 from usdhand.deformers.joints import FoldJoints
 from usdhand.deformers.sweep_stage import SweepBlend
 from usdhand.errors import UserError
 from usdhand.geometry import kernels
 from usdhand.geometry.falloff import smoothstep
 from usdhand.geometry.mesh import vertex_face_matrix
+from usdhand.stages.base import Deformer, FrameBatch, frames_last
 
 SCALE_LIMITS = (-0.25, 0.6)
 """Bounds of beta: a fold region's cross-sections shrink by at most 25% or widen by 60%."""

@@ -41,9 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
+from usdhand.anatomy import JOINT_NAMES
 from usdhand.errors import UserError
 from usdhand.io.asset import TRANSFORM_RANGE, HandAsset
-from usdhand.anatomy import JOINT_NAMES
 from usdhand.io.confine import ConfinementError, read_regular, resolve_inside
 from usdhand.io.jointmap import (
     brief_list,

@@ -77,8 +77,8 @@ import json
 import re
 from pathlib import Path
 
-from usdhand.errors import UserError
 from usdhand.anatomy import FINGERS, JOINT_NAMES
+from usdhand.errors import UserError
 from usdhand.io.confine import read_regular
 
 __all__ = [

@@ -69,9 +69,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from usdhand.anatomy import FINGERS, JOINT_NAMES, chain
 from usdhand.errors import UserError
 from usdhand.io.asset import HandAsset
-from usdhand.anatomy import FINGERS, JOINT_NAMES, chain
 
 __all__ = ["make_sample_hand", "MIN_VERTICES", "MAX_VERTICES"]
 

@@ -37,9 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
+from usdhand.anatomy import FINGERS, JOINT_NAMES, chain
 from usdhand.errors import UserError
 from usdhand.io.asset import HandAsset, check_transform
-from usdhand.anatomy import FINGERS, JOINT_NAMES, chain
 from usdhand.io.gltf import compact_weights
 from usdhand.io.jointmap import detect_side, load_joint_map, match_joints, missing_joints
 from usdhand.io.mesh_rules import index_range_problem

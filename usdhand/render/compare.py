@@ -17,9 +17,9 @@ import numpy as np
 import OpenImageIO as oiio
 
 from usdhand.errors import UserError
+from usdhand.fileio.atomic import write_atomically
 from usdhand.fileio.outputs import check_output_file
 from usdhand.io.images import IMAGE_EXTENSIONS, read_image
-from usdhand.fileio.atomic import write_atomically
 
 CHANNELS = "RGBA"
 

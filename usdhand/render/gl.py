@@ -6,7 +6,6 @@ import os
 
 from usdhand.render.glplatform import RenderUnavailable, unavailable
 
-
 DEFAULT_SAMPLES = 0
 """Multisamples per pixel of ``usdhand render`` (0: one sample, edges smoothed by FXAA)."""
 

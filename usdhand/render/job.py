@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 
 from usdhand.errors import UserError
-from usdhand.frames import MAX_FRAMES
 from usdhand.fileio.outputs import check_output_file, check_output_folder
+from usdhand.frames import MAX_FRAMES
+from usdhand.io.images import FORMATS, contact_sheet, sheet_cell, write_image
 from usdhand.render.colors import vertex_colors
 from usdhand.render.gl import DEFAULT_SAMPLES
-from usdhand.io.images import FORMATS, contact_sheet, sheet_cell, write_image
 from usdhand.render.scene import AZIMUTH, BACKGROUND, Framing, HandRenderer
 from usdhand.render.source import REST, RenderSource
 

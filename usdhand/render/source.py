@@ -9,17 +9,16 @@ from functools import cached_property
 import numpy as np
 from pxr import Usd, UsdGeom
 
+from usdhand.deformers.stack import deform
 from usdhand.frames import MAX_FRAMES
 from usdhand.geometry.mesh import triangulate, weld
 from usdhand.render.scene import GuideGeometry, spheres, tubes
 from usdhand.rig.model import HandRig
-from usdhand.usd.poseio import parse_frames
-from usdhand.usd.rigio import find_rigged_mesh
 from usdhand.usd.guides import guide_kinds, guide_points
-from usdhand.usd.poseio import pose_times, read_pose
-from usdhand.usd.stage import UsdInputError, open_stage
+from usdhand.usd.poseio import parse_frames, pose_times, read_pose
 from usdhand.usd.rig_check import check_rig_prim
-from usdhand.deformers.stack import deform
+from usdhand.usd.rigio import find_rigged_mesh
+from usdhand.usd.stage import UsdInputError, open_stage
 
 REST = None
 """The time of an unanimated stage: its default (rest) values."""

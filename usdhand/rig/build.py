@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.errors import UserError
-from usdhand.io.asset import HandAsset
 from usdhand.anatomy import FINGERS, JOINT_NAMES, joint_parents
+from usdhand.errors import RigError, UserError
+from usdhand.io.asset import HandAsset
 from usdhand.resources import sample_file
 from usdhand.rig.binding import bind_sweep
 from usdhand.rig.creases import MP_DOFS, Crease, bind_creases, load_creases
@@ -14,9 +14,8 @@ from usdhand.rig.fit import NotAHandError, check_fit
 from usdhand.rig.keys import KEY_CAP, KEY_RATIO, sweep_keys
 from usdhand.rig.model import DEFAULT_STACK, HandRig
 from usdhand.rig.palm import build_palm
-from usdhand.rig.skeleton import dof_table, hand_frame, joint_axes
 from usdhand.rig.rig_rules import check_rig
-from usdhand.errors import RigError
+from usdhand.rig.skeleton import dof_table, hand_frame, joint_axes
 from usdhand.rig.weights import funnel_weights, skin_weights
 
 WEIGHT_METHODS = ("funnel", "skin")

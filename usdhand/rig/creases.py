@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from usdhand.anatomy import FINGERS
 from usdhand.errors import UserError
 from usdhand.geometry.falloff import smoothstep
-from usdhand.anatomy import FINGERS
 
 MP_DOFS: tuple[str, ...] = tuple(f"{f}_mp_flex" for f in FINGERS)
 """The MP flexion DOFs of eq. (4), in sweep order (thumb, index, middle, ring, little)."""

@@ -17,10 +17,10 @@ from collections.abc import Iterable, Iterator
 import numpy as np
 
 from usdhand.anatomy import FINGERS, chain
-from usdhand.rig.skeleton import JOINT_INDEX, HandFrame
-from usdhand.problems import Problem, Rule, errors
 from usdhand.errors import RigError
 from usdhand.geometry.raycast import pair_hits
+from usdhand.problems import Problem, Rule, errors
+from usdhand.rig.skeleton import JOINT_INDEX, HandFrame
 
 BOUNDS_MARGIN = 0.1
 """How far (in hand lengths, wrist to middle tip) a joint may lie outside the mesh's bounding

@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usdhand.errors import UserError
-from usdhand.geometry.rotations import frame_from_axes, slerp_matrices
 from usdhand.anatomy import chain
-from usdhand.rig.skeleton import JOINT_INDEX, JointAxes
+from usdhand.errors import UserError
 from usdhand.geometry.bspline import chord_length_params
+from usdhand.geometry.rotations import frame_from_axes, slerp_matrices
+from usdhand.rig.skeleton import JOINT_INDEX, JointAxes
 
 KEY_RATIO = 0.45
 """Key offset as a fraction of the shorter bone at a joint (sweep-lessons: 0.45 folds least)."""

@@ -37,11 +37,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from usdhand.anatomy import FINGERS
 from usdhand.geometry.falloff import smoothstep
 from usdhand.geometry.mesh import edges, face_normals
 from usdhand.geometry.raycast import first_hits
 from usdhand.geometry.surface import SplineSurface, foot_points, surface_frames
-from usdhand.anatomy import FINGERS
 from usdhand.rig.skeleton import JOINT_INDEX, HandFrame
 
 ROWS: tuple[float, ...] = (0.0, 0.4, 0.7, 0.88, 1.0)

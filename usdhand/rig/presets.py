@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.errors import UserError
 from usdhand.anatomy import FINGERS
+from usdhand.errors import UserError
 from usdhand.rig.skeleton import DOF_NAMES
 
 FOUR = FINGERS[1:]

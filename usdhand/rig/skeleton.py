@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usdhand.errors import UserError
 from usdhand.anatomy import FINGERS, JOINT_NAMES, chain, joint_parents
+from usdhand.errors import UserError
 
 JOINT_INDEX = {n: i for i, n in enumerate(JOINT_NAMES)}
 

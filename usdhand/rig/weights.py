@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.geometry.falloff import smoothstep
 from usdhand.anatomy import FINGERS, chain
+from usdhand.geometry.falloff import smoothstep
 from usdhand.rig.skeleton import JOINT_INDEX
 
 PALM_POWER = 2.0

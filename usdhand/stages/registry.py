@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from importlib.metadata import entry_points
 
-from usdhand.stages.base import Deformer
 from usdhand.errors import UserError
+from usdhand.stages.base import Deformer
 
 GROUP = "usdhand.deformers"
 _registry: dict[str, type[Deformer]] = {}

@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
+from usdhand.anatomy import JOINT_NAMES, chain, joint_parents
 from usdhand.errors import UserError
 from usdhand.io.asset import HandAsset
-from usdhand.anatomy import JOINT_NAMES, chain, joint_parents
 
 __all__ = ["bone_frames", "joint_paths", "new_stage_for", "write_asset"]
 

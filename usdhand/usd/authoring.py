@@ -8,21 +8,23 @@ from pathlib import Path
 import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
 
+from usdhand.anatomy import JOINT_NAMES
 from usdhand.frames import MAX_FRAMES, check_frame_range
 from usdhand.io.asset import HandAsset
-from usdhand.anatomy import JOINT_NAMES
+from usdhand.io.jointmap import load_joint_map
+from usdhand.io.loaders import load_hand
 from usdhand.io.usdskel import find_hand_mesh
 from usdhand.rig.build import build_rig
+from usdhand.rig.crease_files import load_crease_source, template_image
 from usdhand.rig.creases import DEFAULT_MASK_DEPTH_MM
 from usdhand.rig.model import HandRig
 from usdhand.rig.pose import clamp_angles
 from usdhand.rig.presets import preset_angles
 from usdhand.usd.assetio import new_stage_for
-from usdhand.usd.rigio import find_rigged_mesh
 from usdhand.usd.guides import write_guides
 from usdhand.usd.poseio import write_pose
-from usdhand.usd.rigio import write_rig
 from usdhand.usd.rig_check import read_rig
+from usdhand.usd.rigio import find_rigged_mesh, write_rig
 from usdhand.usd.stage import (
     USD_EXTENSIONS,
     UsdInputError,
@@ -32,10 +34,6 @@ from usdhand.usd.stage import (
     new_layer_over,
     open_stage,
 )
-from usdhand.io.jointmap import load_joint_map
-from usdhand.io.loaders import load_hand
-from usdhand.rig.crease_files import load_crease_source
-from usdhand.rig.crease_files import template_image
 
 FPS = 24.0
 

@@ -7,7 +7,6 @@ write is atomic.
 """
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,20 +14,21 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom
 
+from usdhand.ahead import Ahead, deforming_processes
 from usdhand.deformers.stack import BATCH, DeformerStack
-from usdhand.frames import MAX_FRAMES, check_frame_range
+from usdhand.frames import MAX_FRAMES
 from usdhand.geometry import kernels
 from usdhand.geometry.mesh import VertexNormals, triangulate, weld
 from usdhand.rig.pose import clamp_angles
-from usdhand.ahead import Ahead, deforming_processes
 from usdhand.usd.guides import (
     guide_points,
     guide_targets,
     present_guide_kinds,
     write_guide_samples,
 )
-from usdhand.usd.poseio import pose_times, read_pose
-from usdhand.usd.rigio import has_rig
+from usdhand.usd.poseio import parse_frames, read_pose
+from usdhand.usd.rig_check import check_rig_prim
+from usdhand.usd.rigio import find_rigged_mesh
 from usdhand.usd.stage import (
     UsdInputError,
     check_output_path,
@@ -39,7 +39,6 @@ from usdhand.usd.stage import (
     relative_sublayers,
     write_atomically,
 )
-from usdhand.usd.rig_check import check_rig_prim
 from usdhand.usd.vtarray import vec3f_array
 
 

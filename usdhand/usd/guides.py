@@ -26,11 +26,11 @@ import numpy as np
 import scipy.sparse as sp
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
-from usdhand.stages.base import FrameBatch, frames_last
 from usdhand.geometry.bspline import interpolation_operator
 from usdhand.geometry.mesh import extent
 from usdhand.rig.model import HandRig
 from usdhand.rig.pose import concatenated_keys, pose_skeleton
+from usdhand.stages.base import FrameBatch, frames_last
 from usdhand.usd.vtarray import vec3f_array
 
 CURVE_SAMPLES = 48

@@ -15,9 +15,9 @@ import numpy as np
 from pxr import Usd, UsdGeom
 
 from usdhand.problems import ERROR, Problem
-from usdhand.usd.rig_check import ATTRIBUTES, validate_and_read
 from usdhand.stages.registry import available
 from usdhand.usd.poseio import pose_times
+from usdhand.usd.rig_check import ATTRIBUTES, validate_and_read
 from usdhand.usd.rigio import find_rigged_mesh
 from usdhand.usd.stage import open_stage
 

@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
-from usdhand.geometry.surface import SplineSurface
 from usdhand.anatomy import JOINT_NAMES
+from usdhand.errors import RigError
+from usdhand.geometry.surface import SplineSurface
 from usdhand.rig.creases import Crease, CreaseRig
 from usdhand.rig.palm import PalmRig
-from usdhand.errors import RigError
 
 T = Sdf.ValueTypeNames
 

@@ -10,9 +10,9 @@ from pxr import UsdGeom
 
 from usdhand.geometry.mesh import triangulate
 from usdhand.metrics import QualityRow, parse_poses, parse_stacks, quality_report
+from usdhand.usd.rig_check import check_rig_prim
 from usdhand.usd.rigio import find_rigged_mesh
 from usdhand.usd.stage import UsdInputError, open_stage
-from usdhand.usd.rig_check import check_rig_prim
 
 GLTF = (".glb", ".gltf")
 

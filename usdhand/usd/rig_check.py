@@ -16,13 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 from pxr import Sdf, Tf, Usd
 
-from usdhand.rig.model import SCHEMA_VERSION, HandRig
-from usdhand.rig.skeleton import DOF_NAMES
-from usdhand.rig.rig_rules import RIG_RULES, InvalidRigError, validate_rig
+from usdhand.geometry.mesh import triangulate
 from usdhand.io.mesh_rules import index_range_problem, validate_mesh
 from usdhand.problems import ERROR, Problem, Rule, errors
-from usdhand.errors import RigError
-from usdhand.geometry.mesh import triangulate
+from usdhand.rig.model import SCHEMA_VERSION, HandRig
+from usdhand.rig.rig_rules import RIG_RULES, InvalidRigError, validate_rig
+from usdhand.rig.skeleton import DOF_NAMES
 from usdhand.usd.poseio import pose_times
 from usdhand.usd.rigio import has_rig, read_unchecked
 

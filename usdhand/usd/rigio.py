@@ -9,14 +9,13 @@ from __future__ import annotations
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
+from usdhand.errors import RigError
 from usdhand.geometry.bspline import chord_length_params
 from usdhand.geometry.mesh import triangulate
 from usdhand.geometry.rotations import matrices_to_quats, quats_to_matrices
-
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.model import SCHEMA_VERSION, HandRig
 from usdhand.rig.skeleton import JOINT_INDEX, DofTable, HandFrame, JointAxes, dof_joint
-from usdhand.errors import RigError
 from usdhand.usd.palmio import read_palm, write_palm
 from usdhand.usd.schema import SCHEMA_NAME
 from usdhand.usd.stage import UsdInputError

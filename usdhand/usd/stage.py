@@ -3,18 +3,17 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 from pxr import Ar, Sdf, Tf, Usd, UsdGeom
 
-from usdhand.fileio import atomic, interrupt
-from usdhand.errors import OutputError, UserError
-from usdhand.io.confine import ConfinementError, MissingFile, resolve_inside, trusted_roots
-from usdhand.fileio.outputs import check_output_file, is_full, is_no_space, no_space_error
 from usdhand.ahead import fork_frozen
+from usdhand.errors import OutputError, UserError
+from usdhand.fileio import atomic, interrupt
+from usdhand.fileio.outputs import check_output_file
+from usdhand.io.confine import ConfinementError, MissingFile, resolve_inside, trusted_roots
 
 USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
 
