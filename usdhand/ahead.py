@@ -37,8 +37,8 @@ def keep_heap() -> None:
     instead of faulting in fresh ones (measured in one process, alternating: the default
     stack at 7,500 vertices 0.60 -> 0.55 ms per frame, at 30,000 1.97-2.15 -> 1.75-1.86).
     Only for processes usdhand owns (the bake's deforming child): it is process-wide."""
-    import ctypes
-    import ctypes.util
+    import ctypes  # lazy: start-up time
+    import ctypes.util  # lazy: start-up time
 
     name = ctypes.util.find_library("c")
     try:
@@ -57,7 +57,7 @@ def fork_frozen() -> int:
     it, which would copy those pages (measured: building the stages at 30,000 vertices took
     210-220 ms in a plain forked child, 133-150 ms in a frozen one, 110-160 ms unforked).
     The parent unfreezes at once."""
-    import gc
+    import gc  # lazy: start-up time
 
     gc.freeze()
     try:
@@ -134,7 +134,7 @@ class _Worker:
     """One forked producer: its pid, its pipes and its slots in shared memory."""
 
     def __init__(self, slot_bytes: int) -> None:
-        from multiprocessing.connection import Pipe
+        from multiprocessing.connection import Pipe  # lazy: start-up time
 
         size = max(int(slot_bytes), 1)
         self.shared = mmap.mmap(-1, SLOTS * size)

@@ -22,8 +22,8 @@ EXIT_OK, EXIT_CHECK, EXIT_INPUT, EXIT_BUG, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
 def _cmd_sample(args) -> int:
-    from usdhand.io.sample import make_sample_hand
-    from usdhand.usd.authoring import write_sample
+    from usdhand.io.sample import make_sample_hand  # lazy: start-up time
+    from usdhand.usd.authoring import write_sample  # lazy: start-up time
 
     out = write_sample(make_sample_hand(args.vertices, args.side), args.output)
     print(f"wrote {out} ({args.side} sample hand, ~{args.vertices} vertices)")
@@ -31,7 +31,7 @@ def _cmd_sample(args) -> int:
 
 
 def _cmd_rig(args) -> int:
-    from usdhand.usd.authoring import rig_file
+    from usdhand.usd.authoring import rig_file  # lazy: start-up time
 
     report = rig_file(args.input, args.output, weights=args.weights, joint_map=args.joint_map,
                       prim_path=args.prim, creases=args.creases,
@@ -48,7 +48,7 @@ def _cmd_rig(args) -> int:
 
 
 def _cmd_creases(args) -> int:
-    from usdhand.usd.authoring import write_crease_template
+    from usdhand.usd.authoring import write_crease_template  # lazy: start-up time
 
     out = write_crease_template(args.input, args.template, args.size, args.prim)
     print(f"wrote {out}: the palm's (u, v) square; paint creases in white, then "
@@ -57,7 +57,7 @@ def _cmd_creases(args) -> int:
 
 
 def _cmd_animate(args) -> int:
-    from usdhand.usd.authoring import animate_file
+    from usdhand.usd.authoring import animate_file  # lazy: start-up time
 
     out, n = animate_file(args.input, args.preset, args.output, args.frames, args.prim,
                           max_frames=args.max_frames)
@@ -66,8 +66,8 @@ def _cmd_animate(args) -> int:
 
 
 def _cmd_bake(args) -> int:
-    from usdhand.diagnostics import terminal_progress
-    from usdhand.usd.bake import bake
+    from usdhand.diagnostics import terminal_progress  # lazy: start-up time
+    from usdhand.usd.bake import bake  # lazy: start-up time
 
     stack = [s.strip() for s in args.deformers.split(",") if s.strip()] if args.deformers \
         else None
@@ -81,18 +81,18 @@ def _cmd_bake(args) -> int:
 
 
 def _cmd_info(args) -> int:
-    from usdhand.usd.info import rig_info
+    from usdhand.usd.info import rig_info  # lazy: start-up time
 
     info = rig_info(args.input, args.prim)
     print(info.text())
     return EXIT_OK if info.ok else EXIT_CHECK
 
 def _cmd_quality(args) -> int:
-    import json
+    import json  # lazy: start-up time
 
-    from usdhand.diagnostics import terminal_progress
-    from usdhand.metrics import format_table
-    from usdhand.usd.quality import quality_file
+    from usdhand.diagnostics import terminal_progress  # lazy: start-up time
+    from usdhand.metrics import format_table  # lazy: start-up time
+    from usdhand.usd.quality import quality_file  # lazy: start-up time
 
     rows = quality_file(args.input, args.poses, args.deformers, args.prim,
                         progress=terminal_progress("measuring"))
@@ -102,8 +102,8 @@ def _cmd_quality(args) -> int:
 
 
 def _cmd_render(args) -> int:
-    from usdhand.diagnostics import terminal_progress
-    from usdhand.render.job import parse_size, render_file
+    from usdhand.diagnostics import terminal_progress  # lazy: start-up time
+    from usdhand.render.job import parse_size, render_file  # lazy: start-up time
 
     report = render_file(args.input, args.output, frames=args.frames, turntable=args.turntable,
                          size=parse_size(args.size), fmt=args.format, sheet=args.sheet,
@@ -116,7 +116,7 @@ def _cmd_render(args) -> int:
 
 
 def _cmd_compare(args) -> int:
-    from usdhand.render.compare import Thresholds, compare_paths
+    from usdhand.render.compare import Thresholds, compare_paths  # lazy: start-up time
 
     given = {k: getattr(args, k) for k in ("fail", "failpercent", "hardfail", "warn")}
     th = Thresholds(**{k: v for k, v in given.items() if v is not None})
@@ -130,7 +130,7 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    from usdhand.demo import run_demo
+    from usdhand.demo import run_demo  # lazy: start-up time
 
     run_demo(Path(args.output), vertices=args.vertices)
     return EXIT_OK
@@ -298,7 +298,7 @@ def _interrupted(verb: str | None) -> int:
 
 def _failed(args: argparse.Namespace, exc: BaseException) -> int:
     """One line for a failure: exit 2 for the user's mistakes, 3 for a bug in usdhand."""
-    from usdhand.errors import is_user_error
+    from usdhand.errors import is_user_error  # lazy: start-up time
 
     if args.debug:
         traceback.print_exc()

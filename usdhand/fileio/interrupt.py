@@ -115,7 +115,7 @@ def forget_unhandled_mark() -> None:
     keeps the mark in a global, cleared here; later versions keep it where this cannot
     reach, and the process still ends by SIGINT there.
     """
-    import ctypes
+    import ctypes  # lazy: start-up time
 
     try:
         ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0

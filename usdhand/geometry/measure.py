@@ -77,8 +77,8 @@ class PartVolumes:
     """
 
     def __init__(self, triangles: np.ndarray, labels: np.ndarray, n_labels: int) -> None:
-        import scipy.sparse as sp
-        from scipy.sparse.csgraph import connected_components
+        import scipy.sparse as sp  # lazy: start-up time
+        from scipy.sparse.csgraph import connected_components  # lazy: start-up time
 
         t = np.asarray(triangles, dtype=np.int64)
         labels = np.asarray(labels, dtype=np.int64)

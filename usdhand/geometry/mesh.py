@@ -31,7 +31,7 @@ def weld(points: np.ndarray, tol: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """
     p = np.asarray(points, dtype=np.float64)
     if tol > 0:
-        from scipy.spatial import cKDTree
+        from scipy.spatial import cKDTree  # lazy: start-up time
 
         pairs = cKDTree(p).query_pairs(tol, output_type="ndarray")
         n = len(p)

@@ -28,13 +28,13 @@ Loader = Callable[..., HandAsset]
 
 
 def _gltf(path, prim_path=None, joint_map=None):
-    from usdhand.io.gltf import read_gltf
+    from usdhand.io.gltf import read_gltf  # lazy: start-up time
 
     return read_gltf(path, joint_map=joint_map, mesh_node=prim_path)
 
 
 def _usd(path, prim_path=None, joint_map=None):
-    from usdhand.io.usdskel import read_usdskel
+    from usdhand.io.usdskel import read_usdskel  # lazy: start-up time
 
     return read_usdskel(path, prim_path=prim_path, joint_map=joint_map)
 

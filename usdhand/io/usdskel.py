@@ -50,7 +50,7 @@ _TIPS = {chain(f)[-1]: chain(f)[-2] for f in FINGERS}  # tip -> its DIP/IP
 
 
 def _pxr():
-    from pxr import Sdf, Usd, UsdGeom, UsdSkel
+    from pxr import Sdf, Usd, UsdGeom, UsdSkel  # lazy: start-up time
 
     return Sdf, Usd, UsdGeom, UsdSkel
 
@@ -192,7 +192,7 @@ def read_usdskel(path, prim_path: str | None = None,
     side : ``"left"``/``"right"`` to pick one hand of a two-handed skeleton.
     """
     Sdf, Usd, UsdGeom, UsdSkel = _pxr()
-    from pxr import Tf
+    from pxr import Tf  # lazy: start-up time
 
     path = Path(path)
     if not path.exists():

@@ -26,11 +26,11 @@ def offscreen_renderer(width: int, height: int, samples: int = 4):
 def renderer_info() -> dict[str, str]:
     """The GL renderer and version strings of a throw-away 8x8 context, plus the Python
     packages that shape the pixels (recorded beside the golden images)."""
-    from importlib.metadata import version
+    from importlib.metadata import version  # lazy: start-up time
 
     r = offscreen_renderer(8, 8)
     try:
-        from OpenGL import GL
+        from OpenGL import GL  # lazy: start-up time
 
         info = {"platform": os.environ["PYOPENGL_PLATFORM"],
                 "renderer": GL.glGetString(GL.GL_RENDERER).decode(),

@@ -30,7 +30,7 @@ def pyrender() -> ModuleType:
     if not hasattr(np, "infty"):
         np.infty = np.inf
     try:
-        import pyrender as module
+        import pyrender as module  # lazy: start-up time
     except (ImportError, OSError) as exc:  # PyOpenGL cannot load the platform's library
         raise unavailable(exc) from exc
     return module

@@ -144,7 +144,7 @@ def tubes(points: np.ndarray, counts: np.ndarray, colors: np.ndarray, radius: fl
 
 def spheres(points: np.ndarray, colors: np.ndarray, radius: float) -> GuideGeometry:
     """A small icosphere at every point."""
-    import trimesh
+    import trimesh  # lazy: start-up time
 
     ico = trimesh.creation.icosphere(subdivisions=1, radius=radius)
     nv = len(ico.vertices)

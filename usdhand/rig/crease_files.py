@@ -56,7 +56,7 @@ class CreaseSource:
 
 def read_mask(path: str | Path) -> np.ndarray:
     """A painted mask as (H, W) floats in [0, 1]: min(R, G, B) (or the single channel)."""
-    import OpenImageIO as oiio
+    import OpenImageIO as oiio  # lazy: start-up time
 
     p = _regular(Path(path))
     buf = oiio.ImageBuf(str(p))
@@ -94,7 +94,7 @@ def template_image(rig, size: int = TEMPLATE_SIZE) -> np.ndarray:
     """(size, size, 3) float image: palm vertices (blue, brighter where the palm result is
     fully used), the interpolation points (fixed green, changeable red), the finger bases,
     the existing creases (orange) and labels."""
-    import OpenImageIO as oiio
+    import OpenImageIO as oiio  # lazy: start-up time
 
     palm = rig.palm
     if palm is None:

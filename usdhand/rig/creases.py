@@ -121,7 +121,7 @@ def mask_profile(mask: np.ndarray, uv: np.ndarray) -> np.ndarray:
     the stroke's edge and e_max its largest value in that stroke (the half-width), so a stroke
     painted around a polyline gives the polyline's profile; sampled bilinearly.
     """
-    from scipy import ndimage  # here, not at module level: loading a rig needs no ndimage
+    from scipy import ndimage  # lazy: start-up time (loading a rig needs no ndimage)
 
     paint = np.clip((mask - PAINT_THRESHOLD) / (1.0 - PAINT_THRESHOLD), 0.0, 1.0)
     inside = paint > 0

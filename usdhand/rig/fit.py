@@ -84,7 +84,7 @@ class PhalangesHaveSkin(FitRule):
     description = f"each phalanx has >= {MIN_NEAR} vertices within its length of its middle"
 
     def check(self, points, triangles, joints, frame):
-        from scipy.spatial import cKDTree
+        from scipy.spatial import cKDTree  # lazy: start-up time
 
         tree = cKDTree(points)
         for finger in FINGERS:
@@ -121,7 +121,7 @@ class TriangleSpheres:
     """A mesh's triangles with their bounding spheres, to cast rays at the few near a bone."""
 
     def __init__(self, points: np.ndarray, triangles: np.ndarray) -> None:
-        from scipy.spatial import cKDTree
+        from scipy.spatial import cKDTree  # lazy: start-up time
 
         self.points, self.triangles = points, triangles
         corners = points[triangles]

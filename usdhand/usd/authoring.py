@@ -180,7 +180,7 @@ def write_crease_template(input_path: str, output: str, size: int = 1024,
                           prim_path: str | None = None) -> Path:
     """Write the palm's (u, v) square of a rigged mesh as an image (PNG or EXR) to paint
     creases on."""
-    from usdhand.io.images import write_image
+    from usdhand.io.images import write_image  # lazy: start-up time (OpenImageIO)
 
     stage = open_stage(input_path)
     check_output_path(output, [input_path, *layer_paths(stage)])

@@ -182,7 +182,7 @@ def _stream_to_crate(layer: Sdf.Layer, output_path: str,
 def _unbind_skeleton(prim: Usd.Prim) -> None:
     """The baked points are final: block the mesh's UsdSkel binding so that a skinning
     renderer does not deform them a second time (e.g. by the SkelAnimation that drove them)."""
-    from pxr import UsdSkel
+    from pxr import UsdSkel  # lazy: start-up time
 
     rel = prim.GetRelationship("skel:skeleton")
     if rel and rel.GetTargets():

@@ -26,6 +26,8 @@ import numpy as np
 import scipy.sparse as sp
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
+from usdhand.deformers.palm_stage import PosedPalmGrid
+from usdhand.deformers.sweep_stage import SweepBlend
 from usdhand.geometry.bspline import interpolation_operator
 from usdhand.geometry.mesh import extent
 from usdhand.rig.model import HandRig
@@ -140,8 +142,6 @@ def _per_rig(rig: HandRig, name: str, compute: Callable[[], object]):
 
 def _host_sweep(rig: HandRig):
     """The sweeps evaluated at the palm's host-triangle vertices, and the corner index."""
-    from usdhand.deformers.sweep_stage import SweepBlend
-
     host = rig.palm.host_triangles
     ids, where = np.unique(host, return_inverse=True)
     return (SweepBlend(rig.sweeps, rig.parents, rig.bind_t[ids], rig.bind_tdh[ids],
@@ -149,8 +149,6 @@ def _host_sweep(rig: HandRig):
 
 
 def _posed_palm_grid(rig: HandRig):
-    from usdhand.deformers.palm_stage import PosedPalmGrid
-
     return PosedPalmGrid(rig)
 
 

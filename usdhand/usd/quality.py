@@ -9,7 +9,9 @@ import numpy as np
 from pxr import UsdGeom
 
 from usdhand.geometry.mesh import triangulate
+from usdhand.io.loaders import load_hand
 from usdhand.metrics import QualityRow, parse_poses, parse_stacks, quality_report
+from usdhand.rig.build import build_rig
 from usdhand.usd.rig_check import check_rig_prim
 from usdhand.usd.rigio import find_rigged_mesh
 from usdhand.usd.stage import UsdInputError, open_stage
@@ -21,9 +23,6 @@ def read_rigged_mesh(path: str, prim_path: str | None = None):
     """(rig, triangles (T, 3)) of the rigged mesh of ``path``. A glTF/GLB file is rigged in
     memory exactly as ``usdhand rig`` would (default weights and creases)."""
     if Path(path).suffix.lower() in GLTF:
-        from usdhand.io.loaders import load_hand
-        from usdhand.rig.build import build_rig
-
         asset = load_hand(path, prim_path=prim_path)
         return build_rig(asset), np.asarray(asset.triangles, dtype=np.int64)
     stage = open_stage(path)

@@ -44,7 +44,7 @@ def register_schema() -> None:
         return
     folder = schema_dir()
     if any(name == "pxr" or name.startswith("pxr.") for name in sys.modules):
-        from pxr import Plug
+        from pxr import Plug  # lazy: start-up time
 
         if Plug.Registry().GetPluginWithName(PLUGIN_NAME) is None:
             Plug.Registry().RegisterPlugins(str(folder))

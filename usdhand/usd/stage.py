@@ -154,7 +154,7 @@ def probe_crate_files(shown: Path, paths: list[str]) -> set[str]:
     it is a fork where the platform has one (no start-up: the cost is the reading itself),
     else a fresh interpreter (~0.2-0.5 s). Text layers are opened in-process directly.
     """
-    import signal
+    import signal  # lazy: start-up time
 
     if not paths:
         return set()
@@ -198,8 +198,8 @@ def _bound_child(paths: list[str]) -> None:
     :func:`probe_timeout` seconds of CPU (RLIMIT_CPU), and at
     most :data:`PROBE_MEMORY` (+ 16 x the files' size) of new data (RLIMIT_DATA, on top of
     what it inherited), so a corrupted count fails at once as an allocation error."""
-    import resource
-    import signal
+    import resource  # lazy: start-up time
+    import signal  # lazy: start-up time
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
@@ -252,7 +252,7 @@ def _probe_forked(paths: list[str]) -> tuple[int | str | Unreadable | None, set[
     pid = fork_frozen()
     if pid == 0:  # the child: read, say nothing, and leave without running any cleanup
         try:
-            import faulthandler
+            import faulthandler  # lazy: start-up time
 
             os.close(r)
             faulthandler.disable()  # a crash here is the expected report, not a bug
@@ -288,8 +288,8 @@ def _wait_reading(pid: int, r: int, timeout: float) -> bytes | None:
     past ``timeout`` seconds. Returns as soon as the child ends: at the pipe's end of file
     (the child holds its only write end) or, where Linux has pidfds, when the child's pidfd
     becomes readable (even if some other process inherited the write end)."""
-    import select
-    import time
+    import select  # lazy: start-up time
+    import time  # lazy: start-up time
 
     deadline = time.monotonic() + timeout
     try:
@@ -323,8 +323,8 @@ def _wait_reading(pid: int, r: int, timeout: float) -> bytes | None:
 
 def _probe_spawned(paths: list[str]) -> tuple[int | str | Unreadable | None, set[str]]:
     """Run the probe in a fresh interpreter (where there is no fork), bounded alike."""
-    import subprocess
-    import sys
+    import subprocess  # lazy: start-up time
+    import sys  # lazy: start-up time
 
     code = ("import os, sys\nfrom usdhand.usd.stage import _bound_child, _read_everything, "
             "_report\n_bound_child(sys.argv[1:])\n"
