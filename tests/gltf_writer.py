@@ -2,7 +2,7 @@
 
 :func:`gltf_doc` + :func:`pack` write any mesh and flat joint list as .glb or .gltf (damaged
 variants are made by editing the document). :func:`write_generated_hand` writes the sample hand
-as a skinned GLB laid out like the WebXR generic hand (``../shared/data``), so every test on
+as a skinned GLB laid out like the WebXR generic hand, so every test on
 a real skinned hand runs in a fresh clone too: WebXR joint names, the 25 joints flat siblings
 under an ``Armature`` node (chains inferred from the names), node TRS rotations in WebXR's
 joint convention (-Z along the bone), JOINTS_0 (u8) / WEIGHTS_0 with 4 influences, inverse

@@ -1,4 +1,4 @@
-"""The whole-process bake (issue 14): the deforming work shared by several forked children
+"""The whole-process bake: the deforming work shared by several forked children
 (the same bytes as one process, items in order, errors raised), and the volume stage's
 edge-wise cone sums against the per-triangle determinants they replace."""
 from __future__ import annotations

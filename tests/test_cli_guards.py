@@ -1,4 +1,4 @@
-"""The CLI's guards (issue 19): outputs are regular files, frame ranges are bounded before
+"""The CLI's guards: outputs are regular files, frame ranges are bounded before
 anything is allocated, a full disk is one line, a bug is exit 3 (not 2), a signal at any
 moment (even one that pxr's module loader swallows) means exit 130 and no replaced output,
 and neither numpy's RuntimeWarnings nor usd-core's raw stderr lines reach the user."""

@@ -1,4 +1,4 @@
-"""Issue 19, the input side: files named inside an input are confined and bounded; hostile
+"""The guards' input side: files named inside an input are confined and bounded; hostile
 glTFs (URIs, deep chains, deep JSON, out-of-range transforms) give exit 2 and one line naming
 the file (and node/buffer); strace shows no file outside the input's folder is ever opened.
 

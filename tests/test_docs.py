@@ -99,3 +99,50 @@ def test_the_patterns_catch_what_they_are_for():
     assert LINK.findall("[a](docs/x.md#y) and [b](https://example.com)") == \
         ["docs/x.md#y", "https://example.com"]
     assert "palm-surface-31" in anchors(ROOT / "docs" / "method.md")
+
+
+CODE_OUTSIDE = re.compile(r"DESIGN\.md|sweep-lessons|\.\./shared|notes/platform|"
+                          r"\bissues? #?\d+", re.IGNORECASE)
+"""What no docstring or comment of the code may point at: files outside the repository and
+issue numbers."""
+
+
+def _docstrings_and_comments(path: Path) -> list[tuple[int, str]]:
+    """(line, text) of every comment and docstring of a Python file."""
+    import ast
+    import io
+    import tokenize
+
+    src = path.read_text(encoding="utf-8")
+    out = [(tok.start[0], tok.string) for tok in tokenize.generate_tokens(io.StringIO(src).readline)
+           if tok.type == tokenize.COMMENT]
+    for node in ast.walk(ast.parse(src)):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = node.body
+        else:
+            continue
+        for i, stmt in enumerate(body):  # the docstring, and the attribute docstrings after it
+            if isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant) \
+                    and isinstance(stmt.value.value, str):
+                out.append((stmt.lineno, stmt.value.value))
+    return out
+
+
+CODE = sorted(p for folder in ("usdhand", "tests", "benchmarks")
+              for p in (ROOT / folder).rglob("*.py"))
+
+
+@pytest.mark.parametrize("path", CODE, ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_no_docstring_or_comment_points_outside_the_repository(path):
+    found = [f"{path.name}:{line}: {m.group(0)}" for line, text in _docstrings_and_comments(path)
+             for m in CODE_OUTSIDE.finditer(text)]
+    assert not found, found
+
+
+def test_the_code_pattern_catches_what_it_is_for():
+    for bad in ("DESIGN.md", "notes/sweep-lessons.md", "../shared/data", "notes/platform.md",
+                "issue 4", "Issue #19"):
+        assert CODE_OUTSIDE.search(bad), bad
+    assert not CODE_OUTSIDE.search("tissue 15 mm")
+    assert _docstrings_and_comments(Path(__file__))  # this file has both
+

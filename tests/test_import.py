@@ -167,7 +167,7 @@ def test_generated_glb_is_the_sample_hand_split_at_seams(generated_glb_asset):
 
 
 def test_real_glb_counts(shared_glb_asset):
-    """Facts of the WebXR file (../shared/data/README.md)."""
+    """Facts of the WebXR generic hand file."""
     a = shared_glb_asset
     assert a.points.shape == (1360, 3) and len(a.face_counts) == 2314
     distinct, uses = welded_edge_uses(a)

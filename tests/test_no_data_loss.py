@@ -41,7 +41,7 @@ TIMEOUT = 120.0
 
 @pytest.fixture(scope="module")
 def long_anim(tmp_path_factory) -> Path:
-    """A 1,500-vertex rigged hand with a 2,000-frame fist animation (a bake of ~5 s)."""
+    """A 1,500-vertex rigged hand with a 2,000-frame fist animation."""
     d = tmp_path_factory.mktemp("long")
     usdhand.write_sample(usdhand.make_sample_hand(1500, "right"), str(d / "hand.usda"))
     usdhand.rig_file(str(d / "hand.usda"), str(d / "rigged.usda"))

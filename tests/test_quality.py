@@ -143,7 +143,7 @@ def test_report_rows_rest_and_fist(coarse):
         assert fist.contact_mm > 10.0 and fist.contact_pairs > 0
         assert fist.edge_min < 1.0 < fist.edge_max
         assert fist.worst_segment[0] in BONES
-    # rigid cross-sections alone lose volume in the bent joints (sweep-lessons 5)
+    # rigid cross-sections alone lose volume in the bent joints
     assert rows[1].volume_change < -0.5 and rows[1].worst_segment[1] < -5.0
 
 

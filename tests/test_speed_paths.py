@@ -1,4 +1,4 @@
-"""The fast paths (issue 6) against the reference evaluations they replace.
+"""The fast paths against the reference evaluations they replace.
 
 - the sweep stage's sparse sampled operator vs eq. (1) evaluated exactly in float64;
 - the batched normals (numpy and, when installed, numba) vs per-frame float64 normals;

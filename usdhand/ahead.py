@@ -1,7 +1,7 @@
 """Compute a bake's batches in forked processes while this one writes them to USD.
 
 The pxr bindings hold Python's GIL while they convert arrays and save a layer, so a thread
-cannot overlap deformation with writing (measured: no gain); forked children can. They are
+cannot overlap deformation with writing; forked children can. They are
 forked as soon as the rig is read: they inherit the rig and the deformer stack, build the
 stages while the parent prepares the output, run the batch generator (one share of the
 batches each, round-robin, :func:`deforming_processes`) and put each batch's arrays into one
@@ -34,8 +34,7 @@ see :func:`keep_heap`."""
 def keep_heap() -> None:
     """Let this process's C heap keep freed memory and serve large blocks itself (glibc's
     ``mallopt``; nothing elsewhere), so each batch's arrays reuse the previous batch's pages
-    instead of faulting in fresh ones (measured in one process, alternating: the default
-    stack at 7,500 vertices 0.60 -> 0.55 ms per frame, at 30,000 1.97-2.15 -> 1.75-1.86).
+    instead of faulting in fresh ones (docs/performance.md).
     Only for processes usdhand owns (the bake's deforming child): it is process-wide."""
     import ctypes  # lazy: start-up time
     import ctypes.util  # lazy: start-up time
@@ -54,8 +53,7 @@ def keep_heap() -> None:
 def fork_frozen() -> int:
     """``os.fork()`` with the garbage collector's objects frozen first (:func:`gc.freeze`):
     the child's collections then skip everything it inherited instead of writing to all of
-    it, which would copy those pages (measured: building the stages at 30,000 vertices took
-    210-220 ms in a plain forked child, 133-150 ms in a frozen one, 110-160 ms unforked).
+    it, which would copy those pages (docs/performance.md).
     The parent unfreezes at once."""
     import gc  # lazy: start-up time
 
@@ -80,10 +78,9 @@ def parallel() -> bool:
 def deforming_processes(batches: int) -> int:
     """How many forked children share a bake of ``batches`` batches (when :func:`parallel`):
     ``USDHAND_BAKE_PROCESSES`` minus one (the writing process) when it is set, else one per
-    CPU, with at least two batches each. With one child the writer's core idled most of the
-    bake (numpy kernels, 7,500 vertices, 1,200 frames: the writer needs 1.3 s of CPU after
-    the fork, the deforming 3.3 s); with one per CPU the writer and the children share the
-    cores (each child builds the stages itself: 60-200 ms of CPU, in parallel)."""
+    CPU, with at least two batches each: with one child the writer's core idles most of the
+    bake; with one per CPU the writer and the children share the cores (each child builds
+    the stages itself, in parallel; docs/performance.md)."""
     asked = os.environ.get("USDHAND_BAKE_PROCESSES", "")
     if asked.isdigit() and int(asked) >= 2:
         return int(asked) - 1

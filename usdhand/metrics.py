@@ -1,4 +1,4 @@
-"""The quality report (``usdhand quality``, issue 4): how well deformer stacks keep a hand's
+"""The quality report (``usdhand quality``): how well deformer stacks keep a hand's
 shape, in figures, one row per stack and pose (no pxr; the input is read by
 :mod:`usdhand.usd.quality`).
 

@@ -1,7 +1,7 @@
 """The finger joints a hand folds at, shared by the ``selfIntersection`` and ``volume`` stages.
 
 Every joint a sweep bends through gets one (:mod:`usdhand.rig.foldjoints`): MP, PIP and DIP
-of the fingers, MP and IP of the thumb; not the CMC (sweep-lessons 3) and not the tip. Each
+of the fingers, MP and IP of the thumb; not the CMC and not the tip. Each
 is the sweep's joint key (at rest on the joint, posed with half the joint's rotation), so its
 posed frame's z axis is the normal of the joint's bisector plane, x its palmar and y its
 lateral direction in that plane.

@@ -1,4 +1,4 @@
-"""Running a stack of deformer stages over frames, in batches (DESIGN.md, "The deformer")."""
+"""Running a stack of deformer stages over frames, in batches."""
 from __future__ import annotations
 
 import os
@@ -19,8 +19,7 @@ BATCH = 16
 
 THREAD_MIN_POINTS = 60_000
 """Vertex-frames per batch below which :meth:`DeformerStack.batches` stays on one thread by
-default (measured: 2 threads ran the 1,500-vertex sample hand at 0.66x the speed of one, the
-7,500-vertex one at 1.2x and the 30,000- and 120,000-vertex ones at 1.7x)."""
+default: below it a second thread slows the batch down (docs/performance.md)."""
 
 
 def deform_threads(work: int | None = None) -> int:
@@ -64,8 +63,7 @@ class DeformerStack:
         """Yield (frame slice, points (f, N, 3)) over angles (F, 24), clamping to the limits,
         in order; consecutive batches are deformed on ``threads`` threads at once (default
         :func:`deform_threads`; the results do not depend on it), ``batch`` frames each
-        (default :data:`BATCH` per thread: on two threads, batches of 32 frames ran 1.2x
-        faster than batches of 16 at 7,500 and 30,000 vertices; on one, the same).
+        (default :data:`BATCH` per thread, docs/performance.md).
         Angles that are not finite numbers of the right shape are a
         :class:`~usdhand.rig.pose.PoseError` (:func:`~usdhand.rig.pose.pose_angles`)."""
         angles = clamp_angles(self.rig.dofs, pose_angles(angles, "angles"), times)

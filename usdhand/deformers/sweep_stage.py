@@ -29,8 +29,8 @@ from usdhand.stages.base import Deformer, FrameBatch
 SAMPLES_PER_SEGMENT = 8
 """Orientation/position samples per key segment. The hat interpolation between them is exact
 at rest; at a full fist it departs from exact eq. (1) by at most 4.2e-4 of the hand length
-(0.08 mm on the 18 cm sample hand), falling 4x per doubling of the samples (measured by
-``tests/test_speed_paths.py``; figures in the README's Speed section)."""
+(0.08 mm on the 18 cm sample hand), falling 4x per doubling of the samples (held by
+``tests/test_speed_paths.py``; figures in docs/performance.md)."""
 
 
 PAIR_BLOCK = 8192

@@ -2,7 +2,7 @@
 
 Rigid cross-sections swung through a bend overlap on the inside of the bend, and the
 self-intersection rule flattens that overlap onto the joint plane: a bent finger loses volume
-at its joints (sweep-lessons 5; Hyun et al. 2005 keep a limb's volume constant with a volume
+at its joints (Hyun et al. 2005 keep a limb's volume constant with a volume
 integral of its sweep). Per frame and per fold joint (:mod:`usdhand.deformers.joints`):
 
 1. the region's volume is measured as the gate-weighted sum of the cones from the posed joint

@@ -1,6 +1,6 @@
 """Exact triangle-triangle intersection segments of a surface with itself (numpy/scipy only).
 
-The quality report's fold and contact lengths (issue 4) are sums of these segments. Narrow
+The quality report's fold and contact lengths are sums of these segments. Narrow
 phase: Möller's interval test (Möller 1997, "A fast triangle-triangle intersection test"),
 vectorized over candidate pairs and extended to return the segment itself: each triangle
 meets the other's plane in an interval of the line where the two planes meet, and the

@@ -4,7 +4,7 @@ A sweep is a position curve T(t) (cubic B-spline through the keys, section 2.2) 
 orientation curve R(t) (slerp between key frames). A vertex V bound at parameter t has the
 local offset l = R(t)^T (V - T(t)) = (d cos theta, d sin theta, h). The paper's eq. (1) is the
 planar case h = 0; the key frames follow the bones, not the curve tangent, so we store the
-along-axis residual h too and reconstruction is exact at rest (notes/sweep-lessons.md, 4):
+along-axis residual h too and reconstruction is exact at rest:
 
     V = R(t) [d cos theta, d sin theta, h]^T + T(t)                  (eq. 1, with h)
 """

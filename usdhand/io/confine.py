@@ -3,7 +3,7 @@
 An input file (a glTF, a USD layer) may name other files: glTF buffer URIs, USD sublayers and
 references. A hostile input could name ``/etc/passwd``, ``../../secret``, ``/dev/zero`` or a
 FIFO and have usdhand read it (into its output, into an error message) or block forever.
-The rule (DESIGN.md): a path found inside an input resolves only to a **regular file inside
+The rule: a path found inside an input resolves only to a **regular file inside
 the input's own folder tree**, after percent-decoding and symlink resolution.
 
 :func:`resolve_inside` applies the rule without opening anything (``os.path.realpath`` and

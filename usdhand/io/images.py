@@ -22,10 +22,11 @@ SHEET_CELL = 256
 LABEL_BAND = 22
 """Pixels under each cell for its label."""
 PNG_COMPRESSION = 1
-"""zlib level for PNG: level 1 writes about twice as fast as the default 6, files ~15% larger."""
+"""zlib level for PNG: level 1 writes faster than the default 6 for slightly larger files
+(docs/performance.md)."""
 PNG_FILTER_SUB = 0x10
 """libpng's SUB row filter, the one PNG filter tried (libpng's default tries all five per row):
-measured on 512x512 renders, 5 ms instead of 10 per image for files ~5% larger."""
+faster for slightly larger files (docs/performance.md)."""
 
 
 def _buffer(rgb: np.ndarray, fmt: str) -> oiio.ImageBuf:
@@ -38,8 +39,7 @@ def _buffer(rgb: np.ndarray, fmt: str) -> oiio.ImageBuf:
 
 
 def _write_png(tmp: str, rgb: np.ndarray) -> bool:
-    """Write uint8 pixels straight through an ImageOutput (no ImageBuf copy: about 3x faster
-    for a 512x512 frame)."""
+    """Write uint8 pixels straight through an ImageOutput (no ImageBuf copy)."""
     h, w = rgb.shape[:2]
     spec = oiio.ImageSpec(w, h, rgb.shape[2] if rgb.ndim == 3 else 1, oiio.UINT8)
     spec.attribute("png:compressionLevel", PNG_COMPRESSION)

@@ -16,9 +16,8 @@ when pyrender moves):
   distance, which is all coverage masks and the guide overlay need.
 - ``render`` and the shader program cache: pyrender's ``mesh.frag`` loops over
   ``n_directional_lights`` (and point and spot lights), uniforms, so llvmpipe compiles
-  loops of unknown length over dynamically indexed uniform arrays, about 2.5x slower than
-  the same shader with the counts fixed (13 instead of 35 ms per 512x512 view of the hand,
-  same pixels to one level in 255). The program here is pyrender's own ``mesh.frag`` with
+  loops of unknown length over dynamically indexed uniform arrays, slower than the
+  same shader with the counts fixed (same pixels to one level in 255; docs/performance.md). The program here is pyrender's own ``mesh.frag`` with
   those three uniforms turned into constants of the scene's light counts (a program per
   combination of counts, cached like pyrender's others).
 """
@@ -175,7 +174,7 @@ class TunedOffscreenRenderer(_pr.OffscreenRenderer):
 
     def delete(self) -> None:
         """Free the GL objects and the context (pyrender's delete also runs a full garbage
-        collection, ~0.1 s at the end of every render job, which nothing here needs)."""
+        collection at the end of every render job, which nothing here needs)."""
         if self._renderer is None:
             return
         self._platform.make_current()

@@ -32,7 +32,7 @@ def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = K
 
     ``weights`` is ``"funnel"`` (section 2.4), ``"skin"`` (the input's skin weights summed per
     digit) or None: skin when the input carries skin weights (it folds less on a real skinned
-    hand, sweep-lessons 6), else funnel. ``creases`` are curves in the palm's (u, v) domain
+    hand), else funnel. ``creases`` are curves in the palm's (u, v) domain
     (None: the default set in ``samples/creases.json``; [] for none); ``crease_mask`` (H, W) is
     a painted mask of that domain with maximum depth ``mask_depth`` (scene units).
 

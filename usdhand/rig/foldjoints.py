@@ -4,7 +4,7 @@ build on it in :mod:`usdhand.deformers.joints`, and rig validation checks it, so
 whose bindings leave a joint without skin is refused when it is read, not when it deforms).
 
 Every joint a sweep bends through is one: MP, PIP and DIP of the fingers, MP and IP of the
-thumb; not the CMC (sweep-lessons 3) and not the tip.
+thumb; not the CMC and not the tip.
 """
 from __future__ import annotations
 

@@ -2,9 +2,9 @@
 
 Keys are taken at every joint of a digit's chain and just before and after it. Spacing is per
 joint in absolute terms: delta_j = min(ratio x shorter adjacent bone, cap x hand length), so
-two keys on one bone never meet (sweep-lessons 1). The key before a joint rides the proximal
+two keys on one bone never meet. The key before a joint rides the proximal
 bone, the key after it the distal bone, and the joint key takes half the joint's rotation
-(slerp of the two bone frames at 0.5; sweep-lessons 2). The first key lies on the forearm side
+(slerp of the two bone frames at 0.5). The first key lies on the forearm side
 of the wrist and does not move; one key past the tip rides the distal bone.
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ from usdhand.geometry.rotations import frame_from_axes, slerp_matrices
 from usdhand.rig.skeleton import JOINT_INDEX, JointAxes
 
 KEY_RATIO = 0.45
-"""Key offset as a fraction of the shorter bone at a joint (sweep-lessons: 0.45 folds least)."""
+"""Key offset as a fraction of the shorter bone at a joint (0.45 folds least)."""
 KEY_CAP = 0.10
 """Upper bound of a key offset as a fraction of the hand length (wrist to middle tip)."""
 

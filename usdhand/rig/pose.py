@@ -27,7 +27,7 @@ def angles_array(dofs: Sequence[str], values, where: str = "pose",
 
     Missing DOFs are 0; unknown names, values that are not numbers, a wrong shape and
     non-finite values are :class:`PoseError` naming ``where``, the DOF and the frame (its
-    time when ``times`` are given) (DESIGN.md). The one check of every pose read: the API's
+    time when ``times`` are given). The one check of every pose read: the API's
     arrays and dicts (:func:`pose_angles`) and the files the CLI reads
     (:func:`usdhand.usd.poseio.read_pose`).
     """

@@ -21,7 +21,7 @@ DOF_NAMES: tuple[str, ...] = (
     *(f"{f}_{d}" for f in FINGERS[1:] for d in ("mp_flex", "mp_abd", "pip_flex", "dip_flex")),
     "ring_cmc_flex", "little_cmc_flex", "wrist_flex", "wrist_dev",
 )
-"""The fixed pose interface of DESIGN.md (`hand:pose:dofs`)."""
+"""The fixed pose interface (`hand:pose:dofs`, docs/usd-schema.md)."""
 
 # Anatomical ranges in degrees from a straight hand (flexion positive), after the usual
 # clinical tables (AAOS); the rig's limits are these minus the rest pose's own flexion.

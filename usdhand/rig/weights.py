@@ -6,7 +6,7 @@ distance from that axis, w_k ~ 1 / r_k^p. Near the wrist all axes meet, so the f
 and weights blend; toward each finger base the exponent p rises smoothly from ``PALM_POWER``
 to ``FINGER_POWER``, which narrows the funnel to the finger, so vertices of a finger end with
 weight exactly 1 on their own sweep while the webs between fingers stay shared by their two
-neighbours (sweep-lessons 6). Weights are normalized per vertex and tiny ones snapped to 0.
+neighbours. Weights are normalized per vertex and tiny ones snapped to 0.
 
 Skin weights (``--weights skin``): the input's per-joint skin weights summed per digit, the
 wrist joint's share spread by the funnel weights.

@@ -1,4 +1,4 @@
-"""The deformer-stage interface (DESIGN.md, "The deformer").
+"""The deformer-stage interface.
 
 A stage is built once per rig (everything that does not change per frame is precomputed in
 its constructor) and then deforms batches of frames: arrays shaped [frames, vertices, 3].

@@ -1,6 +1,6 @@
 """``usdhand bake``: deform a posed, rigged mesh and write point time samples to a new layer.
 
-Conventions (DESIGN.md, fixed): the input is never modified; the new layer sublayers it and
+Conventions: the input is never modified; the new layer sublayers it and
 adds ``points``, ``normals`` (when the mesh has them) and ``extent`` time samples at every
 frame; rest points stay the default value; time range, up axis and units carry over; the
 write is atomic.

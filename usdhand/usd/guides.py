@@ -1,6 +1,6 @@
 """Rig guides for usdview: the rig's own geometry as ``purpose = guide`` prims beside the mesh.
 
-Layout (DESIGN.md, "The USD data model")::
+Layout (docs/usd-schema.md)::
 
     <mesh parent>/<mesh name>Guides     Xform, purpose guide, the mesh's local transform
         sweepCurves                     BasisCurves (linear): each sweep's position curve T(t)
@@ -233,7 +233,7 @@ GUIDE_KINDS: list[GuideKind] = [
         available=lambda rig: rig.palm is not None and rig.creases is not None
         and len(rig.creases.curves) > 0),
 ]
-"""Every guide the rig writes, in order (the lead appends palm and crease kinds)."""
+"""Every guide the rig writes, in order."""
 
 
 def guide_kinds(rig: HandRig) -> list[GuideKind]:

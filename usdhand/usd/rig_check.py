@@ -103,7 +103,7 @@ ATTRIBUTES: list[AttributeSpec] = [
     AttributeSpec("hand:skin:jointIndices", T.IntArray, "any", required=False),
     AttributeSpec("hand:skin:jointWeights", T.FloatArray, "any", required=False),
 ]
-"""The stored rig (DESIGN.md, "The USD data model"). Palm/crease attributes join this list."""
+"""The stored rig (docs/usd-schema.md). Palm/crease attributes join this list."""
 
 _FLOATING = {t.type for t in (T.Float, T.Double, T.Half, T.FloatArray, T.DoubleArray,
                               T.HalfArray, T.Point3d, T.Vector3d, T.Point3dArray,

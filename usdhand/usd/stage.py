@@ -37,8 +37,8 @@ def usd_reason(exc: BaseException) -> str:
 CRATE_MAGIC = b"PXR-USDC"
 PROBE_TIMEOUT = 5.0
 """Seconds the probe child may read for, plus one per :data:`PROBE_READ_RATE` bytes of the
-files given (reading the sample hand's files takes 0.1-0.3 s; a damaged file that makes the
-reader loop is refused after this, however it is damaged)."""
+files given (a damaged file that makes the reader loop is refused after this, however it is
+damaged; docs/performance.md has the probe's times)."""
 PROBE_READ_RATE = 10e6
 """Bytes per second of crate file the probe's time allows for beyond :data:`PROBE_TIMEOUT`."""
 PROBE_WALL_FACTOR = 6.0
@@ -46,8 +46,8 @@ PROBE_WALL_FACTOR = 6.0
 does not make a healthy file look damaged); the wall clock waits this many times longer,
 for a child that is starved rather than looping."""
 PROBE_SPAWN_START = 10.0
-"""Seconds more for a spawned probe (no fork): a fresh interpreter importing pxr (0.2-4 s
-measured, the longer on a loaded machine)."""
+"""Seconds more for a spawned probe (no fork): a fresh interpreter importing pxr, slower on a
+loaded machine."""
 PROBE_MEMORY = 2 * 2**30
 """Bytes of new data the probe child may allocate (plus 16 x the files' size): a corrupted
 count that would make the reader allocate terabytes fails at once in the child instead of
@@ -65,8 +65,7 @@ class Unreadable:
 def _read_stage(path: str) -> Usd.Stage | None:
     """Open one crate layer, then the stage on it (with its sublayers), and read every
     attribute's default value and time samples (a damaged value would otherwise first be
-    read, and crash or allocate, in the parent; measured: 0.41 s -> 1.25 s for a 229 MB
-    crate of 20,400 samples). Errors of the crate layer itself and of reading values are
+    read, and crash or allocate, in the parent). Errors of the crate layer itself and of reading values are
     raised; a stage that does not compose (a sublayer missing) is None, for the parent to
     report by name."""
     layer = Sdf.Layer.FindOrOpen(path)
@@ -152,14 +151,14 @@ def probe_crate_files(shown: Path, paths: list[str]) -> set[str]:
     signal, runs out of time or cannot read a crate file, that becomes a one-line error
     naming ``shown``, and this process never opens the file. One child reads all the files;
     it is a fork where the platform has one (no start-up: the cost is the reading itself),
-    else a fresh interpreter (~0.2-0.5 s). Text layers are opened in-process directly.
+    else a fresh interpreter. Text layers are opened in-process directly.
     """
     import signal  # lazy: start-up time
 
     if not paths:
         return set()
     # build USD's schema registry (lazily built, once) here, where every later use needs it:
-    # in the forked child it would be built anew, at copy-on-write cost (~10 ms)
+    # in the forked child it would be built anew, at copy-on-write cost
     Usd.SchemaRegistry()
     status, read = _probe_forked(paths) if hasattr(os, "fork") else _probe_spawned(paths)
     if status == "timeout" or status == signal.SIGXCPU:

@@ -1,13 +1,12 @@
 """Per-frame numpy -> Vt array conversion at memory speed, for the bake's time samples.
 
-``Vt.Vec3fArray.FromNumpy`` copies at 0.6-1 GB/s (measured, ``benchmarks/bench_vt.py``:
-0.09-0.15 ms for 7,500 float32 points, 0.39-0.59 ms for 30,000), which made it the largest
-single cost of writing a bake. A new ``Vt.Vec3fArray(n)`` owns its storage alone (VtArray
-shares storage only between copies of one array), so copying the values straight into it is
-safe and gives the same array: 0.016-0.026 / 0.057 ms. Below :data:`SMALL` points the
-fixed cost of that route (about 10 us: a new array, its buffer, the copy) is more than
-FromNumpy's (about 1 us for an extent or a guide's few dozen points), so those go through
-FromNumpy: a bake writes ~10 small arrays per frame besides the points.
+``Vt.Vec3fArray.FromNumpy`` copies well below memory speed, which made it the largest single
+cost of writing a bake (figures: docs/performance.md, ``benchmarks/bench_vt.py``). A new
+``Vt.Vec3fArray(n)`` owns its storage alone (VtArray shares storage only between copies of
+one array), so copying the values straight into it is safe and gives the same array. Below
+:data:`SMALL` points the fixed cost of that route (a new array, its buffer, the copy) is more
+than FromNumpy's, so those go through FromNumpy: a bake writes ~10 small arrays per frame
+besides the points.
 """
 from __future__ import annotations
 
