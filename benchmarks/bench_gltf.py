@@ -1,5 +1,6 @@
 """glTF import on hostile node graphs: time of ``read_gltf`` for a parent chain of N nodes
-above the sample hand's joints (a walk that was once quadratic in N), with one joint renamed (so every chain node is a joint candidate) or none.
+above the sample hand's joints (a walk that was once quadratic in N), with one joint
+renamed (so every chain node is a joint candidate) or none.
 
     .venv/bin/python benchmarks/bench_gltf.py [--nodes 1000,2000,4000,20000] [--rounds 3]
 

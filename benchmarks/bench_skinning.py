@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/bench_skinning.py [--frames 48] [--rounds 5]
 
-For the real glTF hand (when the shared data folder beside the checkout has it; its own skin weights) and the 7,500-
+For the real glTF hand (when the shared data folder beside the checkout has it; its own
+skin weights) and the 7,500-
 vertex sample hand (weights derived from the sweeps), over the fist animation plus a random
 pose within the limits: the largest distance between each stage's points and
 ``UsdSkel.SkinPoints`` with the same method on the same posed skeleton, as a fraction of the

@@ -3,7 +3,8 @@ every stage a test writes.
 
 The glTF hands: ``generated`` (the sample hand written as a WebXR-style skinned GLB by
 ``tests/gltf_writer.py``, always there) and ``shared`` (the real WebXR hand in
-``$USDHAND_TEST_DATA`` or the shared data folder beside the checkout, when present). ``glb_path``/``glb_asset``/``glb_rig``
+``$USDHAND_TEST_DATA`` or the shared data folder beside the checkout, when present).
+``glb_path``/``glb_asset``/``glb_rig``
 are parametrized over the hands available (decided at collection: an absent file adds no
 test and no skip). Per-hand fixtures ``<hand>_glb_path``/``_asset``/``_rig`` exist for tests
 that pick a fixture by name (``GLB_PREFIXES``, ``GLB_RIGS``). Tests that check facts of the real
@@ -32,7 +33,8 @@ SHARED_NAME = "webxr-generic-hand-right.glb"
 
 
 def _shared_glb() -> Path:
-    """The real hand: in ``$USDHAND_TEST_DATA`` when that is set, else the shared data folder beside the checkout."""
+    """The real hand: in ``$USDHAND_TEST_DATA`` when that is set, else the shared data folder
+    beside the checkout."""
     env = os.environ.get("USDHAND_TEST_DATA")
     folder = Path(env) if env else ROOT.parent / "shared" / "data"
     return folder / SHARED_NAME

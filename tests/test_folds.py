@@ -188,7 +188,8 @@ def test_volume_does_not_swell_the_back_of_the_hand(hand_rig):
 
 
 def test_default_stack_beats_lbs_and_dqs_at_the_fist(hand_rig):
-    """The quality report's figures: at the full fist the default stack keeps the volume within 1% and
+    """The quality report's figures: at the full fist the default stack keeps the volume
+    within 1% and
     better than both baselines, and folds less than dual quaternion skinning."""
     from usdhand.metrics import quality_report
 

@@ -17,7 +17,8 @@ when pyrender moves):
 - ``render`` and the shader program cache: pyrender's ``mesh.frag`` loops over
   ``n_directional_lights`` (and point and spot lights), uniforms, so llvmpipe compiles
   loops of unknown length over dynamically indexed uniform arrays, slower than the
-  same shader with the counts fixed (same pixels to one level in 255; docs/performance.md). The program here is pyrender's own ``mesh.frag`` with
+  same shader with the counts fixed (same pixels to one level in 255; docs/performance.md).
+  The program here is pyrender's own ``mesh.frag`` with
   those three uniforms turned into constants of the scene's light counts (a program per
   combination of counts, cached like pyrender's others).
 """

@@ -65,7 +65,8 @@ class Unreadable:
 def _read_stage(path: str) -> Usd.Stage | None:
     """Open one crate layer, then the stage on it (with its sublayers), and read every
     attribute's default value and time samples (a damaged value would otherwise first be
-    read, and crash or allocate, in the parent). Errors of the crate layer itself and of reading values are
+    read, and crash or allocate, in the parent). Errors of the crate layer itself and of
+    reading values are
     raised; a stage that does not compose (a sublayer missing) is None, for the parent to
     report by name."""
     layer = Sdf.Layer.FindOrOpen(path)
