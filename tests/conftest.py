@@ -158,14 +158,14 @@ def glb_asset(glb_hand, request):
 
 @pytest.fixture(scope="session")
 def sample_asset():
-    from usdhand.io.sample import make_sample_hand
+    from usdhand.samplehand.hand import make_sample_hand
 
     return make_sample_hand(7500, "right")
 
 
 @pytest.fixture(scope="session")
 def sample_left_asset():
-    from usdhand.io.sample import make_sample_hand
+    from usdhand.samplehand.hand import make_sample_hand
 
     return make_sample_hand(7500, "left")
 

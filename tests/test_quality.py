@@ -23,7 +23,7 @@ from usdhand.rig.skeleton import JOINT_INDEX
 @pytest.fixture(scope="module")
 def coarse():
     """(rig, triangles) of a coarse sample hand (fast)."""
-    from usdhand.io.sample import make_sample_hand
+    from usdhand.samplehand.hand import make_sample_hand
     from usdhand.rig.build import build_rig
 
     asset = make_sample_hand(2000)

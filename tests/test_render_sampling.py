@@ -151,7 +151,7 @@ def test_render_samples_option(demo_dir, tmp_path, capsys):
     # the render verb does not load the rig builder or the importers
     ("import sys\n"
     "import usdhand.cli, usdhand.render.job\n"
-    "loaded = {'usdhand.rig.build', 'usdhand.io.loaders', 'usdhand.io.sample'} & "
+    "loaded = {'usdhand.rig.build', 'usdhand.io.loaders', 'usdhand.samplehand.hand'} & "
     "set(sys.modules)\n"
     "assert not loaded, loaded\n"),
 ])

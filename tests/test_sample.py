@@ -1,4 +1,4 @@
-"""Tests of the embedded sample-hand generator (usdhand.io.sample)."""
+"""Tests of the embedded sample-hand generator (usdhand.samplehand)."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 from usdhand.anatomy import FINGERS, JOINT_NAMES
 from usdhand.geometry.mesh import edges, face_normals, is_closed_manifold, signed_volume
 from usdhand.io.asset import HandAsset
-from usdhand.io.sample import make_sample_hand
+from usdhand.samplehand.hand import make_sample_hand
 
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 CASES = [(1500, "right"), (1500, "left"), (7500, "right"), (7500, "left"), (30000, "right")]
@@ -238,9 +238,9 @@ def test_joints_inside(n, side):
 
 def test_surface_fidelity():
     """Vertices lie on the SDF zero set and no triangle bridges a gap (centroids close to it)."""
-    from usdhand.io.sample import _HandModel
+    from usdhand.samplehand.model import HandModel
 
-    model = _HandModel()
+    model = HandModel()
     for n in (1500, 7500):
         h = hand(n)
         p, t = h.points, h.triangles

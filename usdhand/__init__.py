@@ -29,7 +29,7 @@ __version__ = "0.1.0"
 _PUBLIC = {
     # hands
     "HandAsset": "usdhand.io.asset", "load_hand": "usdhand.io.loaders",
-    "make_sample_hand": "usdhand.io.sample",
+    "make_sample_hand": "usdhand.samplehand.hand",
     # posing
     "deform": "usdhand.deformers.stack",
     # rigs
@@ -65,7 +65,7 @@ if TYPE_CHECKING:  # the names as static tools see them
     from usdhand.deformers.stack import deform  # noqa: F401
     from usdhand.io.asset import HandAsset  # noqa: F401
     from usdhand.io.loaders import load_hand  # noqa: F401
-    from usdhand.io.sample import make_sample_hand  # noqa: F401
+    from usdhand.samplehand.hand import make_sample_hand  # noqa: F401
     from usdhand.rig.build import build_rig  # noqa: F401
     from usdhand.rig.model import HandRig  # noqa: F401
     from usdhand.rig.skeleton import DOF_NAMES  # noqa: F401

@@ -22,7 +22,7 @@ EXIT_OK, EXIT_CHECK, EXIT_INPUT, EXIT_BUG, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
 def _cmd_sample(args) -> int:
-    from usdhand.io.sample import make_sample_hand  # lazy: start-up time
+    from usdhand.samplehand.hand import make_sample_hand  # lazy: start-up time
     from usdhand.usd.authoring import write_sample  # lazy: start-up time
 
     out = write_sample(make_sample_hand(args.vertices, args.side), args.output)
