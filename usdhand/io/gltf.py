@@ -53,9 +53,10 @@ from usdhand.io.jointmap import (
     missing_joints,
     resolve_name,
 )
+from usdhand.io.skinweights import compact_weights, dense_weights, nearest_hand_joints, normalize
 
 __all__ = ["GltfError", "MAX_ELEMENTS", "MAX_FILE_BYTES", "MAX_NODES", "MAX_VALUES",
-           "compact_weights", "read_gltf"]
+           "read_gltf"]
 
 MAX_FILE_BYTES = 1 << 31
 """Largest .glb/.gltf file (and external buffer) read: 2 GiB (a hand is a few MB)."""
@@ -613,15 +614,6 @@ def _read_primitives(g: _Gltf, mesh_index: int, node_label: str):
             str(mesh.get("name") or ""))
 
 
-def compact_weights(dense: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(N, J) weights -> (N, K) indices/weights, heaviest first, K = max non-zero per vertex."""
-    k = max(int((dense > 0).sum(axis=1).max(initial=0)), 1)
-    order = np.argsort(-dense, axis=1, kind="stable")[:, :k]
-    w = np.take_along_axis(dense, order, axis=1)
-    order = np.where(w > 0, order, 0)
-    return order.astype(np.int32), w
-
-
 def read_gltf(path, joint_map: dict | str | Path | None = None,
               mesh_node: str | None = None, side: str | None = None) -> HandAsset:
     """Import a skinned (or unskinned) hand from a ``.glb``/``.gltf`` file.
@@ -800,42 +792,10 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
         normals = normals / np.where(length > 0, length, 1.0)
     uvs = None if st is None else np.stack([st[:, 0], 1.0 - st[:, 1]], axis=1)
 
-    # ---- skin weights --------------------------------------------------------------------
     skin_indices = skin_weights = None
     if skin is not None and skin_attr is not None:
-        jidx, wts = skin_attr
-        if jidx.size and (jidx.min() < 0 or jidx.max() >= len(skin_joints)):
-            raise GltfError(f"{path}: JOINTS_n reach joint {jidx.max()} but the skin has "
-                            f"{len(skin_joints)} joints")
-        node_canon = {n: ci for ci, n in enumerate(canon_node[c] for c in JOINT_NAMES)}
-        # nearest mapped ancestor-or-self of every node (0 = wrist when none), parents first
-        nearest = np.zeros(len(nodes), dtype=np.int64)
-        for n in g.order.tolist():
-            nearest[n] = node_canon[n] if n in node_canon else (
-                nearest[parent[n]] if parent[n] != -1 else 0)
-        target = nearest[np.asarray(skin_joints, dtype=np.int64)]
-        folded = [k for k, n in enumerate(skin_joints) if n not in node_canon]
-        wts = np.where(wts > 0, wts, 0.0)
-        dense = np.zeros((len(points), len(JOINT_NAMES)))
-        rows = np.repeat(np.arange(len(points)), jidx.shape[1])
-        np.add.at(dense, (rows, target[jidx.reshape(-1)]), wts.reshape(-1))
-        if folded:
-            moved = np.isin(jidx, folded) & (wts > 0)
-            if moved.any():
-                names = [g.node_name(skin_joints[k]) for k in folded]
-                dest = sorted({JOINT_NAMES[target[k]] for k in folded})
-                warnings.warn(f"{path}: skin joint(s) {names} are not hand joints; their "
-                              f"weight ({int(moved.any(axis=1).sum())} vertices) goes to "
-                              f"{dest}", stacklevel=3)
-        total = dense.sum(axis=1)
-        empty = total <= 0
-        if empty.any():
-            warnings.warn(f"{path}: {int(empty.sum())} vertices have no skin weight; bound "
-                          "to the wrist", stacklevel=3)
-            dense[empty, 0] = 1.0
-            total = dense.sum(axis=1)
-        dense /= total[:, None]
-        skin_indices, skin_weights = compact_weights(dense)
+        skin_indices, skin_weights = _skin_weights(g, skin_attr, skin_joints, canon_node,
+                                                   parent)
 
     source_names = [g.node_name(canon_node[c]) for c in JOINT_NAMES]
     return HandAsset(
@@ -855,3 +815,36 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
         name=_valid_identifier(node.get("name") or mesh_name, "Hand"),
         source=str(path),
     )
+
+
+def _skin_weights(g: _Gltf, skin_attr, skin_joints: list[int], canon_node: dict[str, int],
+                  parent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """JOINTS_n/WEIGHTS_n on the skin's joints -> compact canonical skin weights
+    (:mod:`usdhand.io.skinweights`); weight on nodes that are not hand joints moves to the
+    nearest mapped ancestor, with a warning."""
+    path = g.path
+    jidx, wts = skin_attr
+    if jidx.size and (jidx.min() < 0 or jidx.max() >= len(skin_joints)):
+        raise GltfError(f"{path}: JOINTS_n reach joint {jidx.max()} but the skin has "
+                        f"{len(skin_joints)} joints")
+    node_canon = {nd: ci for ci, nd in enumerate(canon_node[c] for c in JOINT_NAMES)}
+    canonical = np.full(len(parent), -1, dtype=np.int64)
+    for node, ci in node_canon.items():
+        canonical[node] = ci
+    nearest = nearest_hand_joints(parent, canonical)
+    target = nearest[np.asarray(skin_joints, dtype=np.int64)]
+    folded = [k for k, node in enumerate(skin_joints) if node not in node_canon]
+    wts = np.where(wts > 0, wts, 0.0)
+    dense = dense_weights(target[jidx], wts)
+    if folded:
+        moved = np.isin(jidx, folded) & (wts > 0)
+        if moved.any():
+            names = [g.node_name(skin_joints[k]) for k in folded]
+            dest = sorted({JOINT_NAMES[target[k]] for k in folded})
+            warnings.warn(f"{path}: skin joint(s) {names} are not hand joints; their "
+                          f"weight ({int(moved.any(axis=1).sum())} vertices) goes to "
+                          f"{dest}", stacklevel=4)
+    normalize(dense, f"{path}: {{}} vertices have no skin weight; bound to the wrist",
+              stacklevel=4)
+    return compact_weights(dense)
+

@@ -40,9 +40,9 @@ import numpy as np
 from usdhand.anatomy import FINGERS, JOINT_NAMES, chain
 from usdhand.errors import UserError
 from usdhand.io.asset import HandAsset, check_transform
-from usdhand.io.gltf import compact_weights
 from usdhand.io.jointmap import detect_side, load_joint_map, match_joints, missing_joints
 from usdhand.io.mesh_rules import index_range_problem
+from usdhand.io.skinweights import compact_weights, dense_weights, nearest_hand_joints, normalize
 
 __all__ = ["find_hand_mesh", "read_usdskel"]
 
@@ -191,102 +191,26 @@ def read_usdskel(path, prim_path: str | None = None,
         joint-map JSON file (:func:`usdhand.io.jointmap.load_joint_map`).
     side : ``"left"``/``"right"`` to pick one hand of a two-handed skeleton.
     """
-    Sdf, Usd, UsdGeom, UsdSkel = _pxr()
-    from pxr import Tf  # lazy: start-up time
-
+    _, Usd, UsdGeom, _ = _pxr()
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file")
     overrides = load_joint_map(joint_map) if isinstance(joint_map, (str, Path)) else joint_map
-    try:
-        stage = Usd.Stage.Open(str(path))
-    except Tf.ErrorException as exc:
-        raise UserError(f"{path}: cannot open as a USD stage ({str(exc).strip()})") from None
-    if stage is None:
-        raise UserError(f"{path}: cannot open as a USD stage")
-
+    stage = _open(path, Usd)
     mesh_prim, skel, query = _select(stage, prim_path, path)
-    mesh_path = mesh_prim.GetPath()
-    skel_path = skel.GetPrim().GetPath()
-    origin = f"{path}: Skeleton {skel_path}"
-
-    # ---- mesh ----------------------------------------------------------------------------
+    origin = f"{path}: Skeleton {skel.GetPrim().GetPath()}"
     mesh = UsdGeom.Mesh(mesh_prim)
-    pts = _value(mesh.GetPointsAttr(), Usd)
-    counts = _value(mesh.GetFaceVertexCountsAttr(), Usd)
-    indices = _value(mesh.GetFaceVertexIndicesAttr(), Usd)
-    if pts is None or counts is None or indices is None:
-        raise UserError(f"{path}: mesh {mesh_path} lacks points or topology")
-    points = np.array(pts, dtype=np.float64).reshape(-1, 3)
-    counts = np.array(counts, dtype=np.int64)
-    indices = np.array(indices, dtype=np.int64)
-    n = len(points)
-    if counts.sum() != len(indices) or (len(indices) and (indices.min() < 0 or indices.max() >= n)):
-        raise UserError(f"{path}: mesh {mesh_path} has inconsistent topology "
-                        f"({counts.sum()} face-vertices, {len(indices)} indices, {n} points)")
+    points, counts, indices = _topology(mesh, path)
+    normals = _normals(mesh, counts, indices, len(points))
+    st = _uvs(mesh, counts, indices, len(points), path)
 
-    primvars = UsdGeom.PrimvarsAPI(mesh_prim)
-    normals = None
-    pv = primvars.GetPrimvar("normals")
-    if pv and pv.HasAuthoredValue():
-        raw, interp = pv.ComputeFlattened(), pv.GetInterpolation()
-    else:
-        raw, interp = _value(mesh.GetNormalsAttr(), Usd), mesh.GetNormalsInterpolation()
-    if raw is not None and len(raw):
-        normals = _per_vertex(np.array(raw, dtype=np.float64).reshape(-1, 3), str(interp),
-                              counts, indices, n, average=True)
-    st = None
-    st_pv = primvars.GetPrimvar("st")
-    if not (st_pv and st_pv.HasAuthoredValue()):
-        cands = sorted((p for p in primvars.GetPrimvarsWithAuthoredValues()
-                        if p.GetTypeName() == Sdf.ValueTypeNames.TexCoord2fArray),
-                       key=lambda p: str(p.GetPrimvarName()))
-        st_pv = cands[0] if cands else None
-    if st_pv:
-        raw = st_pv.ComputeFlattened()
-        if raw is not None and len(raw):
-            st = _per_vertex(np.array(raw, dtype=np.float64).reshape(-1, 2),
-                             str(st_pv.GetInterpolation()), counts, indices, n, average=False)
-            if st is None:
-                warnings.warn(f"{path}: {mesh_path} primvar {st_pv.GetPrimvarName()} is split "
-                              "at seams (faceVarying); uvs dropped (weld-free import keeps one "
-                              "value per vertex)", stacklevel=2)
-
-    # ---- skeleton ------------------------------------------------------------------------
     tokens = [str(t) for t in (_value(skel.GetJointsAttr(), Usd) or [])]
     if not tokens:
         raise UserError(f"{origin} has no joints")
     sparents = _joint_parents(tokens)
-    bind = _value(skel.GetBindTransformsAttr(), Usd)
-    if bind is not None and len(bind) == len(tokens):
-        bind = np.array(bind, dtype=np.float64).reshape(-1, 4, 4)
-    else:
-        rest = _value(skel.GetRestTransformsAttr(), Usd)
-        if rest is None or len(rest) != len(tokens):
-            raise UserError(f"{origin} has neither bindTransforms nor restTransforms for its "
-                            f"{len(tokens)} joints")
-        warnings.warn(f"{origin} has no valid bindTransforms; using the rest pose",
-                      stacklevel=2)
-        rest = np.array(rest, dtype=np.float64).reshape(-1, 4, 4)
-        bind = np.full_like(rest, np.nan)
-        done = np.zeros(len(tokens), bool)
-        for i in range(len(tokens)):  # iteratively, parents first: linear, no recursion
-            up, j = [], i
-            while j >= 0 and not done[j]:
-                up.append(j)
-                j = int(sparents[j])
-            for k in reversed(up):
-                p = int(sparents[k])
-                bind[k] = rest[k] if p < 0 else rest[k] @ bind[p]
-                done[k] = True
-
+    bind = _bind_transforms(skel, tokens, sparents, origin)
     if side is None:
-        declared = mesh_prim.GetCustomDataByKey("usdhand:side")
-        side = (declared if declared in ("left", "right") else None) \
-            or detect_side(tokens) \
-            or detect_side([mesh_prim.GetName(), skel.GetPrim().GetName()]
-                           + [str(a.name) for a in mesh_path.GetPrefixes()]) \
-            or detect_side([path.name])
+        side = _declared_side(mesh_prim, skel, tokens, path)
     mapping = match_joints(tokens, side=side, overrides=overrides, origin=origin)
     missing = missing_joints(mapping)
     fixable = [c for c in missing if c in _TIPS and _TIPS[c] in mapping]
@@ -296,129 +220,16 @@ def read_usdskel(path, prim_path: str | None = None,
                         f"{', '.join(fatal)} (joints: {[t.rpartition('/')[2] for t in tokens]});"
                         " pass a joint map to name them")
 
-    # ---- skin ----------------------------------------------------------------------------
-    geom_bind = np.eye(4)
+    influences, geom_bind = _influences(mesh_prim, query, skel.GetPrim().GetPath(), path)
     dense = None
-    influences = None
-    if query is not None and query.HasJointInfluences():
-        geom_bind = np.array(query.GetGeomBindTransform(Usd.TimeCode.Default()),
-                             dtype=np.float64)
-        ji, jw = query.ComputeJointInfluences(Usd.TimeCode.Default())
-        k = int(query.GetNumInfluencesPerComponent())
-        order = query.GetJointOrder()
-        influences = (np.array(ji, dtype=np.int64), np.array(jw, dtype=np.float64), k,
-                      query.IsRigidlyDeformed(), None if order is None else [str(t) for t in order])
-    elif mesh_prim.HasAPI(UsdSkel.BindingAPI):
-        api = UsdSkel.BindingAPI(mesh_prim)
-        jip, jwp = api.GetJointIndicesPrimvar(), api.GetJointWeightsPrimvar()
-        if jip and jwp and jip.HasAuthoredValue() and jwp.HasAuthoredValue():
-            gb = _value(api.GetGeomBindTransformAttr(), Usd)
-            if gb is not None:
-                geom_bind = np.array(gb, dtype=np.float64)
-            order = _value(api.GetJointsAttr(), Usd)
-            influences = (np.array(jip.ComputeFlattened(), dtype=np.int64),
-                          np.array(jwp.ComputeFlattened(), dtype=np.float64),
-                          int(jip.GetElementSize()), jip.GetInterpolation() == "constant",
-                          None if order is None else [str(t) for t in order])
-            if query is None:
-                warnings.warn(f"{path}: {mesh_path} is bound to {skel_path} outside a SkelRoot "
-                              "(UsdSkel will not skin it); reading its influences anyway",
-                              stacklevel=2)
     if influences is not None:
-        ji, jw, k, rigid, order = influences
-        if k < 1 or len(ji) != len(jw) or len(ji) % k:
-            raise UserError(f"{path}: {mesh_path} joint influences are malformed "
-                            f"({len(ji)} indices, {len(jw)} weights, elementSize {k})")
-        ji, jw = ji.reshape(-1, k), jw.reshape(-1, k)
-        if rigid:
-            ji, jw = np.repeat(ji[:1], n, axis=0), np.repeat(jw[:1], n, axis=0)
-        if len(ji) != n:
-            raise UserError(f"{path}: {mesh_path} has {len(ji)} influence sets for {n} points")
-        where = {t.strip("/"): i for i, t in enumerate(tokens)}
-        local = (np.arange(len(tokens)) if order is None
-                 else np.array([where.get(t.strip("/"), -1) for t in order], dtype=np.int64))
-
-        if bad := index_range_problem(ji, len(local), "joints"):
-            raise UserError(f"{path}: {mesh_path} jointIndices: {bad}")
-        canon_of_skel = np.full(len(tokens), -1, dtype=np.int64)
-        for c, i in mapping.items():
-            canon_of_skel[i] = JOINT_NAMES.index(c)
-        target = np.zeros(len(tokens), dtype=np.int64)
-        folded = []
-        for i in range(len(tokens)):
-            a = i
-            while a != -1 and canon_of_skel[a] < 0:
-                a = sparents[a]
-            target[i] = canon_of_skel[a] if a != -1 else 0
-            if canon_of_skel[i] < 0:
-                folded.append(i)
-        skel_idx = local[ji]
-        canon = np.where(skel_idx >= 0, target[np.maximum(skel_idx, 0)], 0)
-        jw = np.where(jw > 0, jw, 0.0)
-        dense = np.zeros((n, len(JOINT_NAMES)))
-        np.add.at(dense, (np.repeat(np.arange(n), k), canon.reshape(-1)), jw.reshape(-1))
-        heavy_unmapped = (np.isin(skel_idx, folded) | (skel_idx < 0)) & (jw > 0)
-        if heavy_unmapped.any():
-            names = sorted({tokens[i].rpartition("/")[2]
-                            for i in np.unique(skel_idx[heavy_unmapped]) if i >= 0})
-            warnings.warn(f"{origin}: joints {names or ['(not in the skeleton)']} are not hand "
-                          "joints; their weight goes to the nearest hand ancestor or the wrist",
-                          stacklevel=2)
-        total = dense.sum(axis=1)
-        if np.any(total <= 0):
-            warnings.warn(f"{path}: {int((total <= 0).sum())} vertices of {mesh_path} have no "
-                          "skin weight; bound to the wrist", stacklevel=2)
-            dense[total <= 0, 0] = 1.0
-            total = dense.sum(axis=1)
-        dense /= total[:, None]
-    else:
-        xf = UsdGeom.Xformable(mesh_prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
-        geom_bind = np.array(xf, dtype=np.float64)
-
-    # ---- to bind space -------------------------------------------------------------------
-    points = points @ geom_bind[:3, :3] + geom_bind[3, :3]
-    flip = np.linalg.det(geom_bind[:3, :3]) < 0
-    if mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded:
-        flip = not flip
-    if flip:
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        pieces = [indices[s:s + c][::-1] for s, c in zip(starts, counts)]
-        indices = np.concatenate(pieces) if pieces else indices
-    if normals is not None:
-        normals = normals @ np.linalg.inv(geom_bind[:3, :3]).T
-        length = np.linalg.norm(normals, axis=1, keepdims=True)
-        normals = normals / np.where(length > 0, length, 1.0)
-
-    joint_m = np.zeros((len(JOINT_NAMES), 4, 4))
-    source_names = [""] * len(JOINT_NAMES)
-    size = float(np.linalg.norm(np.ptp(points, axis=0))) if len(points) else 1.0
-    for c, i in mapping.items():
-        ci = JOINT_NAMES.index(c)
-        joint_m[ci] = bind[i]
-        source_names[ci] = tokens[i]
-        check_transform(bind[i], f"{origin}: joint {tokens[i]} ({c}) rest transform",
-                        size or 1.0)
+        dense = _canonical_weights(influences, tokens, sparents, mapping, len(points), path,
+                                   mesh_prim.GetPath(), origin)
+    points, indices, normals = _to_bind_space(points, counts, indices, normals, geom_bind,
+                                              mesh)
+    joint_m, source_names = _joint_matrices(mapping, bind, tokens, points, origin)
     for tip in fixable:
-        ci, di = JOINT_NAMES.index(tip), JOINT_NAMES.index(_TIPS[tip])
-        pi = JOINT_NAMES.index(chain(tip.split("_")[0])[-3])
-        dip, par = joint_m[di, 3, :3], joint_m[pi, 3, :3]
-        bone = dip - par
-        length = float(np.linalg.norm(bone))
-        if length <= 0:
-            raise UserError(f"{origin}: cannot extrapolate {tip}: {_TIPS[tip]} coincides with "
-                            "its parent")
-        d = bone / length
-        reach, how = 0.8 * length, "0.8 x the parent bone length"
-        if dense is not None:
-            mine = dense.argmax(axis=1) == di
-            if mine.any():
-                proj = (points[mine] - dip) @ d
-                if proj.max() > 0:
-                    reach, how = float(proj.max()), "the farthest vertex of that bone"
-        joint_m[ci] = joint_m[di]
-        joint_m[ci, 3, :3] = dip + d * reach
-        warnings.warn(f"{origin} has no {tip} joint; extrapolated it from {_TIPS[tip]} along "
-                      f"the bone ({how}, {reach:.4g} units)", stacklevel=2)
+        _extrapolate_tip(joint_m, tip, dense, points, origin)
 
     skin_indices = skin_weights = None
     if dense is not None:
@@ -441,3 +252,252 @@ def read_usdskel(path, prim_path: str | None = None,
         name=mesh_prim.GetName(),
         source=str(path),
     )
+
+
+def _open(path: Path, Usd):
+    """The stage of ``path``, or a UserError naming the file."""
+    from pxr import Tf  # lazy: start-up time
+
+    try:
+        stage = Usd.Stage.Open(str(path))
+    except Tf.ErrorException as exc:
+        raise UserError(f"{path}: cannot open as a USD stage ({str(exc).strip()})") from None
+    if stage is None:
+        raise UserError(f"{path}: cannot open as a USD stage")
+    return stage
+
+
+def _topology(mesh, path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points (N, 3) float64, face counts, face indices), checked against each other."""
+    _, Usd, _, _ = _pxr()
+    mesh_path = mesh.GetPrim().GetPath()
+    pts = _value(mesh.GetPointsAttr(), Usd)
+    counts = _value(mesh.GetFaceVertexCountsAttr(), Usd)
+    indices = _value(mesh.GetFaceVertexIndicesAttr(), Usd)
+    if pts is None or counts is None or indices is None:
+        raise UserError(f"{path}: mesh {mesh_path} lacks points or topology")
+    points = np.array(pts, dtype=np.float64).reshape(-1, 3)
+    counts = np.array(counts, dtype=np.int64)
+    indices = np.array(indices, dtype=np.int64)
+    n = len(points)
+    if counts.sum() != len(indices) or (len(indices) and (indices.min() < 0 or indices.max() >= n)):
+        raise UserError(f"{path}: mesh {mesh_path} has inconsistent topology "
+                        f"({counts.sum()} face-vertices, {len(indices)} indices, {n} points)")
+    return points, counts, indices
+
+
+def _normals(mesh, counts: np.ndarray, indices: np.ndarray, n: int) -> np.ndarray | None:
+    """Per-vertex normals of the ``n`` points (the ``normals`` primvar, else the attribute),
+    or None."""
+    _, Usd, UsdGeom, _ = _pxr()
+    pv = UsdGeom.PrimvarsAPI(mesh.GetPrim()).GetPrimvar("normals")
+    if pv and pv.HasAuthoredValue():
+        raw, interp = pv.ComputeFlattened(), pv.GetInterpolation()
+    else:
+        raw, interp = _value(mesh.GetNormalsAttr(), Usd), mesh.GetNormalsInterpolation()
+    if raw is not None and len(raw):
+        return _per_vertex(np.array(raw, dtype=np.float64).reshape(-1, 3), str(interp),
+                           counts, indices, n, average=True)
+    return None
+
+
+def _uvs(mesh, counts: np.ndarray, indices: np.ndarray, n: int,
+         path: Path) -> np.ndarray | None:
+    """Per-vertex texture coordinates of the ``n`` points (``st``, else the first TexCoord2f
+    primvar), or None (with a warning when they are split at seams)."""
+    Sdf, _, UsdGeom, _ = _pxr()
+    primvars = UsdGeom.PrimvarsAPI(mesh.GetPrim())
+    st = None
+    st_pv = primvars.GetPrimvar("st")
+    if not (st_pv and st_pv.HasAuthoredValue()):
+        cands = sorted((p for p in primvars.GetPrimvarsWithAuthoredValues()
+                        if p.GetTypeName() == Sdf.ValueTypeNames.TexCoord2fArray),
+                       key=lambda p: str(p.GetPrimvarName()))
+        st_pv = cands[0] if cands else None
+    if st_pv:
+        raw = st_pv.ComputeFlattened()
+        if raw is not None and len(raw):
+            st = _per_vertex(np.array(raw, dtype=np.float64).reshape(-1, 2),
+                             str(st_pv.GetInterpolation()), counts, indices, n, average=False)
+            if st is None:
+                warnings.warn(f"{path}: {mesh.GetPrim().GetPath()} primvar "
+                              f"{st_pv.GetPrimvarName()} is split at seams (faceVarying); uvs "
+                              "dropped (weld-free import keeps one value per vertex)",
+                              stacklevel=3)
+    return st
+
+
+def _bind_transforms(skel, tokens: list[str], sparents: np.ndarray, origin: str) -> np.ndarray:
+    """(J, 4, 4) world bind transforms of the skeleton's joints; from the rest pose (with a
+    warning) when bindTransforms are missing."""
+    _, Usd, _, _ = _pxr()
+    bind = _value(skel.GetBindTransformsAttr(), Usd)
+    if bind is not None and len(bind) == len(tokens):
+        return np.array(bind, dtype=np.float64).reshape(-1, 4, 4)
+    rest = _value(skel.GetRestTransformsAttr(), Usd)
+    if rest is None or len(rest) != len(tokens):
+        raise UserError(f"{origin} has neither bindTransforms nor restTransforms for its "
+                        f"{len(tokens)} joints")
+    warnings.warn(f"{origin} has no valid bindTransforms; using the rest pose", stacklevel=3)
+    rest = np.array(rest, dtype=np.float64).reshape(-1, 4, 4)
+    bind = np.full_like(rest, np.nan)
+    done = np.zeros(len(tokens), bool)
+    for i in range(len(tokens)):  # iteratively, parents first: linear, no recursion
+        up, j = [], i
+        while j >= 0 and not done[j]:
+            up.append(j)
+            j = int(sparents[j])
+        for k in reversed(up):
+            p = int(sparents[k])
+            bind[k] = rest[k] if p < 0 else rest[k] @ bind[p]
+            done[k] = True
+    return bind
+
+
+def _declared_side(mesh_prim, skel, tokens: list[str], path: Path) -> str | None:
+    """The mesh's ``usdhand:side`` custom data, else side tags in joint, prim or file names."""
+    declared = mesh_prim.GetCustomDataByKey("usdhand:side")
+    return (declared if declared in ("left", "right") else None) \
+        or detect_side(tokens) \
+        or detect_side([mesh_prim.GetName(), skel.GetPrim().GetName()]
+                       + [str(a.name) for a in mesh_prim.GetPath().GetPrefixes()]) \
+        or detect_side([path.name])
+
+
+def _influences(mesh_prim, query, skel_path, path: Path):
+    """((joint indices, weights, elementSize, rigid, joint order) or None, geomBindTransform):
+    from the SkinningQuery, else the mesh's own binding primvars (with a warning when the mesh
+    is outside a SkelRoot); an unskinned mesh's local-to-world transform as the bind."""
+    _, Usd, UsdGeom, UsdSkel = _pxr()
+    geom_bind = np.eye(4)
+    influences = None
+    if query is not None and query.HasJointInfluences():
+        geom_bind = np.array(query.GetGeomBindTransform(Usd.TimeCode.Default()),
+                             dtype=np.float64)
+        ji, jw = query.ComputeJointInfluences(Usd.TimeCode.Default())
+        k = int(query.GetNumInfluencesPerComponent())
+        order = query.GetJointOrder()
+        influences = (np.array(ji, dtype=np.int64), np.array(jw, dtype=np.float64), k,
+                      query.IsRigidlyDeformed(), None if order is None else [str(t) for t in order])
+    elif mesh_prim.HasAPI(UsdSkel.BindingAPI):
+        api = UsdSkel.BindingAPI(mesh_prim)
+        jip, jwp = api.GetJointIndicesPrimvar(), api.GetJointWeightsPrimvar()
+        if jip and jwp and jip.HasAuthoredValue() and jwp.HasAuthoredValue():
+            gb = _value(api.GetGeomBindTransformAttr(), Usd)
+            if gb is not None:
+                geom_bind = np.array(gb, dtype=np.float64)
+            order = _value(api.GetJointsAttr(), Usd)
+            influences = (np.array(jip.ComputeFlattened(), dtype=np.int64),
+                          np.array(jwp.ComputeFlattened(), dtype=np.float64),
+                          int(jip.GetElementSize()), jip.GetInterpolation() == "constant",
+                          None if order is None else [str(t) for t in order])
+            if query is None:
+                warnings.warn(f"{path}: {mesh_prim.GetPath()} is bound to {skel_path} outside "
+                              "a SkelRoot (UsdSkel will not skin it); reading its influences "
+                              "anyway", stacklevel=3)
+    if influences is None:
+        xf = UsdGeom.Xformable(mesh_prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
+        geom_bind = np.array(xf, dtype=np.float64)
+    return influences, geom_bind
+
+
+def _canonical_weights(influences, tokens: list[str], sparents: np.ndarray,
+                       mapping: dict[str, int], n: int, path: Path, mesh_path,
+                       origin: str) -> np.ndarray:
+    """The influences on the skeleton's joints -> (N, 25) normalized canonical weights
+    (:mod:`usdhand.io.skinweights`); weight on joints that are not hand joints goes to the
+    nearest hand ancestor or the wrist, with a warning."""
+    ji, jw, k, rigid, order = influences
+    if k < 1 or len(ji) != len(jw) or len(ji) % k:
+        raise UserError(f"{path}: {mesh_path} joint influences are malformed "
+                        f"({len(ji)} indices, {len(jw)} weights, elementSize {k})")
+    ji, jw = ji.reshape(-1, k), jw.reshape(-1, k)
+    if rigid:
+        ji, jw = np.repeat(ji[:1], n, axis=0), np.repeat(jw[:1], n, axis=0)
+    if len(ji) != n:
+        raise UserError(f"{path}: {mesh_path} has {len(ji)} influence sets for {n} points")
+    where = {t.strip("/"): i for i, t in enumerate(tokens)}
+    local = (np.arange(len(tokens)) if order is None
+             else np.array([where.get(t.strip("/"), -1) for t in order], dtype=np.int64))
+    if bad := index_range_problem(ji, len(local), "joints"):
+        raise UserError(f"{path}: {mesh_path} jointIndices: {bad}")
+    canon_of_skel = np.full(len(tokens), -1, dtype=np.int64)
+    for c, i in mapping.items():
+        canon_of_skel[i] = JOINT_NAMES.index(c)
+    target = nearest_hand_joints(sparents, canon_of_skel)
+    folded = [i for i in range(len(tokens)) if canon_of_skel[i] < 0]
+    skel_idx = local[ji]
+    canon = np.where(skel_idx >= 0, target[np.maximum(skel_idx, 0)], 0)
+    jw = np.where(jw > 0, jw, 0.0)
+    dense = dense_weights(canon, jw)
+    heavy_unmapped = (np.isin(skel_idx, folded) | (skel_idx < 0)) & (jw > 0)
+    if heavy_unmapped.any():
+        names = sorted({tokens[i].rpartition("/")[2]
+                        for i in np.unique(skel_idx[heavy_unmapped]) if i >= 0})
+        warnings.warn(f"{origin}: joints {names or ['(not in the skeleton)']} are not hand "
+                      "joints; their weight goes to the nearest hand ancestor or the wrist",
+                      stacklevel=3)
+    return normalize(dense, f"{path}: {{}} vertices of {mesh_path} have no skin weight; bound "
+                     "to the wrist", stacklevel=3)
+
+
+def _to_bind_space(points: np.ndarray, counts: np.ndarray, indices: np.ndarray,
+                   normals: np.ndarray | None, geom_bind: np.ndarray, mesh):
+    """Points, face indices and normals in bind space (``p @ geomBindTransform``); the winding
+    reversed by a mirroring transform or ``orientation = leftHanded``."""
+    _, _, UsdGeom, _ = _pxr()
+    points = points @ geom_bind[:3, :3] + geom_bind[3, :3]
+    flip = np.linalg.det(geom_bind[:3, :3]) < 0
+    if mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded:
+        flip = not flip
+    if flip:
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        pieces = [indices[s:s + c][::-1] for s, c in zip(starts, counts)]
+        indices = np.concatenate(pieces) if pieces else indices
+    if normals is not None:
+        normals = normals @ np.linalg.inv(geom_bind[:3, :3]).T
+        length = np.linalg.norm(normals, axis=1, keepdims=True)
+        normals = normals / np.where(length > 0, length, 1.0)
+    return points, indices, normals
+
+
+def _joint_matrices(mapping: dict[str, int], bind: np.ndarray, tokens: list[str],
+                    points: np.ndarray, origin: str) -> tuple[np.ndarray, list[str]]:
+    """(25, 4, 4) rest transforms of the canonical joints (zero for missing ones) and each
+    one's source joint name, every transform checked in range."""
+    joint_m = np.zeros((len(JOINT_NAMES), 4, 4))
+    source_names = [""] * len(JOINT_NAMES)
+    size = float(np.linalg.norm(np.ptp(points, axis=0))) if len(points) else 1.0
+    for c, i in mapping.items():
+        ci = JOINT_NAMES.index(c)
+        joint_m[ci] = bind[i]
+        source_names[ci] = tokens[i]
+        check_transform(bind[i], f"{origin}: joint {tokens[i]} ({c}) rest transform",
+                        size or 1.0)
+    return joint_m, source_names
+
+
+def _extrapolate_tip(joint_m: np.ndarray, tip: str, dense: np.ndarray | None,
+                     points: np.ndarray, origin: str) -> None:
+    """Put a missing fingertip joint along its DIP/IP bone: at the farthest vertex weighted
+    mostly to that bone, else 0.8 x the parent bone's length (with a warning)."""
+    ci, di = JOINT_NAMES.index(tip), JOINT_NAMES.index(_TIPS[tip])
+    pi = JOINT_NAMES.index(chain(tip.split("_")[0])[-3])
+    dip, par = joint_m[di, 3, :3], joint_m[pi, 3, :3]
+    bone = dip - par
+    length = float(np.linalg.norm(bone))
+    if length <= 0:
+        raise UserError(f"{origin}: cannot extrapolate {tip}: {_TIPS[tip]} coincides with "
+                        "its parent")
+    d = bone / length
+    reach, how = 0.8 * length, "0.8 x the parent bone length"
+    if dense is not None:
+        mine = dense.argmax(axis=1) == di
+        if mine.any():
+            proj = (points[mine] - dip) @ d
+            if proj.max() > 0:
+                reach, how = float(proj.max()), "the farthest vertex of that bone"
+    joint_m[ci] = joint_m[di]
+    joint_m[ci, 3, :3] = dip + d * reach
+    warnings.warn(f"{origin} has no {tip} joint; extrapolated it from {_TIPS[tip]} along "
+                  f"the bone ({how}, {reach:.4g} units)", stacklevel=3)
