@@ -13,6 +13,7 @@ they are collected only when the file is there, and deselected (reported) otherw
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -194,3 +195,14 @@ def finger_vertex_mask(rig, finger: str) -> np.ndarray:
     x = finger_coordinates(rig.rest_points, rig.joint_positions)
     others = np.delete(r, k, axis=1).min(axis=1)
     return (x[:, k] > 0.75) & (r[:, k] < 0.6 * others)
+
+
+@pytest.fixture(scope="module")
+def right(glb_path):
+    """Each skinned glTF hand (the generated one, and the real one when present), read by
+    the importer without any warning."""
+    from usdhand.io.gltf import read_gltf
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a real asset must import without any warning
+        return read_gltf(glb_path)

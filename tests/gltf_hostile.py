@@ -1,6 +1,6 @@
 """Hostile glTF fixtures built from the sample hand (no outside data needed): a valid skinned
 glTF of the sample hand, and the confinement attacks on it. Used by tests/test_confinement.py,
-tests/test_fuzz.py and benchmarks/bench_gltf.py; the glTF writer is tests/test_import.py's."""
+tests/test_fuzz.py and benchmarks/bench_gltf.py; the glTF writer is tests/gltf_writer.py."""
 from __future__ import annotations
 
 import copy

@@ -268,9 +268,9 @@ def _split_seams(asset: HandAsset, palm_side: np.ndarray):
 def generated_hand(vertices: int = GENERATED_VERTICES) -> tuple[dict, bytes]:
     """glTF document + binary blob of the sample right hand as a skinned, seam-split GLB in the
     WebXR generic hand's layout (see the module docstring)."""
-    from usdhand.samplehand.hand import make_sample_hand
     from usdhand.rig.build import build_rig
     from usdhand.rig.weights import joint_skin_weights
+    from usdhand.samplehand.hand import make_sample_hand
     from usdhand.usd.assetio import bone_frames
 
     sample = make_sample_hand(vertices, "right")

@@ -23,8 +23,8 @@ from usdhand.rig.skeleton import JOINT_INDEX
 @pytest.fixture(scope="module")
 def coarse():
     """(rig, triangles) of a coarse sample hand (fast)."""
-    from usdhand.samplehand.hand import make_sample_hand
     from usdhand.rig.build import build_rig
+    from usdhand.samplehand.hand import make_sample_hand
 
     asset = make_sample_hand(2000)
     return build_rig(asset), asset.triangles

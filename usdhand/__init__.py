@@ -65,10 +65,10 @@ if TYPE_CHECKING:  # the names as static tools see them
     from usdhand.deformers.stack import deform  # noqa: F401
     from usdhand.io.asset import HandAsset  # noqa: F401
     from usdhand.io.loaders import load_hand  # noqa: F401
-    from usdhand.samplehand.hand import make_sample_hand  # noqa: F401
     from usdhand.rig.build import build_rig  # noqa: F401
     from usdhand.rig.model import HandRig  # noqa: F401
     from usdhand.rig.skeleton import DOF_NAMES  # noqa: F401
+    from usdhand.samplehand.hand import make_sample_hand  # noqa: F401
     from usdhand.stages.registry import register as register_deformer  # noqa: F401
     from usdhand.usd.authoring import animate_file, rig_file, write_sample  # noqa: F401
     from usdhand.usd.bake import bake  # noqa: F401

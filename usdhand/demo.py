@@ -5,8 +5,8 @@ from pathlib import Path
 
 from usdhand.diagnostics import terminal_progress
 from usdhand.fileio.outputs import check_output_file, check_output_folder
-from usdhand.samplehand.hand import make_sample_hand
 from usdhand.render.job import render_file
+from usdhand.samplehand.hand import make_sample_hand
 from usdhand.usd.authoring import animate_file, rig_file, write_sample
 from usdhand.usd.bake import bake
 from usdhand.usd.schema import schema_dir
