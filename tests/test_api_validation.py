@@ -1,4 +1,4 @@
-"""The Python API checks its pose arrays as the CLI checks pose files: ``HandRig.deform`` and
+"""The Python API checks its pose arrays as the CLI checks pose files: ``usdhand.deform`` and
 ``DeformerStack`` refuse None, non-numbers, wrong shapes and NaN/inf angles with a
 :class:`PoseError` naming the DOF and the frame, in the array and the dict forms; good poses
 deform as before. Skeleton errors name the input."""

@@ -238,7 +238,7 @@ def test_joints_inside(n, side):
 
 def test_surface_fidelity():
     """Vertices lie on the SDF zero set and no triangle bridges a gap (centroids close to it)."""
-    from usdhand.samplehand.model import HandModel
+    from usdhand.samplehand.shape import HandModel
 
     model = HandModel()
     for n in (1500, 7500):

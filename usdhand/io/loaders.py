@@ -65,7 +65,7 @@ def load_hand(path, prim_path: str | None = None, joint_map=None) -> HandAsset:
     Raises ``FileNotFoundError("<path>: no such file")`` for a missing file and ValueError
     naming the file for an unsupported extension, an unreadable file or non-finite points;
     degenerate triangles and non-manifold edges give a warning
-    (:func:`usdhand.rig.rig_rules.check_asset`).
+    (:func:`usdhand.io.mesh_rules.check_asset`).
     """
     p = Path(path)
     if not p.exists():

@@ -72,7 +72,7 @@ import numpy as np
 from usdhand.anatomy import JOINT_NAMES
 from usdhand.errors import UserError
 from usdhand.io.asset import HandAsset
-from usdhand.samplehand.model import HandModel
+from usdhand.samplehand.shape import HandModel
 from usdhand.samplehand.remesh import (
     Remesher,
     largest_component,

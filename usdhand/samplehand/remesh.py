@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from usdhand.samplehand.model import HandModel
+from usdhand.samplehand.shape import HandModel
 from usdhand.samplehand.sdf import dot
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.samplehand.model import HandModel
+from usdhand.samplehand.shape import HandModel
 
 _BLOCK = 4
 
