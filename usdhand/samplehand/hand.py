@@ -72,7 +72,6 @@ import numpy as np
 from usdhand.anatomy import JOINT_NAMES
 from usdhand.errors import UserError
 from usdhand.io.asset import HandAsset
-from usdhand.samplehand.shape import HandModel
 from usdhand.samplehand.remesh import (
     Remesher,
     largest_component,
@@ -80,6 +79,7 @@ from usdhand.samplehand.remesh import (
     target_spacing,
     unit_rows,
 )
+from usdhand.samplehand.shape import HandModel
 from usdhand.samplehand.tets import marching_tets, sample_grid
 
 __all__ = ["make_sample_hand", "MIN_VERTICES", "MAX_VERTICES"]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from usdhand.samplehand.shape import HandModel
 from usdhand.samplehand.sdf import dot
+from usdhand.samplehand.shape import HandModel
 
 
 class _Topo:
