@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/bench_skinning.py [--frames 48] [--rounds 5]
 
-For the real glTF hand (when ../shared/data is present; its own skin weights) and the 7,500-
+For the real glTF hand (when the shared data folder beside the checkout has it; its own
+skin weights) and the 7,500-
 vertex sample hand (weights derived from the sweeps), over the fist animation plus a random
 pose within the limits: the largest distance between each stage's points and
 ``UsdSkel.SkinPoints`` with the same method on the same posed skeleton, as a fraction of the
@@ -24,11 +25,11 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
 import numpy as np  # noqa: E402
 
 import usdhand  # noqa: E402
-from usdhand.deformers.skinning import rig_skin_weights  # noqa: E402
+from usdhand.deformers.skin_stages import rig_skin_weights  # noqa: E402
 from usdhand.deformers.stack import DeformerStack  # noqa: E402
 from usdhand.rig.pose import clamp_angles, pose_skeleton  # noqa: E402
 from usdhand.rig.presets import preset_angles  # noqa: E402
-from usdhand.usd.skinning import usdskel_skin_points  # noqa: E402
+from usdhand.usd.usdskel_skinning import usdskel_skin_points  # noqa: E402
 
 GLB = Path(__file__).resolve().parents[2] / "shared" / "data" / "webxr-generic-hand-right.glb"
 

@@ -3,7 +3,8 @@ every stage a test writes.
 
 The glTF hands: ``generated`` (the sample hand written as a WebXR-style skinned GLB by
 ``tests/gltf_writer.py``, always there) and ``shared`` (the real WebXR hand in
-``../shared/data`` or ``$USDHAND_TEST_DATA``, when present). ``glb_path``/``glb_asset``/``glb_rig``
+``$USDHAND_TEST_DATA`` or the shared data folder beside the checkout, when present).
+``glb_path``/``glb_asset``/``glb_rig``
 are parametrized over the hands available (decided at collection: an absent file adds no
 test and no skip). Per-hand fixtures ``<hand>_glb_path``/``_asset``/``_rig`` exist for tests
 that pick a fixture by name (``GLB_PREFIXES``, ``GLB_RIGS``). Tests that check facts of the real
@@ -12,6 +13,7 @@ they are collected only when the file is there, and deselected (reported) otherw
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +34,8 @@ SHARED_NAME = "webxr-generic-hand-right.glb"
 
 
 def _shared_glb() -> Path:
-    """The real hand: in ``$USDHAND_TEST_DATA`` when that is set, else ``../shared/data``."""
+    """The real hand: in ``$USDHAND_TEST_DATA`` when that is set, else the shared data folder
+    beside the checkout."""
     env = os.environ.get("USDHAND_TEST_DATA")
     folder = Path(env) if env else ROOT.parent / "shared" / "data"
     return folder / SHARED_NAME
@@ -156,14 +159,14 @@ def glb_asset(glb_hand, request):
 
 @pytest.fixture(scope="session")
 def sample_asset():
-    from usdhand.io.sample import make_sample_hand
+    from usdhand.samplehand.hand import make_sample_hand
 
     return make_sample_hand(7500, "right")
 
 
 @pytest.fixture(scope="session")
 def sample_left_asset():
-    from usdhand.io.sample import make_sample_hand
+    from usdhand.samplehand.hand import make_sample_hand
 
     return make_sample_hand(7500, "left")
 
@@ -184,7 +187,7 @@ def finger_vertex_mask(rig, finger: str) -> np.ndarray:
     """Vertices that are unambiguously on ``finger``, found from geometry alone: past the
     webs (three quarters along the proximal phalanx) and nearer that digit's axis than any
     other's."""
-    from usdhand.io.asset import FINGERS
+    from usdhand.anatomy import FINGERS
     from usdhand.rig.weights import axis_distances, finger_coordinates
 
     k = FINGERS.index(finger)
@@ -192,3 +195,14 @@ def finger_vertex_mask(rig, finger: str) -> np.ndarray:
     x = finger_coordinates(rig.rest_points, rig.joint_positions)
     others = np.delete(r, k, axis=1).min(axis=1)
     return (x[:, k] > 0.75) & (r[:, k] < 0.6 * others)
+
+
+@pytest.fixture(scope="module")
+def right(glb_path):
+    """Each skinned glTF hand (the generated one, and the real one when present), read by
+    the importer without any warning."""
+    from usdhand.io.gltf import read_gltf
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a real asset must import without any warning
+        return read_gltf(glb_path)

@@ -2,7 +2,7 @@
 
 :func:`gltf_doc` + :func:`pack` write any mesh and flat joint list as .glb or .gltf (damaged
 variants are made by editing the document). :func:`write_generated_hand` writes the sample hand
-as a skinned GLB laid out like the WebXR generic hand (``../shared/data``), so every test on
+as a skinned GLB laid out like the WebXR generic hand, so every test on
 a real skinned hand runs in a fresh clone too: WebXR joint names, the 25 joints flat siblings
 under an ``Armature`` node (chains inferred from the names), node TRS rotations in WebXR's
 joint convention (-Z along the bone), JOINTS_0 (u8) / WEIGHTS_0 with 4 influences, inverse
@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset
+from usdhand.anatomy import FINGERS, JOINT_NAMES
+from usdhand.io.asset import HandAsset
 
 WEBXR = {
     "wrist": "wrist", "thumb_cmc": "thumb-metacarpal", "thumb_mp": "thumb-phalanx-proximal",
@@ -267,9 +268,9 @@ def _split_seams(asset: HandAsset, palm_side: np.ndarray):
 def generated_hand(vertices: int = GENERATED_VERTICES) -> tuple[dict, bytes]:
     """glTF document + binary blob of the sample right hand as a skinned, seam-split GLB in the
     WebXR generic hand's layout (see the module docstring)."""
-    from usdhand.io.sample import make_sample_hand
     from usdhand.rig.build import build_rig
     from usdhand.rig.weights import joint_skin_weights
+    from usdhand.samplehand.hand import make_sample_hand
     from usdhand.usd.assetio import bone_frames
 
     sample = make_sample_hand(vertices, "right")

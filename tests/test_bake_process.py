@@ -1,4 +1,4 @@
-"""The whole-process bake (issue 14): the deforming work shared by several forked children
+"""The whole-process bake: the deforming work shared by several forked children
 (the same bytes as one process, items in order, errors raised), and the volume stage's
 edge-wise cone sums against the per-triangle determinants they replace."""
 from __future__ import annotations
@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 import usdhand
-from usdhand.deformers.base import FrameBatch
+from usdhand import ahead
 from usdhand.deformers.volume import LATERAL, VolumeDeformer
 from usdhand.geometry.falloff import smoothstep
 from usdhand.rig.pose import clamp_angles, pose_skeleton
 from usdhand.rig.presets import preset_angles
-from usdhand.usd import ahead
+from usdhand.stages.base import FrameBatch
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +127,7 @@ def test_volume_numpy_cubic_matches_reference(sample_rig, monkeypatch):
     axis = np.ascontiguousarray(vol.axis(fb.rotations, fb.translations, fb).transpose(1, 2, 0))
     level = vol.levels[0]
     captured = {}
-    import usdhand.kernels.volume_level as volume_module
+    import usdhand.geometry.kernels.volume_level as volume_module
 
     real = volume_module.solve_cubic
 

@@ -9,9 +9,9 @@ from scipy.spatial.transform import Rotation
 from usdhand.deformers.stack import DeformerStack
 from usdhand.geometry.falloff import smoothstep
 from usdhand.geometry.joint_planes import JointPlanes, joint_gate, joint_pairs
+from usdhand.geometry.kernels.fold_rule import fold_clamp
 from usdhand.geometry.measure import welded_mesh
 from usdhand.geometry.mesh import face_normals
-from usdhand.kernels.fold_rule import fold_clamp
 from usdhand.rig.pose import angles_from_mapping
 from usdhand.rig.presets import FIST, preset_angles
 
@@ -189,9 +189,10 @@ def test_volume_does_not_swell_the_back_of_the_hand(hand_rig):
 
 
 def test_default_stack_beats_lbs_and_dqs_at_the_fist(hand_rig):
-    """Issue 4's figures: at the full fist the default stack keeps the volume within 1% and
+    """The quality report's figures: at the full fist the default stack keeps the volume
+    within 1% and
     better than both baselines, and folds less than dual quaternion skinning."""
-    from usdhand.quality import quality_report
+    from usdhand.metrics import quality_report
 
     rows = quality_report(hand_rig, hand_rig.triangles, poses=["fist"],
                           stacks=[hand_rig.deformers, ["lbs"], ["dqs"]])

@@ -1,4 +1,4 @@
-"""The kernels (usdhand.kernels): every numba body against its numpy body, and the choice
+"""The kernels (usdhand.geometry.kernels): every numba body against its numpy body, and the choice
 between them (USDHAND_NUMBA, long bakes, numba imported only when a compiled body runs).
 
 Each kernel is run through the code that calls it, once with ``USDHAND_NUMBA=0`` and once
@@ -17,10 +17,10 @@ from conftest import GLB_RIGS, ROOT
 
 import usdhand
 from usdhand.deformers.stack import DeformerStack
-from usdhand.deformers.sweep import SweepBlend
+from usdhand.deformers.sweep_stage import SweepBlend
+from usdhand.geometry.kernels import backend, vertex_normals
+from usdhand.geometry.kernels.sparse_dense import sparse_dense
 from usdhand.geometry.mesh import VertexNormals, weld
-from usdhand.kernels import backend, vertex_normals
-from usdhand.kernels.sparse_dense import sparse_dense
 from usdhand.rig.pose import clamp_angles, pose_keys, pose_skeleton
 from usdhand.rig.presets import preset_angles
 
@@ -219,9 +219,9 @@ def test_kernel_choice_env_and_long_bakes(tmp_path, sample_asset, monkeypatch):
 
 LAZY = """
 import os, sys
-import usdhand, usdhand.cli, usdhand.kernels.fold_rule, usdhand.kernels.posing
-import usdhand.kernels.sampled_rotations, usdhand.kernels.sparse_dense
-import usdhand.kernels.vertex_normals, usdhand.kernels.volume_level
+import usdhand, usdhand.cli, usdhand.geometry.kernels.fold_rule, usdhand.geometry.kernels.posing
+import usdhand.geometry.kernels.sampled_rotations, usdhand.geometry.kernels.sparse_dense
+import usdhand.geometry.kernels.vertex_normals, usdhand.geometry.kernels.volume_level
 assert "numba" not in sys.modules, "imported with usdhand"
 usdhand.bake(sys.argv[1], sys.argv[2] + "/numpy.usdc")
 print("numba" in sys.modules)

@@ -32,7 +32,8 @@ from pxr import Usd
 
 import usdhand
 from usdhand.cli import main
-from usdhand.usd.stage import remove_stale_temps, temp_prefix, write_atomically
+from usdhand.fileio.atomic import remove_stale_temps, temp_prefix
+from usdhand.usd.stage import write_atomically
 
 FRAMES = 2000
 TIMEOUT = 120.0
@@ -40,7 +41,7 @@ TIMEOUT = 120.0
 
 @pytest.fixture(scope="module")
 def long_anim(tmp_path_factory) -> Path:
-    """A 1,500-vertex rigged hand with a 2,000-frame fist animation (a bake of ~5 s)."""
+    """A 1,500-vertex rigged hand with a 2,000-frame fist animation."""
     d = tmp_path_factory.mktemp("long")
     usdhand.write_sample(usdhand.make_sample_hand(1500, "right"), str(d / "hand.usda"))
     usdhand.rig_file(str(d / "hand.usda"), str(d / "rigged.usda"))

@@ -11,11 +11,11 @@ import pytest
 from conftest import GLB_PREFIXES
 from test_measure import cube, uv_sphere
 
+from usdhand.anatomy import FINGERS
 from usdhand.cli import main
 from usdhand.geometry.measure import PartVolumes, welded_mesh
 from usdhand.geometry.rotations import axis_angle_matrices
-from usdhand.io.asset import FINGERS
-from usdhand.quality import QualityMeter, parse_poses, parse_stacks, quality_report
+from usdhand.metrics import QualityMeter, parse_poses, parse_stacks, quality_report
 from usdhand.rig.bones import BONE_INDEX, BONES, bone_graph, is_fold, triangle_bones, vertex_bones
 from usdhand.rig.skeleton import JOINT_INDEX
 
@@ -23,8 +23,8 @@ from usdhand.rig.skeleton import JOINT_INDEX
 @pytest.fixture(scope="module")
 def coarse():
     """(rig, triangles) of a coarse sample hand (fast)."""
-    from usdhand.io.sample import make_sample_hand
     from usdhand.rig.build import build_rig
+    from usdhand.samplehand.hand import make_sample_hand
 
     asset = make_sample_hand(2000)
     return build_rig(asset), asset.triangles
@@ -143,12 +143,12 @@ def test_report_rows_rest_and_fist(coarse):
         assert fist.contact_mm > 10.0 and fist.contact_pairs > 0
         assert fist.edge_min < 1.0 < fist.edge_max
         assert fist.worst_segment[0] in BONES
-    # rigid cross-sections alone lose volume in the bent joints (sweep-lessons 5)
+    # rigid cross-sections alone lose volume in the bent joints
     assert rows[1].volume_change < -0.5 and rows[1].worst_segment[1] < -5.0
 
 
 def test_parse_poses_and_stacks(monkeypatch):
-    from usdhand.deformers import registry
+    from usdhand.stages import registry
 
     assert parse_poses(None) == ["rest", "fist", "grasp"]
     assert parse_poses("fist, point") == ["fist", "point"]
@@ -245,7 +245,7 @@ def test_json_rows_have_no_nan(coarse):
 
 
 def test_open_mesh_has_no_volume_change(coarse):
-    from usdhand.quality import format_table
+    from usdhand.metrics import format_table
 
     rig, tris = coarse
     meter = QualityMeter(rig, tris[:-3])  # a hole: the welded mesh is not closed

@@ -1,4 +1,4 @@
-"""Running a stack of deformer stages over frames, in batches (DESIGN.md, "The deformer")."""
+"""Running a stack of deformer stages over frames, in batches."""
 from __future__ import annotations
 
 import os
@@ -8,10 +8,10 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
-from usdhand.deformers import registry
-from usdhand.deformers.base import FrameBatch, frames_last
 from usdhand.errors import UserError
 from usdhand.rig.pose import clamp_angles, pose_angles, pose_skeleton
+from usdhand.stages import registry
+from usdhand.stages.base import FrameBatch, frames_last
 
 BATCH = 16
 """Frames evaluated together: enough to amortize numpy overhead, small enough for memory."""
@@ -19,8 +19,7 @@ BATCH = 16
 
 THREAD_MIN_POINTS = 60_000
 """Vertex-frames per batch below which :meth:`DeformerStack.batches` stays on one thread by
-default (measured: 2 threads ran the 1,500-vertex sample hand at 0.66x the speed of one, the
-7,500-vertex one at 1.2x and the 30,000- and 120,000-vertex ones at 1.7x)."""
+default: below it a second thread slows the batch down (docs/performance.md)."""
 
 
 def deform_threads(work: int | None = None) -> int:
@@ -64,8 +63,7 @@ class DeformerStack:
         """Yield (frame slice, points (f, N, 3)) over angles (F, 24), clamping to the limits,
         in order; consecutive batches are deformed on ``threads`` threads at once (default
         :func:`deform_threads`; the results do not depend on it), ``batch`` frames each
-        (default :data:`BATCH` per thread: on two threads, batches of 32 frames ran 1.2x
-        faster than batches of 16 at 7,500 and 30,000 vertices; on one, the same).
+        (default :data:`BATCH` per thread, docs/performance.md).
         Angles that are not finite numbers of the right shape are a
         :class:`~usdhand.rig.pose.PoseError` (:func:`~usdhand.rig.pose.pose_angles`)."""
         angles = clamp_angles(self.rig.dofs, pose_angles(angles, "angles"), times)
@@ -130,3 +128,12 @@ class DeformerStack:
         for sl, pts in self.batches(angles, times):
             out[sl] = pts
         return out
+
+
+def deform(rig, angles: np.ndarray | Mapping[str, float],
+           deformers: list[str] | None = None) -> np.ndarray:
+    """Deformed points of ``rig`` for one pose (dict of DOF degrees) or a batch (F, 24) of
+    degrees in ``rig.dofs.names`` order -> (F, N, 3), by the stages ``deformers`` (default:
+    the rig's own stack). Angles that are not finite numbers of that shape raise
+    :class:`~usdhand.rig.pose.PoseError` naming the DOF and the frame."""
+    return DeformerStack(rig, deformers).evaluate(angles, where="deform")

@@ -2,7 +2,7 @@
 
 Rigid cross-sections swung through a bend overlap on the inside of the bend, and the
 self-intersection rule flattens that overlap onto the joint plane: a bent finger loses volume
-at its joints (sweep-lessons 5; Hyun et al. 2005 keep a limb's volume constant with a volume
+at its joints (Hyun et al. 2005 keep a limb's volume constant with a volume
 integral of its sweep). Per frame and per fold joint (:mod:`usdhand.deformers.joints`):
 
 1. the region's volume is measured as the gate-weighted sum of the cones from the posed joint
@@ -18,7 +18,7 @@ integral of its sweep). Per frame and per fold joint (:mod:`usdhand.deformers.jo
    volumes are cubic in it), found by a few Newton steps per frame and bounded by
    :data:`SCALE_LIMITS`.
 
-Steps 1 to 3 and the moves are the kernel :mod:`usdhand.kernels.volume_level`.
+Steps 1 to 3 and the moves are the kernel :mod:`usdhand.geometry.kernels.volume_level`.
 
 The joints at one place along the digits (all MPs; all PIPs and the thumb's IP; all DIPs)
 are solved together in one vectorized pass, the three places one after another (a region
@@ -28,12 +28,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.deformers.base import Deformer, FrameBatch, frames_last
 from usdhand.deformers.joints import FoldJoints
-from usdhand.deformers.sweep import SweepBlend
+from usdhand.deformers.sweep_stage import SweepBlend
 from usdhand.errors import UserError
+from usdhand.geometry.kernels.volume_level import Level, LevelBatch, widen
 from usdhand.geometry.mesh import vertex_face_matrix
-from usdhand.kernels.volume_level import Level, LevelBatch, widen
+from usdhand.stages.base import Deformer, FrameBatch, frames_last
 
 SCALE_LIMITS = (-0.25, 0.6)
 """Bounds of beta: a fold region's cross-sections shrink by at most 25% or widen by 60%."""
@@ -49,7 +49,7 @@ def _level(joints: list, gates: list[np.ndarray], triangles: np.ndarray, inciden
            rest: np.ndarray, ids: list[int]) -> Level:
     """Fold regions solved together (the joints at one place along the digits: all MPs, all
     PIPs and the thumb IP, all DIPs): each (joint, vertex) pair and triangle tagged with its
-    joint, for :func:`usdhand.kernels.volume_level.widen`."""
+    joint, for :func:`usdhand.geometry.kernels.volume_level.widen`."""
     pv, pj, pg, pr, corners, tj, tw, rest_volume = [], [], [], [], [], [], [], []
     offset = 0
     for j, (joint, gate) in enumerate(zip(joints, gates)):

@@ -13,7 +13,7 @@ Done literally, that projection has two faults this module removes:
   the joint (at rest, in space), so the rule never switches on or off abruptly;
 * it has a kink where the projection starts, and piles every folded vertex onto one flat
   wall. Instead the signed depth u of a vertex past the plane (u > 0: wrong side) is mapped
-  by the monotone, C1 function :func:`~usdhand.kernels.fold_rule.fold_clamp`, which leaves
+  by the monotone, C1 function :func:`~usdhand.geometry.kernels.fold_rule.fold_clamp`, which leaves
   u <= -eps alone and takes everything above it asymptotically to the plane (never past it).
   Monotone in u means the order of vertices along the plane normal is kept: a band of folded
   skin stays a band and no triangle turns over. A vertex that lies within the band (or past
@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from usdhand.geometry.falloff import smoothstep
-from usdhand.kernels import fold_rule
+from usdhand.geometry.kernels import fold_rule
 
 GATE_RADIUS = (1.5, 2.5)
 """The spatial gate is 1 within 1.5 joint radii of the joint (at rest) and 0 beyond 2.5."""
@@ -130,7 +130,7 @@ class JointPlanes:
         return fold_rule.depths(points, origins, normals, self.pairs(points.dtype))
 
     def apply(self, points: np.ndarray, origins: np.ndarray, normals: np.ndarray) -> None:
-        """Apply the fold rule (:mod:`usdhand.kernels.fold_rule`) to frames-last ``points``
+        """Apply the fold rule (:mod:`usdhand.geometry.kernels.fold_rule`) to frames-last ``points``
         (N, 3, F) in place (arguments as for :meth:`depths`)."""
         if len(self.vertex):
             fold_rule.fold(points, origins, normals, self.pairs(points.dtype))

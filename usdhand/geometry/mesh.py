@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from usdhand.kernels import vertex_normals as normals_kernel
+from usdhand.geometry.kernels import vertex_normals as normals_kernel
 
 
 def triangulate(face_counts: np.ndarray, face_indices: np.ndarray) -> np.ndarray:
@@ -31,7 +31,7 @@ def weld(points: np.ndarray, tol: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """
     p = np.asarray(points, dtype=np.float64)
     if tol > 0:
-        from scipy.spatial import cKDTree
+        from scipy.spatial import cKDTree  # lazy: start-up time
 
         pairs = cKDTree(p).query_pairs(tol, output_type="ndarray")
         n = len(p)
@@ -66,7 +66,7 @@ class VertexNormals:
     the vertices, with ``seam`` duplicates (the ``unique_index`` of :func:`weld`) already
     merged into it so that they share one normal. Works on the frames-innermost layout
     (N, 3, F), where every operation runs over whole rows of frames. The sums are
-    :mod:`usdhand.kernels.vertex_normals` (with numba, opt-in, one compiled loop).
+    :mod:`usdhand.geometry.kernels.vertex_normals` (with numba, opt-in, one compiled loop).
     """
 
     def __init__(self, triangles: np.ndarray, n_vertices: int,

@@ -4,7 +4,7 @@ A sweep is a position curve T(t) (cubic B-spline through the keys, section 2.2) 
 orientation curve R(t) (slerp between key frames). A vertex V bound at parameter t has the
 local offset l = R(t)^T (V - T(t)) = (d cos theta, d sin theta, h). The paper's eq. (1) is the
 planar case h = 0; the key frames follow the bones, not the curve tangent, so we store the
-along-axis residual h too and reconstruction is exact at rest (notes/sweep-lessons.md, 4):
+along-axis residual h too and reconstruction is exact at rest:
 
     V = R(t) [d cos theta, d sin theta, h]^T + T(t)                  (eq. 1, with h)
 """
@@ -16,9 +16,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from usdhand.geometry.bspline import interpolating_spline, interpolation_operator
+from usdhand.geometry.kernels.posing import slerp_basis
+from usdhand.geometry.kernels.sampled_rotations import sampled_rotations
 from usdhand.geometry.rotations import axis_angle, rodrigues, rotvecs
-from usdhand.kernels.posing import slerp_basis
-from usdhand.kernels.sampled_rotations import sampled_rotations
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -202,9 +202,9 @@ class SweepSamples:
         Inputs are every sweep's posed keys, concatenated: positions (F, K, 3), frames
         (F, K, 3, 3). The orientation curve between keys a and b is R_a exp(s w) with
         w = log(R_a^T R_b); its three Rodrigues matrices
-        (:func:`~usdhand.kernels.posing.slerp_basis`) are formed once per key pair and
+        (:func:`~usdhand.geometry.kernels.posing.slerp_basis`) are formed once per key pair and
         frame, so a sample costs two multiply-adds
-        (:func:`~usdhand.kernels.sampled_rotations.sampled_rotations`).
+        (:func:`~usdhand.geometry.kernels.sampled_rotations.sampled_rotations`).
         """
         frames = len(key_frames)
         out = np.empty((len(self), 4, 3, frames), dtype=dtype)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.errors import UserError
-from usdhand.io.asset import FINGERS, JOINT_NAMES, HandAsset, joint_parents
+from usdhand.anatomy import FINGERS, JOINT_NAMES, joint_parents
+from usdhand.errors import RigError, UserError
+from usdhand.io.asset import HandAsset
 from usdhand.resources import sample_file
 from usdhand.rig.binding import bind_sweep
 from usdhand.rig.creases import MP_DOFS, Crease, bind_creases, load_creases
@@ -13,8 +14,8 @@ from usdhand.rig.fit import NotAHandError, check_fit
 from usdhand.rig.keys import KEY_CAP, KEY_RATIO, sweep_keys
 from usdhand.rig.model import DEFAULT_STACK, HandRig
 from usdhand.rig.palm import build_palm
+from usdhand.rig.rig_rules import check_rig
 from usdhand.rig.skeleton import dof_table, hand_frame, joint_axes
-from usdhand.rig.validate import RigError, check_rig
 from usdhand.rig.weights import funnel_weights, skin_weights
 
 WEIGHT_METHODS = ("funnel", "skin")
@@ -31,7 +32,7 @@ def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = K
 
     ``weights`` is ``"funnel"`` (section 2.4), ``"skin"`` (the input's skin weights summed per
     digit) or None: skin when the input carries skin weights (it folds less on a real skinned
-    hand, sweep-lessons 6), else funnel. ``creases`` are curves in the palm's (u, v) domain
+    hand), else funnel. ``creases`` are curves in the palm's (u, v) domain
     (None: the default set in ``samples/creases.json``; [] for none); ``crease_mask`` (H, W) is
     a painted mask of that domain with maximum depth ``mask_depth`` (scene units).
 

@@ -7,7 +7,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from usdhand.errors import UserError
-from usdhand.kernels.posing import Bones, Keys, Skeleton, posed_bones, posed_keys
+from usdhand.geometry.kernels.posing import Bones, Keys, Skeleton, posed_bones, posed_keys
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.skeleton import DOF_NAMES, DofTable
 
@@ -25,9 +25,9 @@ def angles_array(dofs: Sequence[str], values, where: str = "pose",
 
     Missing DOFs are 0; unknown names, values that are not numbers, a wrong shape and
     non-finite values are :class:`PoseError` naming ``where``, the DOF and the frame (its
-    time when ``times`` are given) (DESIGN.md). The one check of every pose read: the API's
+    time when ``times`` are given). The one check of every pose read: the API's
     arrays and dicts (:func:`pose_angles`) and the files the CLI reads
-    (:func:`usdhand.usd.pose.read_pose`).
+    (:func:`usdhand.usd.poseio.read_pose`).
     """
     dofs = list(dofs)
     unknown = [str(d) for d in dofs if d not in DOF_NAMES]
@@ -116,7 +116,7 @@ def clamp_angles(table: DofTable, angles: np.ndarray,
 
 def pose_skeleton(rig, angles: np.ndarray) -> Bones:
     """Forward kinematics for clamped angles (F, 24) -> joint rotations, translations
-    (:func:`usdhand.kernels.posing.posed_bones`)."""
+    (:func:`usdhand.geometry.kernels.posing.posed_bones`)."""
     frames, nj = len(angles), len(rig.joint_names)
     flex = np.zeros((frames, nj))
     abd = np.zeros((frames, nj))
@@ -141,7 +141,7 @@ def pose_keys(keys: SweepKeys, parents: np.ndarray, rot: np.ndarray,
 
     A key moves with the bone of ``keys.joints``; a joint key's frame takes ``blend`` of that
     joint's own rotation (slerp between the parent bone's and the joint's bone rotation;
-    :func:`usdhand.kernels.posing.posed_keys`).
+    :func:`usdhand.geometry.kernels.posing.posed_keys`).
     """
     return posed_keys(Keys(keys.joints, keys.positions, keys.frames, keys.blend, parents),
                       Bones(rot, trans))

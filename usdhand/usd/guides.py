@@ -1,6 +1,6 @@
 """Rig guides for usdview: the rig's own geometry as ``purpose = guide`` prims beside the mesh.
 
-Layout (DESIGN.md, "The USD data model")::
+Layout (docs/usd-schema.md)::
 
     <mesh parent>/<mesh name>Guides     Xform, purpose guide, the mesh's local transform
         sweepCurves                     BasisCurves (linear): each sweep's position curve T(t)
@@ -26,11 +26,13 @@ import numpy as np
 import scipy.sparse as sp
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
-from usdhand.deformers.base import FrameBatch, frames_last
+from usdhand.deformers.palm_stage import PosedPalmGrid
+from usdhand.deformers.sweep_stage import SweepBlend
 from usdhand.geometry.bspline import interpolation_operator
 from usdhand.geometry.mesh import extent
 from usdhand.rig.model import HandRig
 from usdhand.rig.pose import concatenated_keys, pose_skeleton
+from usdhand.stages.base import FrameBatch, frames_last
 from usdhand.usd.vtarray import vec3f_array
 
 CURVE_SAMPLES = 48
@@ -140,8 +142,6 @@ def _per_rig(rig: HandRig, name: str, compute: Callable[[], object]):
 
 def _host_sweep(rig: HandRig):
     """The sweeps evaluated at the palm's host-triangle vertices, and the corner index."""
-    from usdhand.deformers.sweep import SweepBlend
-
     host = rig.palm.host_triangles
     ids, where = np.unique(host, return_inverse=True)
     return (SweepBlend(rig.sweeps, rig.parents, rig.bind_t[ids], rig.bind_tdh[ids],
@@ -149,8 +149,6 @@ def _host_sweep(rig: HandRig):
 
 
 def _posed_palm_grid(rig: HandRig):
-    from usdhand.deformers.palm import PosedPalmGrid
-
     return PosedPalmGrid(rig)
 
 
@@ -235,7 +233,7 @@ GUIDE_KINDS: list[GuideKind] = [
         available=lambda rig: rig.palm is not None and rig.creases is not None
         and len(rig.creases.curves) > 0),
 ]
-"""Every guide the rig writes, in order (the lead appends palm and crease kinds)."""
+"""Every guide the rig writes, in order."""
 
 
 def guide_kinds(rig: HandRig) -> list[GuideKind]:

@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
+from usdhand.anatomy import JOINT_NAMES
+from usdhand.errors import RigError
 from usdhand.geometry.surface import SplineSurface
-from usdhand.io.asset import JOINT_NAMES
 from usdhand.rig.creases import Crease, CreaseRig
 from usdhand.rig.palm import PalmRig
-from usdhand.rig.validate import RigError
 
 T = Sdf.ValueTypeNames
 

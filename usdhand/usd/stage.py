@@ -3,18 +3,17 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 from pxr import Ar, Sdf, Tf, Usd, UsdGeom
 
-from usdhand import interrupt
+from usdhand.ahead import fork_frozen
 from usdhand.errors import OutputError, UserError
+from usdhand.fileio import atomic, interrupt
+from usdhand.fileio.outputs import check_output_file
 from usdhand.io.confine import ConfinementError, MissingFile, resolve_inside, trusted_roots
-from usdhand.outputs import check_output_file, is_full, is_no_space, no_space_error
-from usdhand.usd.ahead import fork_frozen
 
 USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
 
@@ -38,8 +37,8 @@ def usd_reason(exc: BaseException) -> str:
 CRATE_MAGIC = b"PXR-USDC"
 PROBE_TIMEOUT = 5.0
 """Seconds the probe child may read for, plus one per :data:`PROBE_READ_RATE` bytes of the
-files given (reading the sample hand's files takes 0.1-0.3 s; a damaged file that makes the
-reader loop is refused after this, however it is damaged)."""
+files given (a damaged file that makes the reader loop is refused after this, however it is
+damaged; docs/performance.md has the probe's times)."""
 PROBE_READ_RATE = 10e6
 """Bytes per second of crate file the probe's time allows for beyond :data:`PROBE_TIMEOUT`."""
 PROBE_WALL_FACTOR = 6.0
@@ -47,8 +46,8 @@ PROBE_WALL_FACTOR = 6.0
 does not make a healthy file look damaged); the wall clock waits this many times longer,
 for a child that is starved rather than looping."""
 PROBE_SPAWN_START = 10.0
-"""Seconds more for a spawned probe (no fork): a fresh interpreter importing pxr (0.2-4 s
-measured, the longer on a loaded machine)."""
+"""Seconds more for a spawned probe (no fork): a fresh interpreter importing pxr, slower on a
+loaded machine."""
 PROBE_MEMORY = 2 * 2**30
 """Bytes of new data the probe child may allocate (plus 16 x the files' size): a corrupted
 count that would make the reader allocate terabytes fails at once in the child instead of
@@ -66,8 +65,8 @@ class Unreadable:
 def _read_stage(path: str) -> Usd.Stage | None:
     """Open one crate layer, then the stage on it (with its sublayers), and read every
     attribute's default value and time samples (a damaged value would otherwise first be
-    read, and crash or allocate, in the parent; measured: 0.41 s -> 1.25 s for a 229 MB
-    crate of 20,400 samples). Errors of the crate layer itself and of reading values are
+    read, and crash or allocate, in the parent). Errors of the crate layer itself and of
+    reading values are
     raised; a stage that does not compose (a sublayer missing) is None, for the parent to
     report by name."""
     layer = Sdf.Layer.FindOrOpen(path)
@@ -153,14 +152,14 @@ def probe_crate_files(shown: Path, paths: list[str]) -> set[str]:
     signal, runs out of time or cannot read a crate file, that becomes a one-line error
     naming ``shown``, and this process never opens the file. One child reads all the files;
     it is a fork where the platform has one (no start-up: the cost is the reading itself),
-    else a fresh interpreter (~0.2-0.5 s). Text layers are opened in-process directly.
+    else a fresh interpreter. Text layers are opened in-process directly.
     """
-    import signal
+    import signal  # lazy: start-up time
 
     if not paths:
         return set()
     # build USD's schema registry (lazily built, once) here, where every later use needs it:
-    # in the forked child it would be built anew, at copy-on-write cost (~10 ms)
+    # in the forked child it would be built anew, at copy-on-write cost
     Usd.SchemaRegistry()
     status, read = _probe_forked(paths) if hasattr(os, "fork") else _probe_spawned(paths)
     if status == "timeout" or status == signal.SIGXCPU:
@@ -199,8 +198,8 @@ def _bound_child(paths: list[str]) -> None:
     :func:`probe_timeout` seconds of CPU (RLIMIT_CPU), and at
     most :data:`PROBE_MEMORY` (+ 16 x the files' size) of new data (RLIMIT_DATA, on top of
     what it inherited), so a corrupted count fails at once as an allocation error."""
-    import resource
-    import signal
+    import resource  # lazy: start-up time
+    import signal  # lazy: start-up time
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
@@ -253,7 +252,7 @@ def _probe_forked(paths: list[str]) -> tuple[int | str | Unreadable | None, set[
     pid = fork_frozen()
     if pid == 0:  # the child: read, say nothing, and leave without running any cleanup
         try:
-            import faulthandler
+            import faulthandler  # lazy: start-up time
 
             os.close(r)
             faulthandler.disable()  # a crash here is the expected report, not a bug
@@ -289,8 +288,8 @@ def _wait_reading(pid: int, r: int, timeout: float) -> bytes | None:
     past ``timeout`` seconds. Returns as soon as the child ends: at the pipe's end of file
     (the child holds its only write end) or, where Linux has pidfds, when the child's pidfd
     becomes readable (even if some other process inherited the write end)."""
-    import select
-    import time
+    import select  # lazy: start-up time
+    import time  # lazy: start-up time
 
     deadline = time.monotonic() + timeout
     try:
@@ -324,8 +323,8 @@ def _wait_reading(pid: int, r: int, timeout: float) -> bytes | None:
 
 def _probe_spawned(paths: list[str]) -> tuple[int | str | Unreadable | None, set[str]]:
     """Run the probe in a fresh interpreter (where there is no fork), bounded alike."""
-    import subprocess
-    import sys
+    import subprocess  # lazy: start-up time
+    import sys  # lazy: start-up time
 
     code = ("import os, sys\nfrom usdhand.usd.stage import _bound_child, _read_everything, "
             "_report\n_bound_child(sys.argv[1:])\n"
@@ -504,9 +503,9 @@ def copy_stage_metadata(src: Usd.Stage, layer: Sdf.Layer) -> None:
 
 def check_output_path(output: str | os.PathLike, inputs: list[str]) -> Path:
     """Refuse an output that is an input (or one of its layers), is not a regular file
-    (a device, a FIFO, a folder: :func:`~usdhand.outputs.check_output_file`) or sits in a
+    (a device, a FIFO, a folder: :func:`~usdhand.fileio.outputs.check_output_file`) or sits in a
     missing or read-only folder. Called before any work, so also where a signal that
-    arrived during start-up stops the verb (:func:`usdhand.interrupt.check`)."""
+    arrived during start-up stops the verb (:func:`usdhand.fileio.interrupt.check`)."""
     interrupt.check()
     out = Path(output)
     real = os.path.realpath(out)
@@ -527,121 +526,10 @@ def layer_paths(stage: Usd.Stage) -> list[str]:
     return [layer.realPath for layer in stage.GetUsedLayers() if layer.realPath]
 
 
-TEMP_MARK = ".tmp"
-"""Temporary outputs are hidden files ``.<name>.<pid>.<random>.tmp<ext>`` beside the output
-(while it writes a .usdc, USD itself writes ``<that name>.<random>`` and renames it)."""
-
-
-def temp_prefix(output: str | os.PathLike) -> tuple[str, str]:
-    """(prefix, suffix) of the temporary files written for ``output``, pid excluded."""
-    out = Path(output)
-    return f".{out.name}.", f"{TEMP_MARK}{out.suffix}"
-
-
 def write_atomically(output: str | os.PathLike, write: Callable[[str], None]) -> None:
-    """Call ``write(tmp_path)`` for a temporary file beside ``output``, then rename it in place.
-
-    An interrupted write (an exception, Ctrl-C, SIGTERM: the CLI turns it into
-    KeyboardInterrupt) removes the temporary file and leaves the previous output, or none,
-    never a partial file. So does a signal that arrived at any time before the rename, even
-    one whose exception was swallowed (:mod:`usdhand.interrupt`). The output is checked to be
-    a regular file (or absent) again right before the rename. A failed write becomes one
-    :class:`~usdhand.errors.OutputError` naming the output (a full disk: its mount point,
-    device and free space; usd-core's own error otherwise). A process killed outright
-    (SIGKILL) cannot clean up: its hidden temporary file names its pid, is never at the
-    output path, and is removed by the next write of the same output once that process is
-    gone (:func:`remove_stale_temps`).
-    """
-    out = Path(output)
-    folder = out.parent if str(out.parent) else Path(".")
-    remove_stale_temps(out)
-    prefix, suffix = temp_prefix(out)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f"{prefix}{os.getpid()}.", suffix=suffix,
-                                   dir=folder)
-    except OSError as exc:
-        if is_no_space(exc):
-            raise no_space_error(out) from None
-        raise
-    os.close(fd)
-    try:
-        try:
-            write(tmp)
-        except (OSError, OutputError, Tf.ErrorException) as exc:
-            raise _write_error(out, tmp, exc) from None
-        os.chmod(tmp, _file_mode(out))
-        with interrupt.committing():
-            check_output_file(out)  # again: something may have been put there meanwhile
-            os.replace(tmp, out)
-        interrupt.note_written(str(out))
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _write_error(out: Path, tmp: str, exc: BaseException) -> BaseException:
-    """The one-line error for a failed ``write(tmp)`` of ``out`` (the unfinished temporary
-    file removed: measured before, so the free space is the device's at the failure)."""
-    try:
-        written = os.path.getsize(tmp)
-    except OSError:
-        written = 0
-    folder = out.parent if str(out.parent) else Path(".")
-    if is_no_space(exc) or is_full(folder):
-        err = no_space_error(out, written)
-    elif isinstance(exc, OutputError) or not isinstance(exc, Tf.ErrorException):
-        err = exc  # our own message already names the output; or a path/permission error
-    else:
-        err = OutputError(f"{out}: cannot write: {usd_reason(exc)}")
-    try:
-        os.unlink(tmp)
-    except OSError:
-        pass
-    return err
-
-
-def remove_stale_temps(output: str | os.PathLike) -> list[Path]:
-    """Delete temporary files of ``output`` left by processes that no longer run."""
-    out = Path(output)
-    folder = out.parent if str(out.parent) else Path(".")
-    prefix, _ = temp_prefix(out)
-    removed = []
-    try:
-        names = os.listdir(folder)
-    except OSError:
-        return removed
-    for name in names:
-        # ours end in .tmp<ext>; USD's own crate writer adds ".tmp.<random>" to that name
-        if not (name.startswith(prefix) and f"{TEMP_MARK}." in name[len(prefix):]):
-            continue
-        pid = name[len(prefix):].split(".", 1)[0]
-        if pid.isdigit() and not _alive(int(pid)):
-            try:
-                os.unlink(folder / name)
-                removed.append(folder / name)
-            except OSError:
-                pass
-    return removed
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def _file_mode(path: Path) -> int:
-    """The mode a new file would get (0666 less the umask), or the existing file's mode."""
-    if path.exists():
-        return path.stat().st_mode & 0o777
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
+    """:func:`usdhand.fileio.atomic.write_atomically` for USD writers: a pxr error raised by
+    ``write`` becomes one :class:`~usdhand.errors.OutputError` naming the output."""
+    atomic.write_atomically(output, write, (Tf.ErrorException,), usd_reason)
 
 
 def export_layer(layer: Sdf.Layer, output: str | os.PathLike) -> None:
