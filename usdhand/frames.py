@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 
 MAX_FRAMES = 1_000_000
 """Default bound on the frames of one range (11.6 hours at 24 fps)."""
@@ -27,15 +27,15 @@ def frame_count(a: float, b: float) -> int:
 
 def check_frame_range(a: float, b: float, where: str, max_frames: int = MAX_FRAMES,
                       hint: str = "give a shorter range with --frames A:B") -> int:
-    """The frame count of ``a:b``, or a one-line :class:`UserError` naming ``where`` (the
+    """The frame count of ``a:b``, or a one-line :class:`UsdhandError` naming ``where`` (the
     file and what the range is, e.g. "fist.usda: the stage's time range") when an end is
     not finite or the range holds more than ``max_frames`` frames."""
     span = f"{_time(a)}:{_time(b)}"
     if not (math.isfinite(a) and math.isfinite(b)):
-        raise UserError(f"{where} {span} is not finite")
+        raise UsdhandError(f"{where} {span} is not finite")
     n = frame_count(a, b)
     if n > max_frames:
-        raise UserError(f"{where} {span} is {n:,} frames, more than the limit of "
+        raise UsdhandError(f"{where} {span} is {n:,} frames, more than the limit of "
                         f"{max_frames:,}; {hint}, or raise the limit with --max-frames N")
     return n
 

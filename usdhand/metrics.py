@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from usdhand.deformers.stack import DeformerStack
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.geometry.intersect import self_intersections
 from usdhand.geometry.measure import PartVolumes, edge_ratios, welded_mesh
 from usdhand.rig.bones import BONES, is_fold, triangle_bones, vertex_bones
@@ -83,7 +83,7 @@ def parse_poses(spec: str | None) -> list[str]:
     names = [p.strip() for p in spec.split(",") if p.strip()] if spec else list(DEFAULT_POSES)
     bad = [p for p in names if p not in POSES]
     if bad or not names:
-        raise UserError(f"--poses: unknown pose {', '.join(bad) or '(none)'}; "
+        raise UsdhandError(f"--poses: unknown pose {', '.join(bad) or '(none)'}; "
                         f"choose from {', '.join(POSES)}")
     return names
 
@@ -97,13 +97,13 @@ def parse_stacks(spec: str | None, rig_stack: Sequence[str]) -> list[list[str]]:
     else:
         stacks = [[s.strip() for s in part.split(",") if s.strip()] for part in spec.split(";")]
         if any(not s for s in stacks):
-            raise UserError(f"--deformers {spec!r}: an empty stack (stacks are separated by "
+            raise UsdhandError(f"--deformers {spec!r}: an empty stack (stacks are separated by "
                             "';', stages by ',')")
     known = registry.available()
     for stack in stacks:
         for name in stack:
             if name not in known:
-                raise UserError(f"--deformers: unknown deformer {name!r}; known: "
+                raise UsdhandError(f"--deformers: unknown deformer {name!r}; known: "
                                 f"{', '.join(known)}")
     return stacks
 
@@ -158,7 +158,7 @@ def quality_report(rig, triangles: np.ndarray, poses: Sequence[str] = DEFAULT_PO
     for stack in stacks:
         posed = DeformerStack(rig, stack).evaluate(angles)
         if not np.all(np.isfinite(posed)):
-            raise UserError(f"deformer stack {','.join(stack)} produced non-finite points")
+            raise UsdhandError(f"deformer stack {','.join(stack)} produced non-finite points")
         for pose, pts in zip(poses, posed):
             rows.append(meter.measure(pts, ",".join(stack), pose))
             done += 1

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdhand.deformers.palm_stage import PosedPalmGrid, surface_rows
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.geometry.surface import cross_components, unit_components
 from usdhand.rig.creases import MP_DOFS, working_depth
 from usdhand.stages.base import Deformer, FrameBatch, frames_last
@@ -22,7 +22,7 @@ class CreaseDeformer(Deformer):
     def __init__(self, rig) -> None:
         super().__init__(rig)
         if rig.creases is None:
-            raise UserError("this rig has no creases (re-run `usdhand rig`)")
+            raise UsdhandError("this rig has no creases (re-run `usdhand rig`)")
         self.grid = PosedPalmGrid(rig)
         active = np.nonzero(rig.creases.vertex_depth > 0)[0]
         palm = rig.palm

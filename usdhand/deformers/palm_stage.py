@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdhand.anatomy import JOINT_NAMES
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.geometry.bspline import interpolating_spline
 from usdhand.geometry.surface import offset_from_surface
 from usdhand.stages.base import Deformer, FrameBatch, frames_last
@@ -30,7 +30,7 @@ class PosedPalmGrid:
     def __init__(self, rig) -> None:
         palm = rig.palm
         if palm is None:
-            raise UserError("this rig has no palm surface (re-run `usdhand rig`)")
+            raise UsdhandError("this rig has no palm surface (re-run `usdhand rig`)")
         self.palm = palm
         rest_grid = palm.grid_on(rig.rest_points)
         self.sign = palm.normal_sign(rest_grid, rig.frame.palm_normal)

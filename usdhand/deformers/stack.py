@@ -8,7 +8,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.rig.pose import clamp_angles, pose_angles, pose_skeleton
 from usdhand.stages import registry
 from usdhand.stages.base import FrameBatch, frames_last
@@ -47,7 +47,7 @@ class DeformerStack:
         self.rig = rig
         self.names = list(deformers if deformers is not None else rig.deformers)
         if not self.names:
-            raise UserError("empty deformer stack")
+            raise UsdhandError("empty deformer stack")
         self._classes = [registry.get(n) for n in self.names]  # unknown names fail here
         self._stages: list | None = None
 

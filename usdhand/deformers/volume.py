@@ -30,7 +30,7 @@ import numpy as np
 
 from usdhand.deformers.joints import FoldJoints
 from usdhand.deformers.sweep_stage import SweepBlend
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.geometry.kernels.volume_level import Level, LevelBatch, widen
 from usdhand.geometry.mesh import vertex_face_matrix
 from usdhand.stages.base import Deformer, FrameBatch, frames_last
@@ -86,7 +86,7 @@ class VolumeDeformer(Deformer):
     def __init__(self, rig) -> None:
         super().__init__(rig)
         if rig.triangles is None:
-            raise UserError("the volume stage needs the mesh's faces; this rig has none")
+            raise UsdhandError("the volume stage needs the mesh's faces; this rig has none")
         self.joints = FoldJoints(rig)
         gates = [j.gate(rig) for j in self.joints.joints]
         incidence = vertex_face_matrix(rig.triangles, rig.n_points)

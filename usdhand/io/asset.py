@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from usdhand.anatomy import JOINT_NAMES
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.geometry.mesh import triangulate
 
 TRANSFORM_RANGE = 1e6
@@ -23,12 +23,12 @@ def check_transform(m: np.ndarray, what: str, size: float) -> None:
     """Refuse a 4x4 row-vector transform (translation in the last row) that holds NaN or
     infinities or is out of range (:data:`TRANSFORM_RANGE`); ``what`` starts the message."""
     if not np.all(np.isfinite(m)):
-        raise UserError(f"{what} holds NaN or infinite values")
+        raise UsdhandError(f"{what} holds NaN or infinite values")
     rot, move = float(np.abs(m[:3, :3]).max()), float(np.abs(m[3, :3]).max())
     if rot > TRANSFORM_RANGE:
-        raise UserError(f"{what} out of range ({rot:.3g} > {TRANSFORM_RANGE:.3g})")
+        raise UsdhandError(f"{what} out of range ({rot:.3g} > {TRANSFORM_RANGE:.3g})")
     if move > TRANSFORM_RANGE * size:
-        raise UserError(f"{what} translation out of range ({move:.3g} > "
+        raise UsdhandError(f"{what} translation out of range ({move:.3g} > "
                         f"{TRANSFORM_RANGE * size:.3g}, {TRANSFORM_RANGE:g} x the hand's "
                         "size)")
 

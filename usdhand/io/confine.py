@@ -24,7 +24,7 @@ import stat
 import urllib.parse
 from pathlib import Path
 
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.fileio.outputs import file_kind
 
 __all__ = ["ConfinementError", "ROOTS_ENV", "read_regular", "resolve_inside",
@@ -35,7 +35,7 @@ _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.\-]*:")
 _DRIVE = re.compile(r"^[A-Za-z]:")
 
 
-class ConfinementError(UserError):
+class ConfinementError(UsdhandError):
     """A path named inside an input that usdhand refuses to read (the message says why)."""
 
 

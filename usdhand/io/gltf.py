@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from usdhand.anatomy import JOINT_NAMES
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.io.asset import TRANSFORM_RANGE, HandAsset
 from usdhand.io.confine import ConfinementError, read_regular, resolve_inside
 from usdhand.io.jointmap import (
@@ -89,7 +89,7 @@ _UNSUPPORTED_EXT = {"KHR_draco_mesh_compression", "EXT_meshopt_compression",
                     "KHR_meshopt_compression"}
 
 
-class GltfError(UserError):
+class GltfError(UsdhandError):
     """A glTF file that cannot be read (always names the file)."""
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.fileio.atomic import write_atomically
 
 FORMATS = ("png", "exr")
@@ -58,7 +58,7 @@ def write_image(path: str | Path, rgb: np.ndarray, fmt: str | None = None) -> Pa
     path = Path(path)
     fmt = (fmt or path.suffix.lstrip(".")).lower()
     if fmt not in FORMATS:
-        raise UserError(f"{path}: image format {fmt!r} not supported; use one of {FORMATS}")
+        raise UsdhandError(f"{path}: image format {fmt!r} not supported; use one of {FORMATS}")
     if fmt == "png" and rgb.dtype == np.uint8:
         pixels = np.ascontiguousarray(rgb)
 
@@ -86,7 +86,7 @@ def read_image(path: str | Path) -> oiio.ImageBuf:
     buf = oiio.ImageBuf(str(path))
     if buf.has_error or not buf.read():
         msg = " ".join(buf.geterror().split()) or "unreadable"
-        raise UserError(f"{path}: cannot read as an image ({msg})")
+        raise UsdhandError(f"{path}: cannot read as an image ({msg})")
     return buf
 
 

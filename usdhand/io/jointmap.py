@@ -78,7 +78,7 @@ import re
 from pathlib import Path
 
 from usdhand.anatomy import FINGERS, JOINT_NAMES
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.io.confine import read_regular
 
 __all__ = [
@@ -258,10 +258,10 @@ def resolve_name(value: str, source_names: list[str], canon: str = "joint",
         if len(hits) == 1:
             return hits[0]
         if len(hits) > 1:
-            raise UserError(f"{origin}: joint map value {value!r} for {canon!r} matches "
+            raise UsdhandError(f"{origin}: joint map value {value!r} for {canon!r} matches "
                             f"several joints: {brief_list(source_names[i] for i in hits)}; "
                             "give the full joint path")
-    raise UserError(f"{origin}: joint map value {value!r} for {canon!r} matches no joint "
+    raise UsdhandError(f"{origin}: joint map value {value!r} for {canon!r} matches no joint "
                     f"of the skeleton (joints: {brief_list(source_names)})")
 
 
@@ -306,7 +306,7 @@ def match_joints(source_names, side: str | None = None, overrides: dict | None =
             tags = {split_side(names[i])[1] for i in hits}
             hint = (" (both hands are present: pass side='left' or 'right')"
                     if {"left", "right"} <= tags else "")
-            raise UserError(f"{origin}: canonical joint {canon!r} matches several joints: "
+            raise UsdhandError(f"{origin}: canonical joint {canon!r} matches several joints: "
                             f"{brief_list(names[i] for i in hits)}{hint}; use a joint map "
                             "to choose")
         result[canon] = hits[0]
@@ -314,11 +314,11 @@ def match_joints(source_names, side: str | None = None, overrides: dict | None =
         taken: dict[int, str] = {}
         for canon, value in overrides.items():
             if canon not in JOINT_NAMES:
-                raise UserError(f"{origin}: joint map key {canon!r} is not a canonical joint "
+                raise UsdhandError(f"{origin}: joint map key {canon!r} is not a canonical joint "
                                 f"(expected one of {list(JOINT_NAMES)})")
             i = resolve_name(value, names, canon, origin)
             if i in taken:
-                raise UserError(f"{origin}: joint map gives joint {names[i]!r} to both "
+                raise UsdhandError(f"{origin}: joint map gives joint {names[i]!r} to both "
                                 f"{taken[i]!r} and {canon!r}")
             taken[i] = canon
         for i, canon in taken.items():
@@ -342,21 +342,21 @@ def load_joint_map(path) -> dict[str, str]:
         text = read_regular(p, str(p), limit=MAX_JOINT_MAP_BYTES).decode("utf-8")
         data = json.loads(text)
     except UnicodeDecodeError:
-        raise UserError(f"{p}: not a JSON joint map (not UTF-8 text)") from None
+        raise UsdhandError(f"{p}: not a JSON joint map (not UTF-8 text)") from None
     except json.JSONDecodeError as exc:
-        raise UserError(f"{p}: not a JSON joint map ({exc})") from None
+        raise UsdhandError(f"{p}: not a JSON joint map ({exc})") from None
     except RecursionError:
-        raise UserError(f"{p}: not a JSON joint map (nested too deeply)") from None
+        raise UsdhandError(f"{p}: not a JSON joint map (nested too deeply)") from None
     if not isinstance(data, dict):
-        raise UserError(f"{p}: a joint map must be a JSON object "
+        raise UsdhandError(f"{p}: a joint map must be a JSON object "
                         f"{{canonical joint: source joint}}, not {type(data).__name__}")
     out: dict[str, str] = {}
     for key, value in data.items():
         if key not in JOINT_NAMES:
-            raise UserError(f"{p}: unknown canonical joint {key!r} "
+            raise UsdhandError(f"{p}: unknown canonical joint {key!r} "
                             f"(expected one of {', '.join(JOINT_NAMES)})")
         if not isinstance(value, str) or not value.strip():
-            raise UserError(f"{p}: joint map value for {key!r} must be a non-empty string "
+            raise UsdhandError(f"{p}: joint map value for {key!r} must be a non-empty string "
                             f"(a joint name or path), not {value!r}")
         out[key] = value.strip()
     return out

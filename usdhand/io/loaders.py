@@ -18,7 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.io.asset import HandAsset
 from usdhand.io.mesh_rules import check_asset
 
@@ -73,10 +73,10 @@ def load_hand(path, prim_path: str | None = None, joint_map=None) -> HandAsset:
     ext = p.suffix.lower()
     loader = LOADERS.get(ext)
     if loader is None:
-        raise UserError(f"{p}: unsupported file type {ext or '(no extension)'!r}; "
+        raise UsdhandError(f"{p}: unsupported file type {ext or '(no extension)'!r}; "
                         f"supported: {', '.join(supported_extensions())}")
     if not p.is_file():
-        raise UserError(f"{p}: not a file")
+        raise UsdhandError(f"{p}: not a file")
 
     asset = loader(p, prim_path=prim_path, joint_map=joint_map)
     check_asset(asset, str(p))  # NaN points are errors; degenerate faces only warn

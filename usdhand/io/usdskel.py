@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from usdhand.anatomy import FINGERS, JOINT_NAMES, chain
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.io.asset import HandAsset, check_transform
 from usdhand.io.jointmap import detect_side, load_joint_map, match_joints, missing_joints
 from usdhand.io.mesh_rules import index_range_problem
@@ -134,14 +134,14 @@ def _select(stage, prim_path, path):
     if prim_path is not None:
         prim = stage.GetPrimAtPath(str(prim_path))
         if not prim:
-            raise UserError(f"{path}: no prim at {prim_path}")
+            raise UsdhandError(f"{path}: no prim at {prim_path}")
         if not prim.IsA(UsdGeom.Mesh):
-            raise UserError(f"{path}: {prim_path} is a {prim.GetTypeName() or 'typeless prim'}"
+            raise UsdhandError(f"{path}: {prim_path} is a {prim.GetTypeName() or 'typeless prim'}"
                             ", not a UsdGeom.Mesh")
         mesh_prim = prim
     else:
         if len(bound) > 1:
-            raise UserError(f"{path}: several skinned meshes "
+            raise UsdhandError(f"{path}: several skinned meshes "
                             f"{sorted(str(p) for p in bound)}; choose one with --prim")
         if bound:
             mesh_prim = stage.GetPrimAtPath(next(iter(bound)))
@@ -150,9 +150,9 @@ def _select(stage, prim_path, path):
                       if p.IsA(UsdGeom.Mesh) and UsdGeom.Imageable(p).ComputePurpose()
                       != UsdGeom.Tokens.guide]  # not a rig guide (usdhand's palm surface)
             if not meshes:
-                raise UserError(f"{path}: no UsdGeom.Mesh found")
+                raise UsdhandError(f"{path}: no UsdGeom.Mesh found")
             if len(meshes) > 1:
-                raise UserError(f"{path}: no mesh is bound to a Skeleton and there are several "
+                raise UsdhandError(f"{path}: no mesh is bound to a Skeleton and there are several "
                                 f"meshes {[str(p.GetPath()) for p in meshes]}; choose one "
                                 "with --prim")
             mesh_prim = meshes[0]
@@ -165,7 +165,7 @@ def _select(stage, prim_path, path):
         skels = [p for p in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies())
                  if p.IsA(UsdSkel.Skeleton)]
         if len(skels) != 1:
-            raise UserError(f"{path}: mesh {mesh_path} is not bound to a Skeleton and the "
+            raise UsdhandError(f"{path}: mesh {mesh_path} is not bound to a Skeleton and the "
                             f"stage has {len(skels)} Skeleton prims "
                             f"{[str(p.GetPath()) for p in skels]}; bind it (skel:skeleton)")
         skel = UsdSkel.Skeleton(skels[0])
@@ -206,7 +206,7 @@ def read_usdskel(path, prim_path: str | None = None,
 
     tokens = [str(t) for t in (_value(skel.GetJointsAttr(), Usd) or [])]
     if not tokens:
-        raise UserError(f"{origin} has no joints")
+        raise UsdhandError(f"{origin} has no joints")
     sparents = _joint_parents(tokens)
     bind = _bind_transforms(skel, tokens, sparents, origin)
     if side is None:
@@ -216,7 +216,7 @@ def read_usdskel(path, prim_path: str | None = None,
     fixable = [c for c in missing if c in _TIPS and _TIPS[c] in mapping]
     fatal = [c for c in missing if c not in fixable]
     if fatal:
-        raise UserError(f"{origin} is not a complete hand: missing canonical joint(s) "
+        raise UsdhandError(f"{origin} is not a complete hand: missing canonical joint(s) "
                         f"{', '.join(fatal)} (joints: {[t.rpartition('/')[2] for t in tokens]});"
                         " pass a joint map to name them")
 
@@ -255,15 +255,15 @@ def read_usdskel(path, prim_path: str | None = None,
 
 
 def _open(path: Path, Usd):
-    """The stage of ``path``, or a UserError naming the file."""
+    """The stage of ``path``, or a UsdhandError naming the file."""
     from pxr import Tf  # lazy: start-up time
 
     try:
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as exc:
-        raise UserError(f"{path}: cannot open as a USD stage ({str(exc).strip()})") from None
+        raise UsdhandError(f"{path}: cannot open as a USD stage ({str(exc).strip()})") from None
     if stage is None:
-        raise UserError(f"{path}: cannot open as a USD stage")
+        raise UsdhandError(f"{path}: cannot open as a USD stage")
     return stage
 
 
@@ -275,13 +275,13 @@ def _topology(mesh, path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     counts = _value(mesh.GetFaceVertexCountsAttr(), Usd)
     indices = _value(mesh.GetFaceVertexIndicesAttr(), Usd)
     if pts is None or counts is None or indices is None:
-        raise UserError(f"{path}: mesh {mesh_path} lacks points or topology")
+        raise UsdhandError(f"{path}: mesh {mesh_path} lacks points or topology")
     points = np.array(pts, dtype=np.float64).reshape(-1, 3)
     counts = np.array(counts, dtype=np.int64)
     indices = np.array(indices, dtype=np.int64)
     n = len(points)
     if counts.sum() != len(indices) or (len(indices) and (indices.min() < 0 or indices.max() >= n)):
-        raise UserError(f"{path}: mesh {mesh_path} has inconsistent topology "
+        raise UsdhandError(f"{path}: mesh {mesh_path} has inconsistent topology "
                         f"({counts.sum()} face-vertices, {len(indices)} indices, {n} points)")
     return points, counts, indices
 
@@ -336,7 +336,7 @@ def _bind_transforms(skel, tokens: list[str], sparents: np.ndarray, origin: str)
         return np.array(bind, dtype=np.float64).reshape(-1, 4, 4)
     rest = _value(skel.GetRestTransformsAttr(), Usd)
     if rest is None or len(rest) != len(tokens):
-        raise UserError(f"{origin} has neither bindTransforms nor restTransforms for its "
+        raise UsdhandError(f"{origin} has neither bindTransforms nor restTransforms for its "
                         f"{len(tokens)} joints")
     warnings.warn(f"{origin} has no valid bindTransforms; using the rest pose", stacklevel=3)
     rest = np.array(rest, dtype=np.float64).reshape(-1, 4, 4)
@@ -409,18 +409,18 @@ def _canonical_weights(influences, tokens: list[str], sparents: np.ndarray,
     nearest hand ancestor or the wrist, with a warning."""
     ji, jw, k, rigid, order = influences
     if k < 1 or len(ji) != len(jw) or len(ji) % k:
-        raise UserError(f"{path}: {mesh_path} joint influences are malformed "
+        raise UsdhandError(f"{path}: {mesh_path} joint influences are malformed "
                         f"({len(ji)} indices, {len(jw)} weights, elementSize {k})")
     ji, jw = ji.reshape(-1, k), jw.reshape(-1, k)
     if rigid:
         ji, jw = np.repeat(ji[:1], n, axis=0), np.repeat(jw[:1], n, axis=0)
     if len(ji) != n:
-        raise UserError(f"{path}: {mesh_path} has {len(ji)} influence sets for {n} points")
+        raise UsdhandError(f"{path}: {mesh_path} has {len(ji)} influence sets for {n} points")
     where = {t.strip("/"): i for i, t in enumerate(tokens)}
     local = (np.arange(len(tokens)) if order is None
              else np.array([where.get(t.strip("/"), -1) for t in order], dtype=np.int64))
     if bad := index_range_problem(ji, len(local), "joints"):
-        raise UserError(f"{path}: {mesh_path} jointIndices: {bad}")
+        raise UsdhandError(f"{path}: {mesh_path} jointIndices: {bad}")
     canon_of_skel = np.full(len(tokens), -1, dtype=np.int64)
     for c, i in mapping.items():
         canon_of_skel[i] = JOINT_NAMES.index(c)
@@ -487,7 +487,7 @@ def _extrapolate_tip(joint_m: np.ndarray, tip: str, dense: np.ndarray | None,
     bone = dip - par
     length = float(np.linalg.norm(bone))
     if length <= 0:
-        raise UserError(f"{origin}: cannot extrapolate {tip}: {_TIPS[tip]} coincides with "
+        raise UsdhandError(f"{origin}: cannot extrapolate {tip}: {_TIPS[tip]} coincides with "
                         "its parent")
     d = bone / length
     reach, how = 0.8 * length, "0.8 x the parent bone length"

@@ -10,7 +10,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.rig.model import HandRig
 from usdhand.usd.guides import weight_colors
 
@@ -44,6 +44,6 @@ COLOR_MODES: dict[str, Callable[[HandRig], np.ndarray] | None] = {
 def vertex_colors(mode: str, rig_loader: Callable[[], HandRig]) -> np.ndarray | None:
     """Colours of ``mode`` (the rig is loaded only when the mode needs it)."""
     if mode not in COLOR_MODES:
-        raise UserError(f"--color {mode!r}: unknown; choose from {', '.join(COLOR_MODES)}")
+        raise UsdhandError(f"--color {mode!r}: unknown; choose from {', '.join(COLOR_MODES)}")
     colors = COLOR_MODES[mode]
     return None if colors is None else colors(rig_loader())

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.fileio.atomic import write_atomically
 from usdhand.fileio.outputs import check_output_file
 from usdhand.io.images import IMAGE_EXTENSIONS, read_image
@@ -35,7 +35,7 @@ class Thresholds:
         for name in ("fail", "failpercent", "hardfail", "warn"):
             v = getattr(self, name)
             if not v >= 0:  # also rejects NaN
-                raise UserError(f"--{name} {v}: must be a number >= 0")
+                raise UsdhandError(f"--{name} {v}: must be a number >= 0")
 
 
 @dataclass
@@ -149,20 +149,20 @@ def compare_paths(a: str | Path, b: str | Path, thresholds: Thresholds = Thresho
         if not p.exists():
             raise FileNotFoundError(f"{p}: no such file or folder")
     if a.is_dir() != b.is_dir():
-        raise UserError(f"{a} and {b}: compare two files or two folders, not one of each")
+        raise UsdhandError(f"{a} and {b}: compare two files or two folders, not one of each")
     if diff is not None and os.path.realpath(diff) in (os.path.realpath(a), os.path.realpath(b)):
-        raise UserError(f"--diff {diff}: is an input; refusing to overwrite it")
+        raise UsdhandError(f"--diff {diff}: is an input; refusing to overwrite it")
     if not a.is_dir():
         if diff is not None:
             check_output_file(diff)
         return [compare_images(a, b, thresholds, diff, scale)]
     left, right = _images(a), _images(b)
     if not left and not right:
-        raise UserError(f"{a} and {b}: no images to compare")
+        raise UsdhandError(f"{a} and {b}: no images to compare")
     if diff is not None:
         diff = Path(diff)
         if diff.exists() and not diff.is_dir():
-            raise UserError(f"--diff {diff}: must be a folder when comparing folders")
+            raise UsdhandError(f"--diff {diff}: must be a folder when comparing folders")
         for name in set(left) & set(right):
             check_output_file(diff / name)
         diff.mkdir(parents=True, exist_ok=True)

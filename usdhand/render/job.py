@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.fileio.outputs import check_output_file, check_output_folder
 from usdhand.frames import MAX_FRAMES
 from usdhand.io.images import FORMATS, contact_sheet, sheet_cell, write_image
@@ -38,9 +38,9 @@ def parse_size(spec: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in spec.lower().split("x"))
     except ValueError:
-        raise UserError(f"--size {spec!r}: expected WxH, e.g. 512x512") from None
+        raise UsdhandError(f"--size {spec!r}: expected WxH, e.g. 512x512") from None
     if not (8 <= w <= MAX_SIZE and 8 <= h <= MAX_SIZE):
-        raise UserError(f"--size {spec!r}: width and height must be 8 to {MAX_SIZE}")
+        raise UsdhandError(f"--size {spec!r}: width and height must be 8 to {MAX_SIZE}")
     return w, h
 
 
@@ -65,11 +65,11 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
     :class:`~usdhand.render.scene.HandRenderer`); at most ``max_frames`` frames. Every
     image path is checked (a regular file or nothing) before anything is drawn."""
     if fmt not in FORMATS:
-        raise UserError(f"--format {fmt!r}: choose from {', '.join(FORMATS)}")
+        raise UsdhandError(f"--format {fmt!r}: choose from {', '.join(FORMATS)}")
     if turntable is not None and not 1 <= turntable <= 3600:
-        raise UserError(f"--turntable {turntable}: need 1 to 3600 views")
+        raise UsdhandError(f"--turntable {turntable}: need 1 to 3600 views")
     if not 0 <= samples <= MAX_SAMPLES:
-        raise UserError(f"--samples {samples}: need 0 (FXAA) to {MAX_SAMPLES}")
+        raise UsdhandError(f"--samples {samples}: need 0 (FXAA) to {MAX_SAMPLES}")
     out = check_output_folder(output_dir)
     src = RenderSource.open(input_path, prim_path)
     src.rig  # noqa: B018 -- validates the rig (and the poses or baked points) before any output
@@ -77,7 +77,7 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
     times = src.times(frames, max_frames)
     if turntable is not None:
         if frames is not None and len(times) > 1:
-            raise UserError(f"--frames {frames}: a turntable renders one frame; give one "
+            raise UsdhandError(f"--frames {frames}: a turntable renders one frame; give one "
                             "time code, e.g. --frames 48")
         times = times[-1:]
     if turntable is not None:

@@ -13,7 +13,7 @@ from typing import Self
 
 import numpy as np
 
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.geometry.mesh import vertex_face_matrix, vertex_normals
 from usdhand.render.antialias import fxaa
 from usdhand.render.gl import DEFAULT_SAMPLES, offscreen_renderer
@@ -75,7 +75,7 @@ class Framing:
         center = (flat.min(axis=0) + flat.max(axis=0)) / 2
         radius = float(np.sqrt(((flat - center) ** 2).sum(axis=1).max()))
         if not np.isfinite(radius) or radius <= 0:
-            raise UserError("nothing to frame: the points are empty, degenerate or not finite")
+            raise UsdhandError("nothing to frame: the points are empty, degenerate or not finite")
         return cls(center, radius, up_axis)
 
     def camera_pose(self, aspect: float, azimuth: float = AZIMUTH,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdhand.anatomy import FINGERS, JOINT_NAMES, joint_parents
-from usdhand.errors import RigError, UserError
+from usdhand.errors import RigError, UsdhandError
 from usdhand.io.asset import HandAsset
 from usdhand.resources import sample_file
 from usdhand.rig.binding import bind_sweep
@@ -47,9 +47,9 @@ def build_rig(asset: HandAsset, weights: str | None = None, key_ratio: float = K
     if weights is None:
         weights = "skin" if has_skin else "funnel"
     if weights not in WEIGHT_METHODS:
-        raise UserError(f"unknown weight method {weights!r}; choose from {WEIGHT_METHODS}")
+        raise UsdhandError(f"unknown weight method {weights!r}; choose from {WEIGHT_METHODS}")
     if weights == "skin" and not has_skin:
-        raise UserError(f"{where}: --weights skin needs an input with "
+        raise UsdhandError(f"{where}: --weights skin needs an input with "
                         "skin weights (glTF JOINTS_0/WEIGHTS_0 or UsdSkel jointWeights)")
     triangles = asset.triangles
     try:

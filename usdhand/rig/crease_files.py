@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.fileio.outputs import file_kind
 from usdhand.rig.creases import DEFAULT_MASK_DEPTH_MM, Crease, CreaseError, load_creases
 
@@ -98,7 +98,7 @@ def template_image(rig, size: int = TEMPLATE_SIZE) -> np.ndarray:
 
     palm = rig.palm
     if palm is None:
-        raise UserError("this rig has no palm surface; re-rig it with this usdhand")
+        raise UsdhandError("this rig has no palm surface; re-rig it with this usdhand")
     buf = oiio.ImageBuf(oiio.ImageSpec(size, size, 3, oiio.FLOAT))
     algo = oiio.ImageBufAlgo
     for (x, y), b in zip(_pixel(palm.uv, size), palm.blend):

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from usdhand.anatomy import FINGERS
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.geometry.falloff import smoothstep
 
 MP_DOFS: tuple[str, ...] = tuple(f"{f}_mp_flex" for f in FINGERS)
@@ -36,7 +36,7 @@ DEFAULT_MASK_DEPTH_MM = 1.5
 """Maximum depth of a crease read from a mask (a mask carries no depth of its own)."""
 
 
-class CreaseError(UserError):
+class CreaseError(UsdhandError):
     """A crease file or mask that cannot be used."""
 
 

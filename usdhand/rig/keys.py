@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from usdhand.anatomy import chain
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.geometry.bspline import chord_length_params
 from usdhand.geometry.rotations import frame_from_axes, slerp_matrices
 from usdhand.rig.skeleton import JOINT_INDEX, JointAxes
@@ -52,7 +52,7 @@ def sweep_keys(finger: str, joints: np.ndarray, axes: JointAxes, hand_length: fl
     bones = np.diff(p, axis=0)
     lengths = np.linalg.norm(bones, axis=1)
     if np.any(lengths <= 1e-9 * hand_length):
-        raise UserError(f"{finger}: two joints of the chain coincide")
+        raise UsdhandError(f"{finger}: two joints of the chain coincide")
     hints = axes.palm_side[ids[:-1]]
     # the wrist's palm side is the palm normal; a digit's first bone uses the digit's own hint
     hints[0] = axes.palm_side[ids[1]]

@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.geometry.kernels.posing import Bones, Keys, Skeleton, posed_bones, posed_keys
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.skeleton import DOF_NAMES, DofTable
@@ -15,7 +15,7 @@ CLAMP_SILENT = 1e-3
 """Degrees beyond a limit that are clamped without a warning."""
 
 
-class PoseError(UserError):
+class PoseError(UsdhandError):
     """A pose that cannot be used (unknown DOF names, wrong lengths, non-finite angles)."""
 
 

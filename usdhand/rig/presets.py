@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdhand.anatomy import FINGERS
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.rig.skeleton import DOF_NAMES
 
 FOUR = FINGERS[1:]
@@ -52,9 +52,9 @@ def _ease(s: np.ndarray) -> np.ndarray:
 def preset_angles(name: str, frames: int) -> np.ndarray:
     """(frames, 24) angles of preset ``name`` sampled on ``frames`` evenly spaced frames."""
     if name not in PRESETS:
-        raise UserError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}")
+        raise UsdhandError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}")
     if frames < 2:
-        raise UserError("a preset needs at least 2 frames")
+        raise UsdhandError("a preset needs at least 2 frames")
     s = np.linspace(0.0, 1.0, frames)
     if name in ("open", "fist", "grasp", "point"):
         target = _vector({"open": OPEN, "fist": FIST, "grasp": GRASP, "point": POINT}[name])

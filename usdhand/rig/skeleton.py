@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from usdhand.anatomy import FINGERS, JOINT_NAMES, chain, joint_parents
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 
 JOINT_INDEX = {n: i for i, n in enumerate(JOINT_NAMES)}
 
@@ -82,7 +82,7 @@ def hand_frame(joints: np.ndarray, declared_side: str | None = None) -> HandFram
     length = float(np.linalg.norm(j["middle_tip"] - wrist))
     cue = float(thumb.dot(n_right))
     if abs(cue) < 0.01 * length:
-        raise UserError("cannot tell the palm side: the thumb lies in the plane of the palm")
+        raise UsdhandError("cannot tell the palm side: the thumb lies in the plane of the palm")
     side = "right" if cue > 0 else "left"
     if declared_side and declared_side != side:
         warnings.warn(f"input says {declared_side} hand but its geometry is a {side} hand; "

@@ -70,7 +70,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdhand.anatomy import JOINT_NAMES
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.io.asset import HandAsset
 from usdhand.samplehand.remesh import (
     Remesher,
@@ -148,13 +148,13 @@ def make_sample_hand(vertices: int = 7500, side: str = "right") -> HandAsset:
     the 25 canonical joints; no joint matrices and no skin weights.
     """
     if isinstance(vertices, bool) or not isinstance(vertices, (int, np.integer)):
-        raise UserError(f"vertices must be an integer, got {vertices!r}")
+        raise UsdhandError(f"vertices must be an integer, got {vertices!r}")
     vertices = int(vertices)
     if not MIN_VERTICES <= vertices <= MAX_VERTICES:
-        raise UserError(f"vertices must be between {MIN_VERTICES} and {MAX_VERTICES}, "
+        raise UsdhandError(f"vertices must be between {MIN_VERTICES} and {MAX_VERTICES}, "
                         f"got {vertices}")
     if side not in ("right", "left"):
-        raise UserError(f"side must be 'right' or 'left', got {side!r}")
+        raise UsdhandError(f"side must be 'right' or 'left', got {side!r}")
     model, points, tris = _generate(vertices)
     _, g = model.sdf_grad(points)
     normals = unit_rows(g)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from importlib.metadata import entry_points
 
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.stages.base import Deformer
 
 GROUP = "usdhand.deformers"
@@ -44,7 +44,7 @@ def get(name: str) -> type[Deformer]:
         return _registry[name]
     ep = _discover().get(name)
     if ep is None:
-        raise UserError(f"unknown deformer {name!r}; known: {', '.join(available())}")
+        raise UsdhandError(f"unknown deformer {name!r}; known: {', '.join(available())}")
     cls = ep.load()
     register(name, cls)
     return cls

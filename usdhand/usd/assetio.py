@@ -26,7 +26,7 @@ import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
 from usdhand.anatomy import JOINT_NAMES, chain, joint_parents
-from usdhand.errors import UserError
+from usdhand.errors import UsdhandError
 from usdhand.io.asset import HandAsset
 
 __all__ = ["bone_frames", "joint_paths", "new_stage_for", "write_asset"]
@@ -164,7 +164,7 @@ def write_asset(stage: Usd.Stage, asset: HandAsset, root_path: str = "/Hand") ->
         idx = np.asarray(asset.skin_indices, dtype=np.int32)
         wts = np.asarray(asset.skin_weights, dtype=np.float32)
         if idx.shape != wts.shape or idx.ndim != 2 or len(idx) != len(points):
-            raise UserError(f"{asset.source or asset.name}: skin_indices/skin_weights must be "
+            raise UsdhandError(f"{asset.source or asset.name}: skin_indices/skin_weights must be "
                             f"(N, K) with N = {len(points)}, got {idx.shape} and {wts.shape}")
         k = idx.shape[1]
         binding.CreateJointIndicesPrimvar(False, k).Set(Vt.IntArray.FromNumpy(idx.reshape(-1)))

@@ -10,7 +10,7 @@ from pathlib import Path
 from pxr import Ar, Sdf, Tf, Usd, UsdGeom
 
 from usdhand.ahead import fork_frozen
-from usdhand.errors import OutputError, UserError
+from usdhand.errors import OutputError, UsdhandError
 from usdhand.fileio import atomic, interrupt
 from usdhand.fileio.outputs import check_output_file
 from usdhand.io.confine import ConfinementError, MissingFile, resolve_inside, trusted_roots
@@ -18,7 +18,7 @@ from usdhand.io.confine import ConfinementError, MissingFile, resolve_inside, tr
 USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
 
 
-class UsdInputError(UserError):
+class UsdInputError(UsdhandError):
     """A USD input that cannot be used; the message names the file or prim."""
 
 
