@@ -59,7 +59,7 @@ def skew(u: np.ndarray) -> np.ndarray:
 def axis_angle(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit axes (..., 3) and angles (...) of rotation matrices, shortest arc.
 
-    Closed form from the trace and the skew part (10x cheaper than scipy's Rotation on small
+    Closed form from the trace and the skew part (cheaper than scipy's Rotation on small
     batches); rotations within 0.3 rad of a half turn, where the skew part vanishes, go
     through :func:`rotvecs`. A zero rotation gets axis 0.
     """

@@ -146,7 +146,7 @@ _SEP = r"[_\-. ]"
 _PREFIX_RE = re.compile(rf"^(left|right|lft|rgt|lt|rt|l|r){_SEP}+(?=.)", re.IGNORECASE)
 _CAMEL_PREFIX_RE = re.compile(r"^(Left|Right|LEFT|RIGHT)(?=[A-Z0-9_])")
 # at most 8 separators before a suffix tag: an unbounded run would make the search quadratic
-# in the name's length (a name of 10,000 underscores took 30 s)
+# in the name's length
 _SUFFIX_RE = re.compile(rf"(?<=.){_SEP}{{1,8}}(left|right|lft|rgt|lt|rt|l|r)$", re.IGNORECASE)
 _CAMEL_SUFFIX_RE = re.compile(r"(?<=[a-z0-9])(Left|Right)$")
 _PATH_SEP = re.compile(r"[/|]")

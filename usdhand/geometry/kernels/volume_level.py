@@ -231,7 +231,6 @@ def numba_body(points, axis, axis_row, vertex, joint, ids, origins, frames, gate
     pairs = vertex.shape[0]
     n_frames = points.shape[2]
     # constants in the points' precision: float64 literals would widen the float32 loop
-    # (measured 10% slower)
     real = points.dtype.type
     zero, one, two, three, lat = real(0.0), real(1.0), real(2.0), real(3.0), real(lateral)
     move = np.empty((pairs, 3, n_frames), dtype=points.dtype)
