@@ -4,7 +4,8 @@ Each triangle is split into k^2 by a lattice on its three edges; corner, edge an
 lattice points are shared between the triangles that share them (seam duplicates stay
 duplicates, as in the input). New points lie on the input's triangles (no smoothing: the
 benchmarks measure cost, not looks); their skin weights are the barycentric blend of the
-corners' weights, kept to the input's number of influences and renormalized.
+corners' weights, kept to the input's number of influences and renormalized, and their
+normals (when the input has them) the corners' normals blended and normalized.
 """
 from __future__ import annotations
 
@@ -26,8 +27,8 @@ def split_for(asset, target: int) -> int:
 
 
 def subdivide(asset, k: int):
-    """The asset with every triangle split into k^2 (a new HandAsset; UVs and normals
-    dropped: the rig does not need them)."""
+    """The asset with every triangle split into k^2 (a new HandAsset; UVs dropped: the rig
+    does not need them)."""
     tris = np.asarray(asset.triangles, dtype=np.int64)
     n = len(asset.points)
     # lattice points (i, j) of a triangle (a, b, c): barycentric (k - i - j, i, j) / k
@@ -66,8 +67,13 @@ def subdivide(asset, k: int):
             if i + j < k - 1:
                 faces.append((index[(i + 1, j)], index[(i + 1, j + 1)], index[(i, j + 1)]))
     new_tris = ids[:, np.array(faces)].reshape(-1, 3)
+    normals = None
+    if asset.normals is not None:
+        blend = np.einsum("pk,pkd->pd", bary, asset.normals[corner])
+        blend /= np.maximum(np.linalg.norm(blend, axis=1, keepdims=True), 1e-12)
+        normals = np.concatenate([asset.normals, blend])
     changes = {"points": points, "face_counts": np.full(len(new_tris), 3, dtype=np.int64),
-               "face_indices": new_tris.reshape(-1), "normals": None, "uvs": None}
+               "face_indices": new_tris.reshape(-1), "normals": normals, "uvs": None}
     if asset.skin_indices is not None:
         changes["skin_indices"], changes["skin_weights"] = _blend_skin(
             asset.skin_indices, asset.skin_weights, bary, corner)
