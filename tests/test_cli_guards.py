@@ -396,14 +396,14 @@ on CPython 3.12+ also death by SIGINT (see
 
 
 def test_sigterm_at_start_up_never_replaces_the_output(long_anim, tmp_path):
-    """SIGTERM sent 0.05 to 1.2 s after ``usdhand bake`` started (the issue's landings in
-    pxr's import were at 0.35-0.5 s; a loaded machine shifts them later). Whatever the
-    signal interrupted, if the output was still the previous one when the signal was sent,
-    it must still be the previous one at the end, with exit 130 (or death by the signal
-    itself, before main() ran) and no temporary file; only a bake that had already renamed
-    its output may exit 0 (or end by the signal, sent during its exit). (A signal often
-    lands in code that scipy or pxr runs through ``exec``: CPython then marks the interrupt unhandled and would end the process by
-    SIGINT, -2, instead of 130.)"""
+    """SIGTERM sent 0.05 to 1.2 s after ``usdhand bake`` started (landings in pxr's import
+    were seen at 0.35-0.5 s; a loaded machine shifts them later). Whatever the signal
+    interrupted, if the output was still the previous one when the signal was sent, it must
+    still be the previous one at the end, with exit 130 (or death by the signal itself,
+    before main() ran) and no temporary file; only a bake that had already renamed its
+    output may exit 0 (or end by the signal, sent during its exit). (A signal often lands in
+    code that scipy or pxr runs through ``exec``: CPython then marks the interrupt unhandled
+    and would end the process by SIGINT, -2, instead of 130.)"""
     env = {k: v for k, v in os.environ.items() if k != "PXR_WORK_THREAD_LIMIT"}
     env["PYTHONPATH"] = str(ROOT)
     outcomes = []
