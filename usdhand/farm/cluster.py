@@ -1,0 +1,102 @@
+"""Where a farm bake's tasks run: a Dask cluster (``dask.distributed``, the optional
+``farm`` extra), or this process when no cluster is named.
+
+``local[:WORKERS]`` starts a ``LocalCluster`` of worker processes (one thread each: a task
+deforms in one process, the workers are the parallelism) on the loopback host, without a
+dashboard; ``tcp://HOST:PORT`` connects to a running scheduler, whose workers must import
+usdhand and see the same files at the same paths.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+from collections.abc import Callable, Iterator
+from typing import Any
+
+from usdhand.errors import UsdhandError
+
+INSTALL = "pip install 'usdhand[farm]'"
+
+
+class FarmError(UsdhandError):
+    """A farm bake that cannot run or did not finish; the message names the cluster, or the
+    input and the frame range that failed."""
+
+
+def _distributed():
+    try:
+        import distributed  # lazy: start-up time (optional: the farm extra)
+    except ImportError:
+        raise FarmError(f"--cluster needs Dask (dask, distributed): {INSTALL}") from None
+    return distributed
+
+
+def workers_of(spec: str) -> int | None:
+    """The worker count of ``local[:WORKERS]`` (None: one per CPU), checked."""
+    _, _, n = spec.partition(":")
+    if not n:
+        return None
+    if not n.isdigit() or int(n) < 1:
+        raise FarmError(f"--cluster {spec}: expected local:WORKERS with WORKERS >= 1")
+    return int(n)
+
+
+def check_spec(spec: str) -> None:
+    """Refuse a ``--cluster`` value that is neither ``local[:WORKERS]`` nor an address."""
+    if spec == "local" or spec.startswith("local:"):
+        workers_of(spec)
+    elif not spec.startswith(("tcp://", "tls://", "ucx://", "inproc://")):
+        raise FarmError(f"--cluster {spec}: expected local, local:WORKERS or "
+                        "tcp://HOST:PORT")
+
+
+@contextlib.contextmanager
+def connect(spec: str, timeout: float = 10.0) -> Iterator[Any]:
+    """A ``distributed.Client`` for ``spec``, closed (with its local cluster) on leaving."""
+    check_spec(spec)
+    distributed = _distributed()
+    if spec == "local" or spec.startswith("local:"):
+        n = workers_of(spec) or os.cpu_count() or 1
+        cluster = distributed.LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+            dashboard_address=None, silence_logs=logging.ERROR)
+        try:
+            with distributed.Client(cluster) as client:
+                yield client
+        finally:
+            cluster.close()
+        return
+    try:
+        client = distributed.Client(spec, timeout=timeout)
+    except (OSError, TimeoutError) as exc:
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise FarmError(f"--cluster {spec}: no Dask scheduler answers ({reason})") from None
+    with client:
+        yield client
+
+
+def run_tasks(client: Any, task: Callable[[Any], Any], items: list[Any], retries: int
+              ) -> Iterator[tuple[Any, Any, BaseException | None]]:
+    """(item, result, None) or (item, None, the error) per item as its task ends, on the
+    client's cluster (each task retried ``retries`` times; a worker that dies is replaced
+    and its tasks run again elsewhere), or here one after the other when ``client`` is
+    None."""
+    if client is None:
+        for item in items:
+            try:
+                yield item, task(item), None
+            except Exception as exc:  # noqa: BLE001 - reported with the item by the caller
+                yield item, None, exc
+        return
+    distributed = _distributed()
+    futures = {client.submit(task, item, retries=retries, pure=False): item for item in items}
+    try:
+        for future in distributed.as_completed(futures):
+            item = futures[future]
+            try:
+                yield item, future.result(), None
+            except Exception as exc:  # noqa: BLE001 - the task's error, or KilledWorker
+                yield item, None, exc
+    finally:
+        client.cancel(list(futures))  # the rest, when the caller stops early
