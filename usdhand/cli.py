@@ -67,16 +67,39 @@ def _cmd_animate(args) -> int:
 
 def _cmd_bake(args) -> int:
     from usdhand.diagnostics import terminal_progress  # lazy: start-up time
-    from usdhand.usd.bake import bake  # lazy: start-up time
 
     stack = [s.strip() for s in args.deformers.split(",") if s.strip()] if args.deformers \
         else None
-    report = bake(args.input, args.output, frames=args.frames, deformers=stack,
+    if (len(args.input) > 1 or args.outdir or args.chunk_frames is not None or args.cluster
+            or args.clips or args.flatten):
+        return _farm_bake(args, stack, terminal_progress("baking"))
+    if args.output is None:
+        raise _usage("bake: -o OUT is required (or --outdir DIR)")
+    from usdhand.usd.bake import bake  # lazy: start-up time
+
+    report = bake(args.input[0], args.output, frames=args.frames, deformers=stack,
                   prim_path=args.prim, progress=terminal_progress("baking"),
                   max_frames=args.max_frames)
     kernels = "; numba kernels" if report.kernels == "numba" else ""
     print(f"wrote {report.output}: {report.frames} frames x {report.vertices} points of "
           f"{report.prim} ({', '.join(report.deformers)}{kernels})")
+    return EXIT_OK
+
+
+def _farm_bake(args, stack: list[str] | None, progress) -> int:
+    """``usdhand bake`` in frame ranges or several inputs at once (:mod:`usdhand.farm`)."""
+    from usdhand.farm import bake  # lazy: start-up time
+
+    reports = bake(args.input, args.output, outdir=args.outdir, chunk_frames=args.chunk_frames,
+                   cluster=args.cluster, clips_dir=args.clips, flatten=args.flatten,
+                   frames=args.frames, deformers=stack, prim_path=args.prim,
+                   max_frames=args.max_frames, progress=progress)
+    for r in reports:
+        how = (f"{r.chunks} clips in {r.clips}" if r.clips is not None and not args.flatten
+               else "one layer")
+        kept = f", {r.kept} kept from an earlier run" if r.kept else ""
+        print(f"wrote {r.output}: {r.frames} frames x {r.vertices} points of {r.prim} "
+              f"({', '.join(r.deformers)}; {how}{kept})")
     return EXIT_OK
 
 
@@ -143,8 +166,8 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
 
 
-def _frame_limit(text: str) -> int:
-    """``--max-frames N``: a whole number >= 1."""
+def _at_least_one(text: str) -> int:
+    """``--max-frames N``, ``--chunk-frames N``: a whole number >= 1."""
     try:
         n = int(text)
     except ValueError:
@@ -154,8 +177,15 @@ def _frame_limit(text: str) -> int:
     return n
 
 
+def _usage(message: str) -> Exception:
+    """A usage mistake found after parsing: one line, exit 2."""
+    from usdhand.errors import UsdhandError  # lazy: start-up time
+
+    return UsdhandError(message)
+
+
 def _add_max_frames(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--max-frames", type=_frame_limit, default=MAX_FRAMES, metavar="N",
+    p.add_argument("--max-frames", type=_at_least_one, default=MAX_FRAMES, metavar="N",
                    help=f"refuse frame ranges longer than N frames (default {MAX_FRAMES:,}), "
                    "checked before any work")
 
@@ -214,12 +244,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_animate)
 
     p = sub.add_parser("bake", help="bake point, normal and extent time samples")
-    p.add_argument("input", help="posed, rigged USD layer")
-    p.add_argument("-o", "--output", required=True, help="baked layer (.usdc default)")
+    p.add_argument("input", nargs="+", help="posed, rigged USD layer (several with --outdir)")
+    out = p.add_mutually_exclusive_group()
+    out.add_argument("-o", "--output", help="baked layer (.usdc default)")
+    out.add_argument("--outdir", metavar="DIR",
+                     help="bake every input into DIR/<name>.baked.usda (clip sets) or "
+                     ".baked.usdc (plain layers)")
     p.add_argument("--frames", help="frame range A:B (default: the stage's range)")
     _add_max_frames(p)
     p.add_argument("--deformers", help="comma-separated stack (default: hand:deformers)")
     p.add_argument("--prim", help="rigged mesh prim path")
+    p.add_argument("--chunk-frames", type=_at_least_one, metavar="N",
+                   help="bake N frames per task, each into a value clip under OUT.clips/, "
+                   "stitched into a clip set at OUT (docs/farm.md)")
+    p.add_argument("--cluster", metavar="local[:WORKERS]|tcp://HOST:PORT",
+                   help="run the tasks on a Dask cluster: local worker processes (default "
+                   "one per CPU) or a running scheduler (needs usdhand[farm])")
+    p.add_argument("--clips", metavar="DIR", help="folder of the clip layers "
+                   "(default OUT.clips beside OUT)")
+    p.add_argument("--flatten", action="store_true",
+                   help="with --chunk-frames: write one plain layer with every sample "
+                   "instead of a clip set")
     p.set_defaults(func=_cmd_bake)
 
     p = sub.add_parser("info", help="rig summary and validation (exit 1 on an invalid rig)")

@@ -60,7 +60,8 @@ def connect(spec: str, timeout: float = 10.0) -> Iterator[Any]:
         n = workers_of(spec) or os.cpu_count() or 1
         cluster = distributed.LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-            dashboard_address=None, silence_logs=logging.ERROR)
+            dashboard_address=None, worker_dashboard_address=None,
+            silence_logs=logging.ERROR)
         try:
             with distributed.Client(cluster) as client:
                 yield client
