@@ -17,6 +17,8 @@ from typing import Any
 from usdhand.errors import UsdhandError
 
 INSTALL = "pip install 'usdhand[farm]'"
+CONNECT_TIMEOUT = 10.0
+"""Seconds a scheduler address has to answer."""
 
 
 class FarmError(UsdhandError):
@@ -52,7 +54,7 @@ def check_spec(spec: str) -> None:
 
 
 @contextlib.contextmanager
-def connect(spec: str, timeout: float = 10.0) -> Iterator[Any]:
+def connect(spec: str, timeout: float | None = None) -> Iterator[Any]:
     """A ``distributed.Client`` for ``spec``, closed (with its local cluster) on leaving."""
     check_spec(spec)
     distributed = _distributed()
@@ -69,7 +71,7 @@ def connect(spec: str, timeout: float = 10.0) -> Iterator[Any]:
             cluster.close()
         return
     try:
-        client = distributed.Client(spec, timeout=timeout)
+        client = distributed.Client(spec, timeout=timeout or CONNECT_TIMEOUT)
     except (OSError, TimeoutError) as exc:
         reason = " ".join(str(exc).split()) or type(exc).__name__
         raise FarmError(f"--cluster {spec}: no Dask scheduler answers ({reason})") from None

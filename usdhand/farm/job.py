@@ -80,14 +80,15 @@ def bake(inputs: str | os.PathLike | Sequence[str | os.PathLike],
          frames: str | None = None, deformers: list[str] | None = None,
          prim_path: str | None = None, max_frames: int = MAX_FRAMES, retries: int = RETRIES,
          progress: Callable[[int, int], None] | None = None,
-         connect_timeout: float = 10.0) -> list[FarmReport]:
+         connect_timeout: float | None = None) -> list[FarmReport]:
     """Bake ``inputs`` (one file, or several with ``outdir``) as one set of tasks.
 
     ``chunk_frames`` N: each task bakes N frames into a clip layer under ``OUT.clips/`` (or
     ``clips_dir``), stitched into a clip set at the output (``flatten``: one plain layer
     instead); without it each input is one task writing a plain bake. The tasks run on
     ``client`` (a ``dask.distributed.Client``), else on ``cluster`` (``local[:WORKERS]`` or
-    ``tcp://HOST:PORT``), else here one after the other. With ``outdir`` the outputs are
+    ``tcp://HOST:PORT``; it has ``connect_timeout`` seconds to answer), else here one after
+    the other. With ``outdir`` the outputs are
     ``DIR/<input stem>.baked.usda`` (clip sets) or ``.baked.usdc`` (plain layers).
     """
     names = [inputs] if isinstance(inputs, (str, os.PathLike)) else list(inputs)
