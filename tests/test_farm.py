@@ -316,3 +316,15 @@ def test_the_real_hand_on_two_workers(shared_glb_path, client, tmp_path_factory)
     usdhand.bake(str(d / "anim.usdc"), str(d / "plain.usdc"))
     farm_bake(str(d / "anim.usdc"), str(d / "OUT.usda"), chunk_frames=300, client=client)
     assert_same_samples(d / "plain.usdc", d / "OUT.usda", between=False)
+
+
+def test_the_command_on_a_local_cluster(small, tmp_path, capsys):
+    """`usdhand bake IN -o OUT.usda --chunk-frames N --cluster local:2`, as typed."""
+    anim, plain = small
+    out = tmp_path / "OUT.usda"
+    rc = cli(["bake", str(anim), "-o", str(out), "--chunk-frames", "35", "--cluster",
+              "local:2"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    assert f"wrote {out}: 70 frames x" in captured.out and "2 clips in" in captured.out
+    assert_same_samples(plain, out, between=False)

@@ -77,8 +77,12 @@ class ChunkDone:
     """What a task reports: where it wrote, and where its time went (seconds)."""
 
     path: str
-    setup: float
-    """Reading the input, the rig and building the stack (0 when the worker had them)."""
+    started: float
+    """When the task started (``time.time()``, for the wait since it was submitted)."""
+    read: float
+    """Opening the input and reading the rig (0 when the worker had them)."""
+    stages: float
+    """Building the deformer stages (0 when the worker had them)."""
     work: float
     """Deforming and writing the frames."""
     pid: int
@@ -134,34 +138,39 @@ _SOURCES: dict[str, tuple[BakeSource, BakeOutput]] = {}
 bake skips reading the rig and building the stages."""
 
 
-def _source(bake_: Bake) -> tuple[tuple[BakeSource, BakeOutput], bool]:
-    """(the input read, its output template), and whether it was read just now."""
+def _source(bake_: Bake) -> tuple[BakeSource, BakeOutput, float, float]:
+    """The input read and its output template, and the seconds reading them and building
+    the stages took (0, 0 when this worker had them)."""
     got = _SOURCES.get(bake_.source_key)
     if got is not None:
-        return got, False
+        return *got, 0.0, 0.0
+    t0 = time.perf_counter()
     stage = open_stage(bake_.input_path)
     deformers = list(bake_.deformers) if bake_.deformers is not None else None
     src = BakeSource.read(stage, bake_.input_path, bake_.frames, deformers, bake_.prim_path,
                           bake_.max_frames)
-    _ = src.stack.stages  # built now: counted as set-up
+    out = BakeOutput(src)
+    t1 = time.perf_counter()
+    _ = src.stack.stages  # built now, once per worker
     if len(_SOURCES) >= 2:
         _SOURCES.pop(next(iter(_SOURCES)))
-    _SOURCES[bake_.source_key] = got = (src, BakeOutput(src))
-    return got, True
+    _SOURCES[bake_.source_key] = (src, out)
+    return src, out, t1 - t0, time.perf_counter() - t1
 
 
 def bake_chunk(chunk: Chunk) -> ChunkDone:
     """The task: bake ``chunk`` into its file, in this process (the farm's workers are the
     parallelism). Warnings (clamped angles) were shown by the bake that planned it."""
-    t0 = time.perf_counter()
+    started, t0 = time.time(), time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if chunk.whole:
             deformers = list(chunk.bake.deformers) if chunk.bake.deformers is not None else None
             bake(chunk.bake.input_path, chunk.path, chunk.bake.frames, deformers,
                  chunk.bake.prim_path, max_frames=chunk.bake.max_frames, one_process=True)
-            return ChunkDone(chunk.path, 0.0, time.perf_counter() - t0, os.getpid())
-        (src, out), fresh = _source(chunk.bake)
+            return ChunkDone(chunk.path, started, 0.0, 0.0, time.perf_counter() - t0,
+                             os.getpid())
+        src, out, read, stages = _source(chunk.bake)
         t1 = time.perf_counter()
         lo, hi = grid_window(chunk.lo, chunk.hi, len(src.times))
         with kernels.preferred(src.long_bake):
@@ -178,8 +187,7 @@ def bake_chunk(chunk: Chunk) -> ChunkDone:
                           frames=range(chunk.lo, chunk.hi))
 
             stream_to_crate(layer, chunk.path, write_frames)
-    return ChunkDone(chunk.path, t1 - t0 if fresh else 0.0, time.perf_counter() - t1,
-                     os.getpid())
+    return ChunkDone(chunk.path, started, read, stages, time.perf_counter() - t1, os.getpid())
 
 
 def is_ours(name: str) -> bool:

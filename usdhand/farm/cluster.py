@@ -12,11 +12,14 @@ import contextlib
 import logging
 import os
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 from usdhand.errors import UsdhandError
 
 INSTALL = "pip install 'usdhand[farm]'"
+TASKS_MODULE = "usdhand.farm.chunks"
+"""What a local worker imports as it starts (pxr, the deformers), before its first task."""
 CONNECT_TIMEOUT = 10.0
 """Seconds a scheduler address has to answer."""
 
@@ -54,6 +57,28 @@ def check_spec(spec: str) -> None:
 
 
 @contextlib.contextmanager
+def connecting(spec: str | None, timeout: float | None = None) -> Iterator[Callable[[], Any]]:
+    """Start connecting to ``spec`` in a thread now (a local cluster's workers start while
+    the caller reads its inputs); the block gets a function that waits for the client (None
+    without ``spec``). The client and its cluster are closed on leaving."""
+    if spec is None:
+        yield lambda: None
+        return
+    check_spec(spec)
+    stack = contextlib.ExitStack()
+    with ThreadPoolExecutor(1, thread_name_prefix="usdhand-connect") as pool:
+        pending = pool.submit(lambda: stack.enter_context(connect(spec, timeout)))
+        try:
+            yield pending.result
+        finally:
+            try:
+                pending.result()  # a connection still under way is finished, then closed
+            except FarmError:
+                pass  # the caller's own error, if any, is the one to report
+            stack.close()
+
+
+@contextlib.contextmanager
 def connect(spec: str, timeout: float | None = None) -> Iterator[Any]:
     """A ``distributed.Client`` for ``spec``, closed (with its local cluster) on leaving."""
     check_spec(spec)
@@ -63,10 +88,13 @@ def connect(spec: str, timeout: float | None = None) -> Iterator[Any]:
         cluster = distributed.LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
             dashboard_address=None, worker_dashboard_address=None,
-            silence_logs=logging.ERROR)
+            silence_logs=logging.ERROR, preload=[TASKS_MODULE])
         try:
-            with distributed.Client(cluster) as client:
+            client = distributed.Client(cluster)
+            try:
                 yield client
+            finally:
+                client.close()  # not `with client`: it may be closed in another thread
         finally:
             cluster.close()
         return
@@ -75,8 +103,10 @@ def connect(spec: str, timeout: float | None = None) -> Iterator[Any]:
     except (OSError, TimeoutError) as exc:
         reason = " ".join(str(exc).split()) or type(exc).__name__
         raise FarmError(f"--cluster {spec}: no Dask scheduler answers ({reason})") from None
-    with client:
+    try:
         yield client
+    finally:
+        client.close()
 
 
 def run_tasks(client: Any, task: Callable[[Any], Any], items: list[Any], retries: int

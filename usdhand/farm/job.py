@@ -31,7 +31,7 @@ from usdhand.farm.chunks import (
     source_key,
     stored_key,
 )
-from usdhand.farm.cluster import FarmError, check_spec, connect, run_tasks
+from usdhand.farm.cluster import FarmError, connecting, run_tasks
 from usdhand.farm.stitch import flatten as flatten_clips
 from usdhand.farm.stitch import side_layers, stitch
 from usdhand.fileio.atomic import remove_stale_temps
@@ -59,6 +59,8 @@ class FarmReport:
     kept: int = 0
     """Clip layers an earlier run had completed, kept."""
     tasks: list[ChunkDone] = field(default_factory=list)
+    submitted: float = 0.0
+    """When its tasks were handed to the cluster (``time.time()``)."""
     stitch_seconds: float = 0.0
 
 
@@ -94,26 +96,23 @@ def bake(inputs: str | os.PathLike | Sequence[str | os.PathLike],
     names = [inputs] if isinstance(inputs, (str, os.PathLike)) else list(inputs)
     outputs = _outputs([str(n) for n in names], output, outdir, chunk_frames, flatten)
     _check_options(len(names), chunk_frames, clips_dir, flatten, retries)
-    if cluster is not None and client is None:
-        check_spec(cluster)
-    plans = [_plan(str(i), o, chunk_frames, clips_dir, flatten, frames, deformers, prim_path,
-                   max_frames) for i, o in zip(names, outputs)]
-    _prepare_folders(plans)
-    todo = [c for p in plans for c in p.todo]
-    by_input = {id(c): p for p in plans for c in p.todo}
-    total = sum(c.hi - c.lo for c in todo)
-    if todo:
-        if client is None and cluster is not None:
-            with connect(cluster, connect_timeout) as own:
-                results = list(_run(own, todo, retries, progress, total))
-        else:
-            results = list(_run(client, todo, retries, progress, total))
-        for chunk, result, error in results:
-            plan = by_input[id(chunk)]
-            if error is not None:
-                plan.failed.append((chunk, error))
-            else:
-                plan.report.tasks.append(result)
+    with connecting(cluster if client is None else None, connect_timeout) as connected:
+        plans = [_plan(str(i), o, chunk_frames, clips_dir, flatten, frames, deformers,
+                       prim_path, max_frames) for i, o in zip(names, outputs)]
+        _prepare_folders(plans)
+        todo = [c for p in plans for c in p.todo]
+        by_input = {id(c): p for p in plans for c in p.todo}
+        if todo:
+            runner = client if client is not None else connected()
+            for plan in plans:
+                plan.report.submitted = time.time()
+            for chunk, result, error in _run(runner, todo, retries, progress,
+                                             sum(c.hi - c.lo for c in todo)):
+                plan = by_input[id(chunk)]
+                if error is not None:
+                    plan.failed.append((chunk, error))
+                else:
+                    plan.report.tasks.append(result)
     for plan in plans:
         if not plan.failed and plan.clips is not None:
             _finish(plan, flatten)
