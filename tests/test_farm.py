@@ -328,3 +328,13 @@ def test_the_command_on_a_local_cluster(small, tmp_path, capsys):
     assert rc == 0, captured.err
     assert f"wrote {out}: 70 frames x" in captured.out and "2 clips in" in captured.out
     assert_same_samples(plain, out, between=False)
+
+
+def test_a_worker_with_other_kernels_is_refused(small, tmp_path, monkeypatch):
+    """Bits depend on the kernels: a task whose process would deform with others fails."""
+    anim, _ = small
+    monkeypatch.setattr(chunks, "bake_kernels", lambda src: "numba")
+    with pytest.raises(FarmError, match="frames 1-35 failed.*numba kernels, the bake "
+                       "usdhand .* with the numpy kernels") as info:
+        farm_bake(str(anim), str(tmp_path / "OUT.usda"), chunk_frames=35)
+    assert "1 more tasks failed" in str(info.value)

@@ -24,6 +24,7 @@ from pxr import Sdf
 
 import usdhand
 from usdhand.deformers.stack import BATCH
+from usdhand.farm.cluster import FarmError
 from usdhand.geometry.kernels import backend as kernels
 from usdhand.usd.bake import BakeOutput, BakeSource, bake, stream_to_crate
 from usdhand.usd.stage import layer_paths, open_stage
@@ -46,6 +47,10 @@ class Bake:
     max_frames: int
     source_key: str
     """Hash of the input's layer files, the prim, the stack, the frames and the kernels."""
+    kernels: str = "numpy"
+    """The kernels the whole bake deforms with (:func:`bake_kernels`); a worker must too."""
+    version: str = usdhand.__version__
+    """usdhand's version where the bake was planned; a worker must run the same."""
 
 
 @dataclass(frozen=True)
@@ -104,6 +109,12 @@ def grid_window(lo: int, hi: int, frames: int) -> tuple[int, int]:
     return lo // BATCH * BATCH, min(-(-hi // BATCH) * BATCH, frames)
 
 
+def bake_kernels(src: BakeSource) -> str:
+    """``"numba"`` or ``"numpy"``: the kernels a bake of all of ``src``'s frames runs."""
+    with kernels.preferred(src.long_bake):
+        return kernels.backend()
+
+
 def source_key(src: BakeSource) -> str:
     """A content key of everything a frame's baked bits depend on: the bytes of every layer
     file the input stage uses (the rig and the pose are in them), the mesh, the stack, the
@@ -114,9 +125,8 @@ def source_key(src: BakeSource) -> str:
         with open(path, "rb") as f:
             for block in iter(lambda: f.read(1 << 20), b""):
                 h.update(block)
-    with kernels.preferred(src.long_bake):
-        backend = kernels.backend()
-    h.update(repr((str(src.prim.GetPath()), src.stack.names, src.times, backend)).encode())
+    h.update(repr((str(src.prim.GetPath()), src.stack.names, src.times, bake_kernels(src)))
+             .encode())
     return h.hexdigest()
 
 
@@ -171,6 +181,7 @@ def bake_chunk(chunk: Chunk) -> ChunkDone:
             return ChunkDone(chunk.path, started, 0.0, 0.0, time.perf_counter() - t0,
                              os.getpid())
         src, out, read, stages = _source(chunk.bake)
+        _check_worker(chunk, src)
         t1 = time.perf_counter()
         lo, hi = grid_window(chunk.lo, chunk.hi, len(src.times))
         with kernels.preferred(src.long_bake):
@@ -188,6 +199,16 @@ def bake_chunk(chunk: Chunk) -> ChunkDone:
 
             stream_to_crate(layer, chunk.path, write_frames)
     return ChunkDone(chunk.path, started, read, stages, time.perf_counter() - t1, os.getpid())
+
+
+def _check_worker(chunk: Chunk, src: BakeSource) -> None:
+    """Refuse to bake where the bits would differ from the rest of the bake's: another
+    usdhand version, or other kernels (numba missing, or ``USDHAND_NUMBA`` set otherwise)."""
+    here = bake_kernels(src)
+    if usdhand.__version__ != chunk.bake.version or here != chunk.bake.kernels:
+        raise FarmError(f"{chunk.path}: this worker runs usdhand {usdhand.__version__} with "
+                        f"the {here} kernels, the bake usdhand {chunk.bake.version} with the "
+                        f"{chunk.bake.kernels} kernels; install the same on every worker")
 
 
 def is_ours(name: str) -> bool:

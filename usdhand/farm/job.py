@@ -24,6 +24,7 @@ from usdhand.farm.chunks import (
     Chunk,
     ChunkDone,
     bake_chunk,
+    bake_kernels,
     chunk_name,
     clip_files,
     frame_ranges,
@@ -180,7 +181,7 @@ def _plan(input_path: str, output: Path, chunk_frames: int | None, clips_dir, fl
     src.read_angles()
     spec = Bake(os.path.realpath(input_path), frames,
                 tuple(deformers) if deformers is not None else None, prim_path, max_frames,
-                source_key(src) if chunk_frames is not None else "")
+                source_key(src) if chunk_frames is not None else "", bake_kernels(src))
     report = FarmReport(output, str(src.prim.GetPath()), len(src.times), src.rig.n_points,
                         src.stack.names, None, 1)
     times = src.times
