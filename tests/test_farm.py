@@ -222,11 +222,11 @@ def test_a_killed_worker_is_replaced_and_the_result_is_identical(tmp_path_factor
     written = len(os.listdir(folder))
     os.kill(pids[0], signal.SIGKILL)
     thread.join(300)
-    assert "error" not in result, result.get("error")
+    assert "error" not in result, repr(result.get("error"))
     assert written < 40  # killed during the bake
     assert assert_same_samples(d / "plain.usdc", out, between=False)
-    assert sorted(os.listdir(folder)) == [p.name for p in chunks.clip_files(folder)]
-    assert len(os.listdir(folder)) == 40
+    left = sorted(os.listdir(folder))
+    assert left == [p.name for p in chunks.clip_files(folder)] and len(left) == 40, left
 
 
 def test_several_inputs_as_one_set_of_tasks(small, client, tmp_path):

@@ -19,7 +19,7 @@ from usdhand.errors import UsdhandError
 
 INSTALL = "pip install 'usdhand[farm]'"
 TASKS_MODULE = "usdhand.farm.chunks"
-"""What a local worker imports as it starts (pxr, the deformers), before its first task."""
+"""What local workers import before they start (pxr, the deformers), once for all."""
 CONNECT_TIMEOUT = 10.0
 """Seconds a scheduler address has to answer."""
 
@@ -84,19 +84,12 @@ def connect(spec: str, timeout: float | None = None) -> Iterator[Any]:
     check_spec(spec)
     distributed = _distributed()
     if spec == "local" or spec.startswith("local:"):
-        n = workers_of(spec) or os.cpu_count() or 1
-        cluster = distributed.LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-            dashboard_address=None, worker_dashboard_address=None,
-            silence_logs=logging.ERROR, preload=[TASKS_MODULE])
-        try:
+        with _local_cluster(distributed, workers_of(spec) or os.cpu_count() or 1) as cluster:
             client = distributed.Client(cluster)
             try:
                 yield client
             finally:
                 client.close()  # not `with client`: it may be closed in another thread
-        finally:
-            cluster.close()
         return
     try:
         client = distributed.Client(spec, timeout=timeout or CONNECT_TIMEOUT)
@@ -107,6 +100,27 @@ def connect(spec: str, timeout: float | None = None) -> Iterator[Any]:
         yield client
     finally:
         client.close()
+
+
+@contextlib.contextmanager
+def _local_cluster(distributed: Any, workers: int) -> Iterator[Any]:
+    """A LocalCluster of ``workers`` processes on the loopback host, no dashboards, one
+    thread each. Its workers are forked from one forkserver process that has imported the
+    task module (pxr, the deformers) once, instead of each importing it anew."""
+    import dask  # lazy: start-up time (optional: the farm extra)
+    from distributed.utils import get_mp_context  # lazy: start-up time
+
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+        context = get_mp_context()  # distributed's own preloads first, then ours
+        context.set_forkserver_preload(["distributed", "numpy", TASKS_MODULE])
+        cluster = distributed.LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+            dashboard_address=None, worker_dashboard_address=None,
+            silence_logs=logging.ERROR)
+        try:
+            yield cluster
+        finally:
+            cluster.close()
 
 
 def run_tasks(client: Any, task: Callable[[Any], Any], items: list[Any], retries: int
