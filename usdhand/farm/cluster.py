@@ -16,6 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 from usdhand.errors import UsdhandError
+from usdhand.geometry.kernels import backend as kernels
 
 INSTALL = "pip install 'usdhand[farm]'"
 TASKS_MODULE = "usdhand.farm.chunks"
@@ -106,13 +107,13 @@ def connect(spec: str, timeout: float | None = None) -> Iterator[Any]:
 def _local_cluster(distributed: Any, workers: int) -> Iterator[Any]:
     """A LocalCluster of ``workers`` processes on the loopback host, no dashboards, one
     thread each. Its workers are forked from one forkserver process that has imported the
-    task module (pxr, the deformers) once, instead of each importing it anew."""
+    task module (pxr, the deformers) and numba once, instead of each importing them anew."""
     import dask  # lazy: start-up time (optional: the farm extra)
     from distributed.utils import get_mp_context  # lazy: start-up time
 
     with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
         context = get_mp_context()  # distributed's own preloads first, then ours
-        context.set_forkserver_preload(["distributed", "numpy", TASKS_MODULE])
+        context.set_forkserver_preload(["distributed", "numpy", TASKS_MODULE, *_numba()])
         cluster = distributed.LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
             dashboard_address=None, worker_dashboard_address=None,
@@ -121,6 +122,12 @@ def _local_cluster(distributed: Any, workers: int) -> Iterator[Any]:
             yield cluster
         finally:
             cluster.close()
+
+
+def _numba() -> list[str]:
+    """``["numba"]`` when a long bake would run the compiled kernels (installed, and not
+    turned off by ``USDHAND_NUMBA=0``): the workers then share one import of numba."""
+    return ["numba"] if kernels.installed() and os.environ.get("USDHAND_NUMBA") != "0" else []
 
 
 def run_tasks(client: Any, task: Callable[[Any], Any], items: list[Any], retries: int
