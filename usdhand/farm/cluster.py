@@ -19,8 +19,8 @@ from usdhand.errors import UsdhandError
 from usdhand.geometry.kernels import backend as kernels
 
 INSTALL = "pip install 'usdhand[farm]'"
-TASKS_MODULE = "usdhand.farm.chunks"
-"""What local workers import before they start (pxr, the deformers), once for all."""
+WORKER_MODULE = "usdhand.farm.worker"
+"""The workers' preload: the tasks' imports (pxr, the deformers), and the heap's set-up."""
 CONNECT_TIMEOUT = 10.0
 """Seconds a scheduler address has to answer."""
 
@@ -106,18 +106,19 @@ def connect(spec: str, timeout: float | None = None) -> Iterator[Any]:
 @contextlib.contextmanager
 def _local_cluster(distributed: Any, workers: int) -> Iterator[Any]:
     """A LocalCluster of ``workers`` processes on the loopback host, no dashboards, one
-    thread each. Its workers are forked from one forkserver process that has imported the
-    task module (pxr, the deformers) and numba once, instead of each importing them anew."""
+    thread each, set up by :mod:`usdhand.farm.worker`. Its workers are forked from one
+    forkserver process that has imported that module (pxr, the deformers) and numba once,
+    instead of each importing them anew."""
     import dask  # lazy: start-up time (optional: the farm extra)
     from distributed.utils import get_mp_context  # lazy: start-up time
 
     with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
         context = get_mp_context()  # distributed's own preloads first, then ours
-        context.set_forkserver_preload(["distributed", "numpy", TASKS_MODULE, *_numba()])
+        context.set_forkserver_preload(["distributed", "numpy", WORKER_MODULE, *_numba()])
         cluster = distributed.LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
             dashboard_address=None, worker_dashboard_address=None,
-            silence_logs=logging.ERROR)
+            silence_logs=logging.ERROR, preload=[WORKER_MODULE])
         try:
             yield cluster
         finally:
