@@ -21,6 +21,7 @@ from usdhand.farm import bake as farm_bake
 from usdhand.farm import chunks, cluster, job
 from usdhand.farm.cluster import FarmError
 from usdhand.samplehand.hand import make_sample_hand
+from usdhand.usd import stage as stage_module
 
 pytestmark = pytest.mark.filterwarnings("ignore:.*outside its limits:UserWarning")
 
@@ -89,6 +90,15 @@ def small(tmp_path_factory) -> tuple[Path, Path]:
 def client():
     """Two worker processes on the loopback host, one thread each, no dashboards."""
     distributed = pytest.importorskip("distributed")
+    with pytest.MonkeyPatch.context() as mp:
+        # the scheduler's threads run in this process: the crate probe of every stage opened
+        # meanwhile runs in a fresh interpreter, not a fork of a threaded process (the farm
+        # bake itself opens its inputs before it starts a cluster's threads)
+        mp.setattr(stage_module, "_probe_forked", stage_module._probe_spawned)
+        yield from _cluster(distributed)
+
+
+def _cluster(distributed):
     lc = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   host="127.0.0.1", dashboard_address=None,
                                   worker_dashboard_address=None, silence_logs=40)

@@ -73,8 +73,6 @@ def _cmd_bake(args) -> int:
     if (len(args.input) > 1 or args.outdir or args.chunk_frames is not None or args.cluster
             or args.clips or args.flatten):
         return _farm_bake(args, stack, terminal_progress("baking"))
-    if args.output is None:
-        raise _usage("bake: -o OUT is required (or --outdir DIR)")
     from usdhand.usd.bake import bake  # lazy: start-up time
 
     report = bake(args.input[0], args.output, frames=args.frames, deformers=stack,
@@ -160,7 +158,19 @@ def _cmd_demo(args) -> int:
 
 
 class _Parser(argparse.ArgumentParser):
-    """Usage errors as one line, like every other error (exit 2)."""
+    """Usage errors as one line, like every other error (exit 2). An option in ``waived_by``
+    is required unless the option it names is given (``bake``: ``-o`` unless ``--outdir``)."""
+
+    waived_by: dict[str, str] = {}
+
+    def parse_known_args(self, args=None, namespace=None):
+        given = list(sys.argv[1:] if args is None else args)
+        for action in self._actions:
+            other = self.waived_by.get(action.dest)
+            if other is not None:
+                action.required = not any(a == other or a.startswith(f"{other}=")
+                                          for a in given)
+        return super().parse_known_args(given, namespace)
 
     def error(self, message: str):
         self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
@@ -175,13 +185,6 @@ def _at_least_one(text: str) -> int:
     if n < 1:
         raise argparse.ArgumentTypeError(f"{text}: must be at least 1")
     return n
-
-
-def _usage(message: str) -> Exception:
-    """A usage mistake found after parsing: one line, exit 2."""
-    from usdhand.errors import UsdhandError  # lazy: start-up time
-
-    return UsdhandError(message)
 
 
 def _add_max_frames(p: argparse.ArgumentParser) -> None:
@@ -245,11 +248,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bake", help="bake point, normal and extent time samples")
     p.add_argument("input", nargs="+", help="posed, rigged USD layer (several with --outdir)")
-    out = p.add_mutually_exclusive_group()
-    out.add_argument("-o", "--output", help="baked layer (.usdc default)")
-    out.add_argument("--outdir", metavar="DIR",
-                     help="bake every input into DIR/<name>.baked.usda (clip sets) or "
-                     ".baked.usdc (plain layers)")
+    p.add_argument("-o", "--output", help="baked layer (.usdc default)")
+    p.add_argument("--outdir", metavar="DIR",
+                   help="instead of -o: bake every input into DIR/<name>.baked.usda (clip "
+                   "sets) or .baked.usdc (plain layers)")
+    p.waived_by = {"output": "--outdir"}
     p.add_argument("--frames", help="frame range A:B (default: the stage's range)")
     _add_max_frames(p)
     p.add_argument("--deformers", help="comma-separated stack (default: hand:deformers)")

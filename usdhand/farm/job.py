@@ -97,9 +97,10 @@ def bake(inputs: str | os.PathLike | Sequence[str | os.PathLike],
     names = [inputs] if isinstance(inputs, (str, os.PathLike)) else list(inputs)
     outputs = _outputs([str(n) for n in names], output, outdir, chunk_frames, flatten)
     _check_options(len(names), chunk_frames, clips_dir, flatten, retries)
+    stages = [open_stage(str(i)) for i in names]  # before any thread runs: the probe forks
     with connecting(cluster if client is None else None, connect_timeout) as connected:
-        plans = [_plan(str(i), o, chunk_frames, clips_dir, flatten, frames, deformers,
-                       prim_path, max_frames) for i, o in zip(names, outputs)]
+        plans = [_plan(s, str(i), o, chunk_frames, clips_dir, flatten, frames, deformers,
+                       prim_path, max_frames) for s, i, o in zip(stages, names, outputs)]
         _prepare_folders(plans)
         todo = [c for p in plans for c in p.todo]
         by_input = {id(c): p for p in plans for c in p.todo}
@@ -169,12 +170,12 @@ def _outputs(inputs: list[str], output, outdir, chunk_frames: int | None,
     return outs
 
 
-def _plan(input_path: str, output: Path, chunk_frames: int | None, clips_dir, flatten: bool,
-          frames: str | None, deformers: list[str] | None, prim_path: str | None,
-          max_frames: int) -> _Plan:
-    """Read and check one input (every problem before any task runs; clamping warns here)
-    and list its tasks, keeping the clip layers an earlier run completed."""
-    stage = open_stage(input_path)
+def _plan(stage, input_path: str, output: Path, chunk_frames: int | None, clips_dir,
+          flatten: bool, frames: str | None, deformers: list[str] | None,
+          prim_path: str | None, max_frames: int) -> _Plan:
+    """Read and check one input, its ``stage`` open (every problem before any task runs;
+    clamping warns here) and list its tasks, keeping the clip layers an earlier run
+    completed."""
     inputs = [input_path, *layer_paths(stage)]
     check_output_path(output, inputs)
     src = BakeSource.read(stage, input_path, frames, deformers, prim_path, max_frames)
