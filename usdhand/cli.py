@@ -86,6 +86,9 @@ def _cmd_bake(args) -> int:
 
 def _farm_bake(args, stack: list[str] | None, progress) -> int:
     """``usdhand bake`` in frame ranges or several inputs at once (:mod:`usdhand.farm`)."""
+    from usdhand.farm.cluster import start_worker_server  # lazy: start-up time
+
+    start_worker_server(args.cluster)  # a local cluster's workers import beside ours
     from usdhand.farm import bake  # lazy: start-up time
 
     reports = bake(args.input, args.output, outdir=args.outdir, chunk_frames=args.chunk_frames,

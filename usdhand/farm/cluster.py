@@ -9,6 +9,7 @@ usdhand and see the same files at the same paths.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import logging
 import os
 from collections.abc import Callable, Iterator
@@ -38,6 +39,32 @@ def _distributed():
     return distributed
 
 
+def is_local(spec: str | None) -> bool:
+    """Whether ``spec`` names a local cluster (``local[:WORKERS]``)."""
+    return spec is not None and (spec == "local" or spec.startswith("local:"))
+
+
+def start_worker_server(spec: str | None) -> None:
+    """For a local cluster, start now the forkserver its workers are forked from: it
+    imports their modules (:func:`worker_preload`) in its own process while the caller goes
+    on importing and reading its inputs, instead of after. Harmless when already running;
+    nothing for other clusters."""
+    if not is_local(spec):
+        return
+    check_spec(spec)
+    if importlib.util.find_spec("distributed") is None:
+        _distributed()  # its one-line error
+    import multiprocessing.forkserver  # lazy: start-up time
+
+    multiprocessing.get_context("forkserver").set_forkserver_preload(worker_preload())
+    multiprocessing.forkserver.ensure_running()
+
+
+def worker_preload() -> list[str]:
+    """What the forkserver of a local cluster imports once for all its workers."""
+    return ["distributed", "numpy", WORKER_MODULE, *_numba()]
+
+
 def workers_of(spec: str) -> int | None:
     """The worker count of ``local[:WORKERS]`` (None: one per CPU), checked."""
     _, _, n = spec.partition(":")
@@ -50,7 +77,7 @@ def workers_of(spec: str) -> int | None:
 
 def check_spec(spec: str) -> None:
     """Refuse a ``--cluster`` value that is neither ``local[:WORKERS]`` nor an address."""
-    if spec == "local" or spec.startswith("local:"):
+    if is_local(spec):
         workers_of(spec)
     elif not spec.startswith(("tcp://", "tls://", "ucx://", "inproc://")):
         raise FarmError(f"--cluster {spec}: expected local, local:WORKERS or "
@@ -84,7 +111,7 @@ def connect(spec: str, timeout: float | None = None) -> Iterator[Any]:
     """A ``distributed.Client`` for ``spec``, closed (with its local cluster) on leaving."""
     check_spec(spec)
     distributed = _distributed()
-    if spec == "local" or spec.startswith("local:"):
+    if is_local(spec):
         with _local_cluster(distributed, workers_of(spec) or os.cpu_count() or 1) as cluster:
             client = distributed.Client(cluster)
             try:
@@ -114,7 +141,7 @@ def _local_cluster(distributed: Any, workers: int) -> Iterator[Any]:
 
     with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
         context = get_mp_context()  # distributed's own preloads first, then ours
-        context.set_forkserver_preload(["distributed", "numpy", WORKER_MODULE, *_numba()])
+        context.set_forkserver_preload(worker_preload())
         cluster = distributed.LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
             dashboard_address=None, worker_dashboard_address=None,

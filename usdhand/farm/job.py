@@ -32,7 +32,7 @@ from usdhand.farm.chunks import (
     source_key,
     stored_key,
 )
-from usdhand.farm.cluster import FarmError, connecting, run_tasks
+from usdhand.farm.cluster import FarmError, connecting, run_tasks, start_worker_server
 from usdhand.farm.stitch import flatten as flatten_clips
 from usdhand.farm.stitch import side_layers, stitch
 from usdhand.fileio.atomic import remove_stale_temps
@@ -97,6 +97,7 @@ def bake(inputs: str | os.PathLike | Sequence[str | os.PathLike],
     names = [inputs] if isinstance(inputs, (str, os.PathLike)) else list(inputs)
     outputs = _outputs([str(n) for n in names], output, outdir, chunk_frames, flatten)
     _check_options(len(names), chunk_frames, clips_dir, flatten, retries)
+    start_worker_server(cluster if client is None else None)
     stages = [open_stage(str(i)) for i in names]  # before any thread runs: the probe forks
     with connecting(cluster if client is None else None, connect_timeout) as connected:
         plans = [_plan(s, str(i), o, chunk_frames, clips_dir, flatten, frames, deformers,
