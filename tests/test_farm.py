@@ -285,11 +285,9 @@ def test_bad_arguments_are_one_line(small, tmp_path, capsys, monkeypatch):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", 1.0)
-    t0 = time.monotonic()
     one_line(capsys, cli(["bake", str(anim), "-o", str(tmp_path / "b.usda"), "--chunk-frames",
                            "10", "--cluster", f"tcp://127.0.0.1:{port}"]),
-             f"tcp://127.0.0.1:{port}", "no Dask scheduler answers")
-    assert time.monotonic() - t0 < 30
+             f"tcp://127.0.0.1:{port}", "no Dask scheduler answers", "after 1 s")
     assert not (tmp_path / "b.usda").exists()
 
 
