@@ -73,6 +73,9 @@ def child(argv: list[str]) -> None:
         print(json.dumps({"bake": time.perf_counter() - t0}))
         return
     workers, chunk = int(argv[3]), int(argv[4])
+    from usdhand.farm.cluster import start_worker_server
+
+    start_worker_server(f"local:{workers}")  # as `usdhand bake` does, before the imports
     from usdhand.farm import bake
 
     t_import = time.perf_counter()
