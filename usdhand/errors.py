@@ -16,10 +16,15 @@ class OutputError(UserError):
     The message names the output."""
 
 
+class TrackingError(UserError):
+    """A hand-tracking recording that cannot be used (a bad file, a wrong handedness): the
+    message names the file, the frame (its index and time) and the joint."""
+
+
 def is_user_error(exc: BaseException) -> bool:
     """True for the errors a user can cause: :class:`UserError` (every input error usdhand
     raises: ``UsdInputError``, ``RigError``, ``PoseError``, ``GltfError``, ``CreaseError``,
-    ``ConfinementError``, ``OutputError``, each with a message naming the input); ``OSError``
+    ``ConfinementError``, ``OutputError``, ``TrackingError``, each with a message naming the input); ``OSError``
     (paths, permissions, disks, a missing renderer); ``MemoryError`` after the bounds (a job
     too big for this machine). Anything else (a plain ``ValueError``, ``TypeError``, an
     unmapped ``pxr.Tf.ErrorException``, ...) is a bug in usdhand."""

@@ -1,0 +1,114 @@
+"""How much of a tracking file is read, how it is read, and how its errors name a place.
+
+A recording is refused before it is parsed when the file is larger than
+:data:`MAX_FILE_BYTES`; after parsing, when it holds more than :data:`MAX_FRAMES` frames
+(or CSV rows than :data:`MAX_ROWS`) or JSON nested deeper than :data:`MAX_DEPTH`. The bytes
+are read with :func:`usdhand.io.confine.read_regular` (a regular file only, never a FIFO or a
+device, at most the size it had when opened).
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from usdhand.errors import TrackingError
+from usdhand.io.confine import ConfinementError, read_regular
+
+MAX_FILE_BYTES = 1 << 29
+"""Largest tracking file read: 512 MiB (an hour of 90 Hz WebXR JSON is about 800 MB; a
+minute about 14 MB)."""
+MAX_FRAMES = 400_000
+"""Most frames a recording may hold (74 minutes at 90 Hz)."""
+MAX_ROWS = MAX_FRAMES * 26
+"""Most data rows of a CSV recording (26 OpenXR joints per frame)."""
+MAX_DEPTH = 8
+"""Deepest JSON nesting accepted (the formats need 5: file, frames, frame, joints, joint,
+value)."""
+MAX_NAME = 60
+"""Characters of a name shown in a message (longer ones are cut)."""
+
+
+def shown(value: object) -> str:
+    """A value from the file for a one-line message: printable, at most :data:`MAX_NAME`
+    characters."""
+    text = value if isinstance(value, str) else repr(value)
+    text = text if text.isprintable() else repr(text)
+    return text if len(text) <= MAX_NAME else text[:MAX_NAME - 3] + "..."
+
+
+def located(path: str, frame: int | None = None, time: float | None = None,
+            joint: str | None = None) -> str:
+    """The start of a message naming the file, the frame (index and time) and the joint."""
+    parts = [str(path)]
+    if frame is not None:
+        parts.append(f"frame {frame}" + (f" (time {time:g} s)" if time is not None else ""))
+    if joint is not None:
+        parts.append(f"joint {shown(joint)}")
+    return ": ".join(parts)
+
+
+def read_bytes(path: str | os.PathLike) -> bytes:
+    """The bytes of the tracking file ``path`` (a regular file of at most
+    :data:`MAX_FILE_BYTES`), else a :class:`TrackingError` naming it."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such file")
+    try:
+        return read_regular(p, str(p), limit=MAX_FILE_BYTES)
+    except ConfinementError as exc:
+        raise TrackingError(str(exc)) from None
+
+
+def _no_duplicates(pairs: list[tuple[str, object]]) -> dict:
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        seen: set[str] = set()
+        key = next(k for k, _ in pairs if k in seen or seen.add(k))
+        raise _Duplicate(key)
+    return out
+
+
+class _Duplicate(Exception):
+    def __init__(self, key: str):
+        self.key = key
+
+
+def _depth(value: object, limit: int) -> int:
+    """Nesting depth of a parsed JSON value, stopping once it passes ``limit``."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, (dict, list)):
+            deepest = max(deepest, d)
+            if deepest > limit:
+                return deepest
+            stack.extend((c, d + 1) for c in (v.values() if isinstance(v, dict) else v)
+                         if isinstance(c, (dict, list)))
+    return deepest
+
+
+def load_json(path: str | os.PathLike, data: bytes) -> dict:
+    """The JSON object in ``data`` (read from ``path``), refusing bad UTF-8, bad JSON,
+    duplicate keys and nesting deeper than :data:`MAX_DEPTH`, each as one line."""
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise TrackingError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") \
+            from None
+    try:
+        doc = json.loads(text, object_pairs_hook=_no_duplicates)
+    except json.JSONDecodeError as exc:
+        raise TrackingError(f"{path}: not a JSON file (line {exc.lineno} column "
+                            f"{exc.colno}: {exc.msg})") from None
+    except RecursionError:
+        raise TrackingError(f"{path}: JSON nested deeper than {MAX_DEPTH} levels") from None
+    except _Duplicate as exc:
+        raise TrackingError(f"{path}: key {shown(exc.key)} appears twice in one JSON "
+                            "object") from None
+    if not isinstance(doc, dict):
+        raise TrackingError(f"{path}: not a hand-tracking JSON file (the top level is not an "
+                            "object)")
+    if _depth(doc, MAX_DEPTH) > MAX_DEPTH:
+        raise TrackingError(f"{path}: JSON nested deeper than {MAX_DEPTH} levels")
+    return doc
