@@ -1,21 +1,24 @@
-"""The position fit: a few bounded least-squares steps on the tracked joint and fingertip
-positions, all frames in one sparse problem (each frame's block independent), started from
-the direction solution.
+"""The position fit: a few bounded Levenberg-Marquardt steps per frame on the tracked joint
+and fingertip positions, all frames batched (each frame its own small dense problem and its
+own damping), started from the direction solution.
 
-The unknowns are the rig's DOFs except the wrist's (the palm is already aligned), bounded by
-the rig's limits (scipy's trust-region reflective method keeps every iterate inside them, so
-nothing is clamped afterwards). The residuals are w_k (x_k(angles) - target_k) for the
-tracked joints the DOFs move, fingertips weighted more, so a contact the recording shows
-(a pinch) is what the fit keeps when the rig's proportions differ. The Jacobian is analytic:
-a revolute DOF with posed axis w through the posed joint c moves a joint x below it by
-w x (x - c) per radian (the flexion axis turns with the parent bone, the abduction axis with
-the joint's own, :func:`usdhand.geometry.kinematics.local_rotations`).
+The unknowns are the rig's DOFs except the wrist's (the palm is already aligned), kept inside
+the rig's limits by a projected Levenberg-Marquardt method (Kanzow, Yamashita and Fukushima,
+"Levenberg-Marquardt methods with strong local convergence properties for solving nonlinear
+equations with convex constraints", J. Comput. Appl. Math. 2004): a DOF at a limit that the
+gradient pushes outward is held, the damped Gauss-Newton step (J^T J + lambda diag(J^T J))
+dx = -J^T r of the others is projected onto the limits, and a frame takes it only when its
+cost falls (else its lambda grows), so every iterate is a pose the rig can make and nothing is
+clamped afterwards. The residuals are w_k (x_k(angles) - target_k) for the tracked joints the
+DOFs move, fingertips weighted more, so a contact the recording shows (a pinch) is what the
+fit keeps when the rig's proportions differ. The Jacobian is analytic: a revolute DOF with
+posed axis w through the posed joint c moves a joint x below it by w x (x - c) per radian
+(the flexion axis turns with the parent bone, the abduction axis with the joint's own,
+:func:`usdhand.geometry.kinematics.local_rotations`).
 """
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.sparse import csr_matrix
 
 from usdhand.io.asset import FINGERS
 from usdhand.tracking.rigjoints import posed_joints
@@ -24,8 +27,9 @@ FIXED_DOFS = ("wrist_flex", "wrist_dev")
 """DOFs the fit leaves at 0: no hand tracker sees the forearm they turn the hand against."""
 TIP_WEIGHT = 1.0
 JOINT_WEIGHT = 0.5
-MAX_STEPS = 12
-"""Function evaluations per fit (the direction solution starts it close)."""
+MAX_STEPS = 10
+"""Levenberg-Marquardt steps per frame (the direction solution starts it close)."""
+_LAMBDA = 1e-3
 
 
 def _descendants(parents: np.ndarray) -> np.ndarray:
@@ -57,34 +61,22 @@ class PositionFit:
         self.weights = np.array([tip_weight if j in tips else joint_weight
                                  for j in self.rows])
         self.targets = targets[:, self.rows]
-        # sparsity of one frame's block: residual (joint r, axis) x free DOF c
-        r_idx, c_idx = np.nonzero(below[dof_joint][:, self.rows].T)
-        self.pattern = (r_idx, c_idx)
-        self.lower = np.tile(dofs.lower[self.free], self.n_frames)
-        self.upper = np.tile(dofs.upper[self.free], self.n_frames)
-        nr, nc = len(self.rows) * 3, len(self.free)
-        per = len(r_idx) * 3
-        f = np.repeat(np.arange(self.n_frames), per)
-        rr = np.tile((r_idx[:, None] * 3 + np.arange(3)).ravel(), self.n_frames)
-        cc = np.tile(np.repeat(c_idx, 3), self.n_frames)
-        self._jac_rows = f * nr + rr
-        self._jac_cols = f * nc + cc
-        self._shape = (self.n_frames * nr, self.n_frames * nc)
+        # one frame's Jacobian pattern: residual joint r x free DOF c
+        self.pattern = np.nonzero(below[dof_joint][:, self.rows].T)
+        self.lower = dofs.lower[self.free]
+        self.upper = dofs.upper[self.free]
 
     def full(self, x: np.ndarray) -> np.ndarray:
-        """All DOFs (F, 24) from the free ones, flattened."""
-        a = np.zeros((self.n_frames, len(self.rig.dofs.names)))
-        a[:, self.free] = x.reshape(self.n_frames, -1)
+        """All DOFs (F, 24) from the free ones (F, D)."""
+        a = np.zeros((len(x), len(self.rig.dofs.names)))
+        a[:, self.free] = x
         return a
 
-    def residuals(self, x: np.ndarray) -> np.ndarray:
-        pos, _ = posed_joints(self.rig, self.full(x))
-        return ((pos[:, self.rows] - self.targets) * self.weights[:, None]).ravel()
-
-    def jacobian(self, x: np.ndarray) -> csr_matrix:
+    def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals (F, R) and Jacobian (F, R, D) (per degree) at free angles x (F, D)."""
         rig = self.rig
-        a = self.full(x)
-        pos, rot = posed_joints(rig, a)
+        pos, rot = posed_joints(rig, self.full(x))
+        res = ((pos[:, self.rows] - self.targets) * self.weights[:, None]).reshape(len(x), -1)
         dofs = rig.dofs
         j = dofs.joints[self.free]
         parent = np.asarray(rig.parents)[j]
@@ -95,12 +87,37 @@ class PositionFit:
         r_idx, c_idx = self.pattern
         lever = pos[:, self.rows[r_idx]] - pos[:, j[c_idx]]  # (F, nnz, 3)
         d = np.cross(axes[:, c_idx], lever) * (np.pi / 180.0) * self.weights[r_idx, None]
-        return csr_matrix((d.ravel(), (self._jac_rows, self._jac_cols)), shape=self._shape)
+        jac = np.zeros((len(x), len(self.rows), 3, len(self.free)))
+        jac[:, r_idx, :, c_idx] = np.swapaxes(d, 0, 1)
+        return res, jac.reshape(len(x), -1, len(self.free))
 
     def solve(self, start: np.ndarray, max_steps: int = MAX_STEPS) -> np.ndarray:
-        """In-limit angles (F, 24) fitted from ``start`` (F, 24)."""
-        x0 = np.clip(start[:, self.free].ravel(), self.lower, self.upper)
-        res = least_squares(self.residuals, x0, jac=self.jacobian,
-                            bounds=(self.lower, self.upper), method="trf",
-                            tr_solver="lsmr", max_nfev=max_steps, x_scale=1.0)
-        return self.full(np.clip(res.x, self.lower, self.upper))
+        """In-limit angles (F, 24) fitted from ``start`` (F, 24) (see the module doc)."""
+        lo, hi = self.lower, self.upper
+        x = np.clip(start[:, self.free], lo, hi)
+        res, jac = self.evaluate(x)
+        cost = np.einsum("fr,fr->f", res, res)
+        lam = np.full(len(x), _LAMBDA)
+        eye = np.eye(len(self.free))
+        for _ in range(max_steps):
+            g = np.einsum("frd,fr->fd", jac, res)
+            h = np.einsum("frd,fre->fde", jac, jac)
+            held = ((x <= lo + 1e-9) & (g > 0)) | ((x >= hi - 1e-9) & (g < 0))
+            keep = ~held
+            diag = np.einsum("fdd->fd", h)
+            a = h + lam[:, None, None] * (diag + 1e-9)[:, :, None] * eye
+            a = np.where(keep[:, :, None] & keep[:, None, :], a, eye)
+            step = np.linalg.solve(a, (-g * keep)[..., None])[..., 0]
+            x_new = np.clip(x + step, lo, hi)
+            res_new, jac_new = self.evaluate(x_new)
+            cost_new = np.einsum("fr,fr->f", res_new, res_new)
+            better = cost_new < cost
+            done = (np.abs(cost - cost_new) <= 1e-12 * (1.0 + cost)) \
+                | (np.abs(x_new - x).max(axis=1) < 1e-6)
+            x[better], res[better], jac[better] = x_new[better], res_new[better], \
+                jac_new[better]
+            cost = np.where(better, cost_new, cost)
+            lam = np.where(better, lam / 3.0, lam * 4.0)
+            if np.all(done):
+                break
+        return self.full(x)
