@@ -104,7 +104,7 @@ def load_json(path: str | os.PathLike, data: bytes) -> dict:
     except RecursionError:
         raise TrackingError(f"{path}: JSON nested deeper than {MAX_DEPTH} levels") from None
     except _Duplicate as exc:
-        raise TrackingError(f"{path}: key {shown(exc.key)} appears twice in one JSON "
+        raise TrackingError(f"{path}: key {shown(repr(exc.key))} appears twice in one JSON "
                             "object") from None
     if not isinstance(doc, dict):
         raise TrackingError(f"{path}: not a hand-tracking JSON file (the top level is not an "

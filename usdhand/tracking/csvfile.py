@@ -151,5 +151,5 @@ def _number(path: str, line: int, text: str, what: str) -> float:
     try:
         return float(text)
     except ValueError:
-        raise TrackingError(f"{path}: line {line}: {what} {shown(text)} is not a number") \
+        raise TrackingError(f"{path}: line {line}: {what} {shown(repr(text))} is not a number") \
             from None
