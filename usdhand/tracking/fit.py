@@ -26,7 +26,7 @@ from usdhand.tracking.rigjoints import posed_joints
 FIXED_DOFS = ("wrist_flex", "wrist_dev")
 """DOFs the fit leaves at 0: no hand tracker sees the forearm they turn the hand against."""
 TIP_WEIGHT = 1.0
-JOINT_WEIGHT = 0.5
+JOINT_WEIGHT = 0.1
 MAX_STEPS = 10
 """Levenberg-Marquardt steps per frame (the direction solution starts it close)."""
 _LAMBDA = 1e-3
