@@ -24,8 +24,8 @@ class TrackingError(UserError):
 def is_user_error(exc: BaseException) -> bool:
     """True for the errors a user can cause: :class:`UserError` (every input error usdhand
     raises: ``UsdInputError``, ``RigError``, ``PoseError``, ``GltfError``, ``CreaseError``,
-    ``ConfinementError``, ``OutputError``, ``TrackingError``, each with a message naming the input); ``OSError``
-    (paths, permissions, disks, a missing renderer); ``MemoryError`` after the bounds (a job
-    too big for this machine). Anything else (a plain ``ValueError``, ``TypeError``, an
-    unmapped ``pxr.Tf.ErrorException``, ...) is a bug in usdhand."""
+    ``ConfinementError``, ``OutputError``, ``TrackingError``, each with a message naming the
+    input); ``OSError`` (paths, permissions, disks, a missing renderer); ``MemoryError`` after
+    the bounds (a job too big for this machine). Anything else (a plain ``ValueError``,
+    ``TypeError``, an unmapped ``pxr.Tf.ErrorException``, ...) is a bug in usdhand."""
     return isinstance(exc, (UserError, OSError, MemoryError))

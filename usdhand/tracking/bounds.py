@@ -1,16 +1,19 @@
 """How much of a tracking file is read, how it is read, and how its errors name a place.
 
-A recording is refused before it is parsed when the file is larger than
-:data:`MAX_FILE_BYTES`; after parsing, when it holds more than :data:`MAX_FRAMES` frames
-(or CSV rows than :data:`MAX_ROWS`) or JSON nested deeper than :data:`MAX_DEPTH`. The bytes
-are read with :func:`usdhand.io.confine.read_regular` (a regular file only, never a FIFO or a
-device, at most the size it had when opened).
+A recording is refused before it is read when the file is larger than
+:data:`MAX_FILE_BYTES`, before it is parsed when its JSON nests deeper than
+:data:`MAX_DEPTH` (counted on the bytes), and while it is read when it holds more than
+:data:`MAX_FRAMES` frames (or CSV rows than :data:`MAX_ROWS`). The bytes are read with
+:func:`usdhand.io.confine.read_regular` (a regular file only, never a FIFO or a device, at
+most the size it had when opened).
 """
 from __future__ import annotations
 
 import json
 import os
 from pathlib import Path
+
+import numpy as np
 
 from usdhand.errors import TrackingError
 from usdhand.io.confine import ConfinementError, read_regular
@@ -23,8 +26,8 @@ MAX_FRAMES = 400_000
 MAX_ROWS = MAX_FRAMES * 26
 """Most data rows of a CSV recording (26 OpenXR joints per frame)."""
 MAX_DEPTH = 8
-"""Deepest JSON nesting accepted (the formats need 5: file, frames, frame, joints, joint,
-value)."""
+"""Deepest JSON nesting accepted (the formats need 6: the file, its frames, a frame, its
+joints, a joint, a vector)."""
 MAX_NAME = 60
 """Characters of a name shown in a message (longer ones are cut)."""
 
@@ -74,17 +77,30 @@ class _Duplicate(Exception):
         self.key = key
 
 
-def _depth(value: object, limit: int) -> int:
-    """Nesting depth of a parsed JSON value, stopping once it passes ``limit``."""
-    deepest, stack = 0, [(value, 1)]
-    while stack:
-        v, d = stack.pop()
-        if isinstance(v, (dict, list)):
-            deepest = max(deepest, d)
-            if deepest > limit:
-                return deepest
-            stack.extend((c, d + 1) for c in (v.values() if isinstance(v, dict) else v)
-                         if isinstance(c, (dict, list)))
+_STRUCTURE = np.zeros(256, dtype=bool)
+_STRUCTURE[list(b'"[]{}')] = True
+_CHUNK = 1 << 24
+
+
+def json_depth(data: bytes) -> int:
+    """The deepest nesting of arrays and objects in the JSON text ``data``, counted on its
+    bytes (brackets inside strings ignored: escaped backslashes and quotes are blanked
+    first) in chunks, so no parser recursion and a few times :data:`_CHUNK` of memory."""
+    if b"\\" in data:
+        data = data.replace(b"\\\\", b"__").replace(b'\\"', b"__")
+    deepest, depth, in_string = 0, 0, False
+    for start in range(0, len(data), _CHUNK):
+        chunk = np.frombuffer(data, np.uint8, min(_CHUNK, len(data) - start), start)
+        b = chunk[_STRUCTURE[chunk]]  # quotes and brackets only
+        if not len(b):
+            continue
+        inside = (np.cumsum(b == ord('"')) % 2 == 1) != in_string
+        folded = b | 0x20  # '[' -> '{', ']' -> '}'
+        step = (folded == ord("{")).astype(np.int64) - (folded == ord("}"))
+        step[inside] = 0
+        level = depth + np.cumsum(step)
+        deepest, depth = max(deepest, int(level.max())), int(level[-1])
+        in_string = bool(inside[-1])
     return deepest
 
 
@@ -96,6 +112,8 @@ def load_json(path: str | os.PathLike, data: bytes) -> dict:
     except UnicodeDecodeError as exc:
         raise TrackingError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") \
             from None
+    if json_depth(data) > MAX_DEPTH:
+        raise TrackingError(f"{path}: JSON nested deeper than {MAX_DEPTH} levels")
     try:
         doc = json.loads(text, object_pairs_hook=_no_duplicates)
     except json.JSONDecodeError as exc:
@@ -109,6 +127,4 @@ def load_json(path: str | os.PathLike, data: bytes) -> dict:
     if not isinstance(doc, dict):
         raise TrackingError(f"{path}: not a hand-tracking JSON file (the top level is not an "
                             "object)")
-    if _depth(doc, MAX_DEPTH) > MAX_DEPTH:
-        raise TrackingError(f"{path}: JSON nested deeper than {MAX_DEPTH} levels")
     return doc

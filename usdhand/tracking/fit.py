@@ -52,7 +52,6 @@ class PositionFit:
         self.rig = rig
         dofs = rig.dofs
         self.free = np.array([d for d, n in enumerate(dofs.names) if n not in FIXED_DOFS])
-        self.n_frames = len(targets)
         below = _descendants(np.asarray(rig.parents))
         dof_joint = dofs.joints[self.free]
         moved = below[dof_joint].any(axis=0)

@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from usdhand.errors import TrackingError
 from usdhand.tracking.jointnames import RIG_NAMES
@@ -51,8 +52,6 @@ def mirrored(seq: HandSequence) -> HandSequence:
     joint frames right-handed with -Z along the bone and -Y out of the palm)."""
     q = None
     if seq.orientations is not None:
-        from scipy.spatial.transform import Rotation
-
         r = quaternion_matrices(seq.orientations)
         q = Rotation.from_matrix((_MIRROR @ r @ _MIRROR).reshape(-1, 3, 3)).as_quat()
         q = q.reshape(seq.orientations.shape)

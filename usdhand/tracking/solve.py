@@ -34,8 +34,8 @@ class Solution:
     ``times`` (F,) seconds; ``angles`` (F, 24) degrees in ``rig.dofs.names`` order, within
     the rig's limits; ``tip_error_mm`` (F, 5) each fingertip's distance (thumb first) from
     its scaled tracked place, millimetres at the rig's size; ``filled_frames``: frames in
-    which the recording had untracked joints (filled); ``scale``: the tracked hand's size
-    over the rig's is 1 / (``scale`` * ``rig.meters_per_unit``).
+    which the recording had untracked joints (filled); ``scale``: rig units per metre of
+    the recording (the rig's bone lengths over the tracked ones).
     """
 
     times: np.ndarray
