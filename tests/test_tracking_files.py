@@ -7,7 +7,10 @@ from __future__ import annotations
 import copy
 import json
 import os
+import subprocess
+import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +24,8 @@ from usdhand.errors import TrackingError, UserError
 from usdhand.tracking import read, write
 from usdhand.tracking.jointnames import OPENXR_JOINTS, WEBXR_JOINTS, canonical_name
 from usdhand.tracking.writers import mediapipe_document, webxr_document
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -212,6 +217,12 @@ def test_nan_and_infinity(tmp_path, webxr_doc, field, value):
     doc = copy.deepcopy(webxr_doc)
     doc["frames"][2]["joints"]["ring-finger-tip"][field][1] = value
     _bad(tmp_path, doc, frame=2, time=2 / 90, joint="ring-finger-tip", match="NaN or infinity")
+
+
+def test_position_out_of_range(tmp_path, webxr_doc):
+    doc = copy.deepcopy(webxr_doc)
+    doc["frames"][2]["joints"]["wrist"]["position"][0] = 1e300
+    _bad(tmp_path, doc, frame=2, time=2 / 90, joint="wrist", match="out of range")
 
 
 def test_nan_in_mediapipe_landmark(tmp_path):
@@ -417,6 +428,21 @@ def test_json_depth_duplicates_and_garbage(tmp_path, webxr_doc):
     path.write_bytes(b"{\xff\xfe}")
     with pytest.raises(TrackingError, match="not UTF-8"):
         read(path)
+
+
+def test_long_values_are_cut_in_messages(tmp_path, webxr_doc):
+    doc = copy.deepcopy(webxr_doc)
+    doc["frames"][0]["joints"]["wrist"]["position"] = list(range(100_000))
+    msg = _bad(tmp_path, doc, frame=0, joint="wrist", match="position must be 3 numbers")
+    assert len(msg) < len(str(tmp_path)) + 200
+
+
+def test_import_loads_no_pxr():
+    code = ("import sys, usdhand.tracking\n"
+            "print([m for m in sys.modules if m.split('.')[0] in ('pxr', 'numba')])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert out.stdout.strip() == "[]"
 
 
 def test_fifo_and_missing_file(tmp_path):

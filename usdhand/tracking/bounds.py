@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import reprlib
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,9 @@ MAX_ROWS = MAX_FRAMES * 26
 MAX_DEPTH = 8
 """Deepest JSON nesting accepted (the formats need 6: the file, its frames, a frame, its
 joints, a joint, a vector)."""
+POSITION_RANGE = 1e4
+"""Largest coordinate (metres) of a joint: a tracker's reference space is a room, not a
+planet; farther is a broken recording (and would overflow the fit's squares)."""
 MAX_NAME = 60
 """Characters of a name shown in a message (longer ones are cut)."""
 
@@ -35,7 +39,7 @@ MAX_NAME = 60
 def shown(value: object) -> str:
     """A value from the file for a one-line message: printable, at most :data:`MAX_NAME`
     characters."""
-    text = value if isinstance(value, str) else repr(value)
+    text = value if isinstance(value, str) else reprlib.repr(value)
     text = text if text.isprintable() else repr(text)
     return text if len(text) <= MAX_NAME else text[:MAX_NAME - 3] + "..."
 

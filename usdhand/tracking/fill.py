@@ -13,7 +13,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from usdhand.errors import TrackingError
-from usdhand.tracking.bounds import located
+from usdhand.tracking.bounds import POSITION_RANGE, located
 from usdhand.tracking.fields import check_finite, first_bad
 from usdhand.tracking.poses import bad_quaternion
 from usdhand.tracking.sequence import HandSequence
@@ -75,6 +75,12 @@ def assemble(path: str, family: str, joints: tuple[str, ...], handedness: str,
     if radii is not None:
         arrays["radius"] = (radii, tracked)
     check_finite(path, times, joints, arrays)
+    at = first_bad(tracked & (np.abs(positions) > POSITION_RANGE).any(axis=-1))
+    if at is not None:
+        f, j = at
+        raise TrackingError(f"{located(path, f, times[f], joints[j])}: position "
+                            f"{positions[f, j].tolist()} is out of range (beyond "
+                            f"{POSITION_RANGE:g} m)")
     if orientations is not None:
         flat = np.where(tracked[..., None], orientations, [0.0, 0.0, 0.0, 1.0]).reshape(-1, 4)
         i, why = bad_quaternion(flat)
