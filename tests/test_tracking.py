@@ -134,8 +134,8 @@ def test_one_euro_cuts_fingertip_jitter(rig):
         return int(np.argmin(cost))
 
     raw = solve(rig, seq)
-    smooth = solve(rig, seq, smooth=(8.0, 0.0))
-    np.testing.assert_array_equal(smooth.angles, one_euro(raw.times, raw.angles, 8.0, 0.0))
+    smooth = solve(rig, seq, smooth=(5.0, 0.01))
+    np.testing.assert_array_equal(smooth.angles, one_euro(raw.times, raw.angles, 5.0, 0.01))
     ratio = jitter(raw.angles) / jitter(smooth.angles)
     assert ratio >= 3.0, (jitter(raw.angles), jitter(smooth.angles))
     assert lag(smooth.angles) <= 2 and lag(raw.angles) == 0
@@ -308,3 +308,20 @@ def test_joints_from_rig_frames_follow_the_convention(rig):
         joints_from_rig(rig, {"index_mp_flex": 30.0})
     with pytest.warns(UserWarning, match="clamped"):
         joints_from_rig(rig, {"index_mp_flex": 300.0})
+
+
+def test_any_recording_gives_angles_within_limits(rig):
+    """Joints anywhere (random points, collapsed fingers) still give finite in-limit angles;
+    a recording whose joints all coincide is refused, naming it."""
+    rng = np.random.default_rng(0)
+    for family in ("webxr", "openxr", "mediapipe"):
+        seq = joints_from_rig(rig, np.zeros((6, 24)), family)
+        seq.positions = rng.normal(0.0, 0.05, seq.positions.shape)
+        seq.positions[3:, 3:] = seq.positions[3:, 3:4]
+        got = solve(rig, seq, smooth=(1.0, 0.1))
+        assert np.all(np.isfinite(got.angles))
+        assert np.all(got.angles >= rig.dofs.lower) and np.all(got.angles <= rig.dofs.upper)
+        seq.positions[:] = seq.positions[:, :1]
+        seq.source = "collapsed.json"
+        with pytest.raises(TrackingError, match="collapsed.json: the joints all coincide"):
+            solve(rig, seq)

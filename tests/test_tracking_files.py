@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 from tracking_hands import dump, recording
 
@@ -452,3 +454,52 @@ def test_fifo_and_missing_file(tmp_path):
         read(fifo)  # returns at once: never blocks on the FIFO
     with pytest.raises(FileNotFoundError):
         read(tmp_path / "none.json")
+
+
+# ---- any mutation: a sequence or one TrackingError line ------------------------------------
+
+_JUNK = st.one_of(st.none(), st.booleans(), st.integers(-10**30, 10**30),
+                  st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8),
+                  st.lists(st.floats(-2.0, 2.0), max_size=17),
+                  st.dictionaries(st.text(max_size=6), st.integers(), max_size=3))
+
+
+def _paths(value, prefix=()):
+    """Every path (tuple of keys/indices) to a value inside a JSON document."""
+    yield prefix
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            yield from _paths(v, prefix + (i,))
+
+
+@pytest.mark.parametrize("family", ["openxr", "mediapipe"])
+@given(data=st.data())
+def test_mutated_files_give_a_sequence_or_one_line(tmp_path_factory, family, data):
+    seq = recording(family, 2)
+    doc = webxr_document(seq, family) if family != "mediapipe" else mediapipe_document(seq)
+    paths = list(_paths(doc))
+    for _ in range(data.draw(st.integers(1, 3))):
+        where = data.draw(st.sampled_from(paths[1:]))
+        node = doc
+        try:
+            for k in where[:-1]:
+                node = node[k]
+            if data.draw(st.booleans()) and isinstance(node, dict):
+                node.pop(where[-1], None)
+            else:
+                node[where[-1]] = data.draw(_JUNK)
+        except (KeyError, IndexError, TypeError):
+            continue  # an earlier mutation replaced a parent
+    path = tmp_path_factory.mktemp("mutated") / "hand.json"
+    path.write_text(json.dumps(doc))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            got = read(path)
+        except TrackingError as exc:
+            assert "\n" not in str(exc) and str(exc).startswith(str(path))
+            return
+    assert np.all(np.isfinite(got.positions)) and got.positions.shape[0] == len(got.times)

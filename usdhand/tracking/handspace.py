@@ -92,7 +92,8 @@ def segments(rig, observed: np.ndarray) -> list[tuple[int, int]]:
     return pairs
 
 
-def bone_scale(rig, positions: np.ndarray, observed: np.ndarray) -> float:
+def bone_scale(rig, positions: np.ndarray, observed: np.ndarray,
+               where: str = "hand sequence") -> float:
     """Rig units per metre: the rig's summed segment lengths over the tracked ones (each the
     median over frames, robust to noise and to a few bad frames)."""
     pairs = segments(rig, observed)
@@ -102,7 +103,7 @@ def bone_scale(rig, positions: np.ndarray, observed: np.ndarray) -> float:
     tracked_len = np.median(np.linalg.norm(positions[:, b] - positions[:, a], axis=2),
                             axis=0).sum()
     if not tracked_len > 0:
-        raise TrackingError("the recording's joints all coincide (no bone has a length)")
+        raise TrackingError(f"{where}: the joints all coincide (no bone has a length)")
     return float(rig_len / tracked_len)
 
 
@@ -121,7 +122,7 @@ def kabsch(rest: np.ndarray, tracked: np.ndarray) -> np.ndarray:
 def hand_space(rig, seq: HandSequence, use_orientations: bool = True) -> HandSpace:
     """The tracked joints of ``seq`` in the rig's rest hand space (see the module doc)."""
     pos, observed = on_rig(rig, seq)
-    scale = bone_scale(rig, pos, observed)
+    scale = bone_scale(rig, pos, observed, seq.source or "hand sequence")
     pos = pos * scale
     names = list(rig.joint_names)
     palm_ids = [names.index(n) for n in PALM_JOINTS if observed[names.index(n)]]
