@@ -119,31 +119,30 @@ def test_openxr_file_with_openxr_names(tmp_path, webxr_seq):
     np.testing.assert_array_equal(back.positions, seq.positions)
 
 
-def test_matrix_poses_column_major(tmp_path, webxr_seq, webxr_doc):
-    doc = copy.deepcopy(webxr_doc)
-    for frame in doc["frames"]:
-        for entry in frame["joints"].values():
+def _with_matrices(doc: dict, frames=(0,)) -> dict:
+    """``doc`` with the joints of ``frames`` given by matrices too (column-major, the
+    translation at 12-14; the poses kept)."""
+    for f in frames:
+        for entry in doc["frames"][f]["joints"].values():
             m = np.eye(4)
             m[:3, :3] = Rotation.from_quat(entry["orientation"]).as_matrix()
             m[:3, 3] = entry["position"]
-            entry["matrix"] = m.T.ravel().tolist()  # column-major, translation at 12-14
-            if len(frame["joints"]) % 2:
+            entry["matrix"] = m.T.ravel().tolist()
+    return doc
+
+
+def test_matrix_poses_column_major(tmp_path, webxr_seq, webxr_doc):
+    doc = _with_matrices(copy.deepcopy(webxr_doc), range(len(webxr_doc["frames"])))
+    for f, frame in enumerate(doc["frames"]):
+        for k, entry in enumerate(frame["joints"].values()):
+            if (k + f) % 3 == 0:  # a matrix alone
                 del entry["position"], entry["orientation"]
+            elif (k + f) % 3 == 1:  # a matrix and a position
+                del entry["orientation"]
     back = read(dump(tmp_path / "m.json", doc))
     np.testing.assert_allclose(back.positions, webxr_seq.positions, atol=1e-15)
     dots = np.abs(np.sum(back.orientations * webxr_seq.orientations, axis=-1))
     np.testing.assert_allclose(dots, 1.0, atol=1e-12)
-
-
-def test_matrix_only_joints(tmp_path, webxr_seq, webxr_doc):
-    doc = copy.deepcopy(webxr_doc)
-    for entry in doc["frames"][0]["joints"].values():
-        m = np.eye(4)
-        m[:3, :3] = Rotation.from_quat(entry.pop("orientation")).as_matrix()
-        m[:3, 3] = entry.pop("position")
-        entry["matrix"] = m.T.ravel().tolist()
-    back = read(dump(tmp_path / "m.json", doc))
-    np.testing.assert_allclose(back.positions, webxr_seq.positions, atol=1e-15)
 
 
 # ---- untracked joints and frames ------------------------------------------------------------
@@ -251,11 +250,10 @@ def test_non_unit_quaternion(tmp_path, webxr_doc):
     (lambda m: m + np.array([[0, 0, 0, 0]] * 3 + [[0, 0, 0.5, 0]]), "last row"),
 ])
 def test_matrix_not_rigid(tmp_path, webxr_doc, change, why):
-    doc = copy.deepcopy(webxr_doc)
+    doc = _with_matrices(copy.deepcopy(webxr_doc), (1,))
     entry = doc["frames"][1]["joints"]["middle-finger-phalanx-distal"]
-    m = np.eye(4)
-    m[:3, :3] = Rotation.from_quat(entry.pop("orientation")).as_matrix()
-    m[:3, 3] = entry.pop("position")
+    del entry["position"], entry["orientation"]
+    m = np.array(entry["matrix"]).reshape(4, 4).T
     entry["matrix"] = change(m).T.ravel().tolist()
     _bad(tmp_path, doc, frame=1, time=1 / 90, joint="middle-finger-phalanx-distal",
          match=why)
@@ -263,11 +261,9 @@ def test_matrix_not_rigid(tmp_path, webxr_doc, change, why):
 
 @pytest.mark.parametrize("what", ["position", "orientation"])
 def test_matrix_disagrees(tmp_path, webxr_doc, what):
-    doc = copy.deepcopy(webxr_doc)
+    doc = _with_matrices(copy.deepcopy(webxr_doc), (3,))
     entry = doc["frames"][3]["joints"]["thumb-phalanx-proximal"]
-    m = np.eye(4)
-    m[:3, :3] = Rotation.from_quat(entry["orientation"]).as_matrix()
-    m[:3, 3] = entry["position"]
+    m = np.array(entry["matrix"]).reshape(4, 4).T
     if what == "position":
         m[0, 3] += 0.001
     else:
@@ -275,6 +271,15 @@ def test_matrix_disagrees(tmp_path, webxr_doc, what):
     entry["matrix"] = m.T.ravel().tolist()
     _bad(tmp_path, doc, frame=3, time=3 / 90, joint="thumb-phalanx-proximal",
          match=f"{what} and matrix disagree")
+
+
+def test_non_unit_quaternion_beside_a_matrix(tmp_path, webxr_doc):
+    doc = _with_matrices(copy.deepcopy(webxr_doc), (2,))
+    entry = doc["frames"][2]["joints"]["wrist"]
+    entry["orientation"] = [0.0, 0.0, 0.0, 0.0]
+    _bad(tmp_path, doc, frame=2, joint="wrist", match="not a unit quaternion")
+    entry["orientation"] = [float("nan"), 0.0, 0.0, 1.0]
+    _bad(tmp_path, doc, frame=2, joint="wrist", match="NaN or infinity")
 
 
 @pytest.mark.parametrize("t", [1 / 90, 0.5 / 90])
@@ -475,11 +480,16 @@ def _paths(value, prefix=()):
             yield from _paths(v, prefix + (i,))
 
 
-@pytest.mark.parametrize("family", ["openxr", "mediapipe"])
+@pytest.mark.parametrize("family", ["openxr", "openxr matrices", "mediapipe"])
 @given(data=st.data())
 def test_mutated_files_give_a_sequence_or_one_line(tmp_path_factory, family, data):
-    seq = recording(family, 2)
-    doc = webxr_document(seq, family) if family != "mediapipe" else mediapipe_document(seq)
+    seq = recording(family.split()[0], 2)
+    if family == "mediapipe":
+        doc = mediapipe_document(seq)
+    else:
+        doc = webxr_document(seq, "openxr")
+        if family.endswith("matrices"):
+            doc = _with_matrices(doc)
     paths = list(_paths(doc))
     for _ in range(data.draw(st.integers(1, 3))):
         where = data.draw(st.sampled_from(paths[1:]))

@@ -47,7 +47,7 @@ def _header(path: str, row: list[str]) -> dict[str, int]:
     return {c: names.index(c) for c in names}
 
 
-def _family(path: str, names: set[str]) -> str:
+def _family(names: set[str]) -> str:
     if all(n.strip() in MEDIAPIPE_JOINTS for n in names):
         return "mediapipe"
     return "openxr" if any(is_openxr_spelling(n) for n in names) else "webxr"
@@ -77,7 +77,7 @@ def read_csv(path: str, text: str, handedness: str | None = None,
     body = rows[1:]
     if not body:
         raise TrackingError(f"{path}: no frames")
-    family = _family(path, {r[cols["joint"]] for r in body if len(r) == len(cols)})
+    family = _family({r[cols["joint"]] for r in body if len(r) == len(cols)})
     joints = FAMILY_JOINTS[family]
     if family == "mediapipe" and "qx" in cols:
         raise TrackingError(f"{path}: MediaPipe landmarks (joints 0-20) have no orientations; "

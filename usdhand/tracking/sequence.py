@@ -11,6 +11,7 @@ import numpy as np
 
 from usdhand.errors import TrackingError
 from usdhand.tracking.jointnames import FAMILY_JOINTS
+from usdhand.tracking.poses import UNIT_TOLERANCE
 
 SIDES = ("left", "right")
 
@@ -76,6 +77,9 @@ class HandSequence:
                 raise TrackingError(f"{where}: {name} holds NaN or infinite values")
         if f == 0:
             raise TrackingError(f"{where}: no frames")
+        if self.orientations is not None and np.any(
+                np.abs(np.linalg.norm(self.orientations, axis=-1) - 1.0) > UNIT_TOLERANCE):
+            raise TrackingError(f"{where}: orientations are not unit quaternions")
         if f > 1 and not np.all(np.diff(self.times) > 0):
             raise TrackingError(f"{where}: times are not strictly increasing")
 

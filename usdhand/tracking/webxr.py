@@ -11,11 +11,19 @@ import numpy as np
 
 from usdhand.errors import TrackingError
 from usdhand.tracking.bounds import located, shown
-from usdhand.tracking.fields import frame_list, frame_time, handedness, is_number, vector
+from usdhand.tracking.fields import (
+    check_finite,
+    frame_list,
+    frame_time,
+    handedness,
+    is_number,
+    vector,
+)
 from usdhand.tracking.fill import assemble
 from usdhand.tracking.jointnames import FAMILY_JOINTS, canonical_name
 from usdhand.tracking.poses import (
     bad_matrix,
+    bad_quaternion,
     disagreement,
     matrix_quaternions,
     split_matrices,
@@ -93,6 +101,8 @@ def read_webxr(path: str, doc: dict, warn: bool = True) -> HandSequence:
                 raise TrackingError(f"{where}: no {missing}; a tracked joint's pose is "
                                     "'position' + 'orientation', or 'matrix'")
     tracked = has["tracked"]
+    check_finite(path, times, joints, {"position": (pos, has["position"]),
+                                       "orientation": (quat, has["orientation"])})
     _check_matrices(path, times, joints, pos, quat, mat, has)
     radii = None
     if has["radius"].any():
@@ -108,8 +118,9 @@ def read_webxr(path: str, doc: dict, warn: bool = True) -> HandSequence:
 
 def _check_matrices(path: str, times: np.ndarray, joints: tuple[str, ...], pos: np.ndarray,
                     quat: np.ndarray, mat: np.ndarray, has: dict[str, np.ndarray]) -> None:
-    """Matrices rigid, agreeing with the position and orientation given beside them; joints
-    given by a matrix alone get its position and orientation (in place)."""
+    """Matrices rigid, agreeing with the position and orientation given beside them; what a
+    joint gives by its matrix alone (position, orientation or both) is taken from it (in
+    place)."""
     m = has["matrix"]
     if not m.any():
         return
@@ -125,17 +136,13 @@ def _check_matrices(path: str, times: np.ndarray, joints: tuple[str, ...], pos: 
         f, j = at[k]
         raise TrackingError(f"{located(path, f, times[f], joints[j])}: {why}")
     _, move, _ = split_matrices(flat)
-    q = matrix_quaternions(flat)
-    both = has["position"][m] & has["orientation"][m]
-    if both.any():
-        idx = np.flatnonzero(both)
-        k, why = disagreement(pos[m][idx], quat[m][idx], flat[idx])
-        if k >= 0:
-            f, j = at[idx[k]]
-            raise TrackingError(f"{located(path, f, times[f], joints[j])}: {why}")
-    only = ~both
-    rows = at[only]
-    pos[rows[:, 0], rows[:, 1]] = np.where(has["position"][m][only][:, None],
-                                           pos[m][only], move[only])
-    quat[rows[:, 0], rows[:, 1]] = np.where(has["orientation"][m][only][:, None],
-                                            quat[m][only], q[only])
+    given_p, given_q = has["position"][m], has["orientation"][m]
+    p = np.where(given_p[:, None], pos[m], move)
+    q = np.where(given_q[:, None], quat[m], matrix_quaternions(flat))
+    k, why = bad_quaternion(q)
+    if k < 0:
+        k, why = disagreement(p, q / np.linalg.norm(q, axis=1, keepdims=True), flat)
+    if k >= 0:
+        f, j = at[k]
+        raise TrackingError(f"{located(path, f, times[f], joints[j])}: {why}")
+    pos[m], quat[m] = p, q
