@@ -5,6 +5,7 @@ the One Euro filter cuts their fingertip jitter >= 3x with <= 2 frames of lag; a
 other hand proportions; the hand must be the rig's or be mirrored explicitly."""
 from __future__ import annotations
 
+import copy
 import dataclasses
 import warnings
 
@@ -83,6 +84,27 @@ def test_round_trip_with_orientations(tmp_path, rig, truth, family, fmt):
     assert tip_err < 2.0 and got.tip_residual_mm.max() < 2.0
     assert np.all(got.angles[:, WRIST] == 0.0)
     assert got.filled_frames == 0 and got.scale == pytest.approx(1 / rig.meters_per_unit)
+
+
+def test_wrist_frame_convention_does_not_bias_the_angles(rig, truth):
+    """A runtime whose wrist frame sits 10 degrees from the rig's (a real WebXR hand's does)
+    and whose positions carry 2 mm of noise: the palm takes the frame-to-frame motion from
+    the wrist orientation and the constant offset from the positions."""
+    seq = _reference_space(joints_from_rig(rig, truth, "webxr"))
+    w = seq.joint("wrist")
+    tilt = Rotation.from_rotvec(np.radians(10.0) * np.array([0.6, 0.0, 0.8]))
+    seq.orientations[:, w] = (Rotation.from_quat(seq.orientations[:, w]) * tilt).as_quat()
+    got = solve(rig, seq)
+    angle_err, _ = _errors(rig, got, truth)
+    assert angle_err.max() < 1.0
+    noisy = copy.deepcopy(seq)
+    noisy.positions = noisy.positions + np.random.default_rng(3).normal(
+        0.0, 0.002, seq.positions.shape)
+    palm_dofs = [rig.dofs.index(f"{f}_mp_abd") for f in FINGERS[1:]]
+    with_orientation = np.abs(solve(rig, noisy, fit=False).angles - truth)[:, palm_dofs]
+    positions_only = np.abs(solve(rig, noisy, fit=False, use_orientations=False).angles
+                            - truth)[:, palm_dofs]
+    assert with_orientation.mean() < positions_only.mean()
 
 
 @pytest.mark.parametrize("how", ["mediapipe", "csv positions", "orientations ignored"])

@@ -2,10 +2,14 @@
 rig's joints, scaled to the rig's bone lengths and carried onto the rig's rest palm.
 
 The palm is the part of the hand the rig moves only with the wrist: the wrist, the metacarpal
-bases and the index and middle knuckles. Its rotation per frame is the wrist joint's tracked
-orientation (times the rig's rest wrist frame) when the recording has orientations, else the
-best rigid fit of those joints' rest positions onto the tracked ones (Kabsch: Arun, Huang and
-Blostein 1987, the SVD of the cross-covariance). Removing it makes the angles independent of
+bases and the index and middle knuckles. Its rotation per frame is the best rigid fit of those
+joints' rest positions onto the tracked ones (Kabsch: Arun, Huang and Blostein 1987, the SVD
+of the cross-covariance); with orientations, the wrist joint's tracked orientation times one
+constant offset, the mean over the recording of (wrist orientation)^T (rigid fit): the
+orientation carries the frame-to-frame motion (less noisy than a fit to a few close points),
+the offset the difference between the tracker's wrist frame and the rig's palm, whatever
+convention the runtime's wrist frame follows (a real WebXR hand's wrist frame lies about 10
+degrees from the one the rig's geometry defines). Removing it makes the angles independent of
 the tracker's reference space and of the wrist's own motion, which no hand tracker observes
 (there is no forearm joint).
 """
@@ -19,7 +23,6 @@ from scipy.spatial.transform import Rotation
 from usdhand.errors import TrackingError
 from usdhand.tracking.jointnames import RIG_NAMES
 from usdhand.tracking.poses import quaternion_matrices
-from usdhand.tracking.rigjoints import rest_frames
 from usdhand.tracking.sequence import HandSequence
 
 PALM_JOINTS: tuple[str, ...] = ("wrist", "thumb_cmc", "index_cmc", "middle_cmc", "ring_cmc",
@@ -127,12 +130,12 @@ def hand_space(rig, seq: HandSequence, use_orientations: bool = True) -> HandSpa
     names = list(rig.joint_names)
     palm_ids = [names.index(n) for n in PALM_JOINTS if observed[names.index(n)]]
     rest = np.asarray(rig.joint_positions, np.float64)
+    palm = kabsch(rest[palm_ids], pos[:, palm_ids])
     if use_orientations and seq.orientations is not None:
         w = RIG_NAMES[seq.family].index("wrist")
         wrist = quaternion_matrices(seq.orientations[:, w])
-        palm = wrist @ rest_frames(rig)[names.index("wrist")].T
-    else:
-        palm = kabsch(rest[palm_ids], pos[:, palm_ids])
+        offset = Rotation.from_matrix(np.swapaxes(wrist, 1, 2) @ palm).mean().as_matrix()
+        palm = wrist @ offset
     origin = pos[:, palm_ids].mean(axis=1) - palm @ rest[palm_ids].mean(axis=0)
     targets = np.einsum("fba,fjb->fja", palm, pos - origin[:, None])
     return HandSpace(targets, observed, scale, palm, origin)
