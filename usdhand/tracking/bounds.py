@@ -20,10 +20,11 @@ from usdhand.errors import TrackingError
 from usdhand.io.confine import ConfinementError, read_regular
 
 MAX_FILE_BYTES = 1 << 29
-"""Largest tracking file read: 512 MiB (an hour of 90 Hz WebXR JSON is about 800 MB; a
-minute about 14 MB)."""
+"""Largest tracking file read: 512 MiB (a quarter of an hour of 90 Hz OpenXR JSON, about
+5 kB a frame)."""
 MAX_FRAMES = 400_000
-"""Most frames a recording may hold (74 minutes at 90 Hz)."""
+"""Most frames a recording may hold (74 minutes at 90 Hz): what bounds the arrays of a
+compact CSV or MediaPipe file."""
 MAX_ROWS = MAX_FRAMES * 26
 """Most data rows of a CSV recording (26 OpenXR joints per frame)."""
 MAX_DEPTH = 8

@@ -8,8 +8,8 @@ of the cross-covariance); with orientations, the wrist joint's tracked orientati
 constant offset, the mean over the recording of (wrist orientation)^T (rigid fit): the
 orientation carries the frame-to-frame motion (less noisy than a fit to a few close points),
 the offset the difference between the tracker's wrist frame and the rig's palm, whatever
-convention the runtime's wrist frame follows (a real WebXR hand's wrist frame lies about 10
-degrees from the one the rig's geometry defines). Removing it makes the angles independent of
+convention the runtime's wrist frame follows (a real hand's wrist frame is not the one the
+rig's geometry defines). Removing it makes the angles independent of
 the tracker's reference space and of the wrist's own motion, which no hand tracker observes
 (there is no forearm joint).
 """

@@ -83,10 +83,10 @@ def solve(rig, seq: HandSequence, *, mirror: bool = False, fit: bool = True,
     """The rig's angles that pose it as the recording ``seq`` (see the module doc).
 
     ``mirror``: mirror the recording (the other hand) first; ``fit``: run the position fit
-    after the direction solution; ``use_orientations``: take the palm from the wrist's
-    tracked orientation when the recording has orientations (else from the palm joints'
-    positions); ``smooth``: (min_cutoff Hz, beta) of a One Euro filter on the angles, None
-    for none; ``fps``: resample the recording to this frame rate first.
+    after the direction solution; ``use_orientations``: take the palm's motion from the
+    wrist's tracked orientation when the recording has orientations (else from the palm
+    joints' positions alone); ``smooth``: (min_cutoff Hz, beta) of a One Euro filter on the
+    angles, None for none; ``fps``: resample the recording to this frame rate first.
     """
     seq = check_side(rig, seq, mirror)
     if fps is not None:
