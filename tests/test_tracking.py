@@ -208,7 +208,8 @@ def _tip_gap(rig, angles) -> np.ndarray:
     return np.linalg.norm(gap, axis=1) * rig.meters_per_unit * 1e3
 
 
-@pytest.mark.parametrize("index_pose", [(55, 0, 60, 30), (50, 0, 70, 35), (60, 0, 80, 40)])
+@pytest.mark.parametrize("index_pose", [(55, 0, 60, 30), (50, 0, 70, 35), (60, 0, 80, 40),
+                                        (45, 0, 55, 25)])
 def test_pinch_survives_other_proportions(rig, index_pose):
     """A hand with a 12% longer thumb and a shorter index and middle finger pinches (thumb
     tip on index tip); on the sample rig the fit keeps the contact, the bone directions
@@ -219,12 +220,28 @@ def test_pinch_survives_other_proportions(rig, index_pose):
     seq = _reference_space(joints_from_rig(other, np.repeat(pose[None], 3, axis=0)))
     fitted = _tip_gap(rig, solve(rig, seq).angles)
     directions = _tip_gap(rig, solve(rig, seq, fit=False).angles)
-    assert fitted.max() < 1.5 and directions.min() > 10.0, (fitted, directions)
+    assert fitted.max() < 1.0 and directions.min() > 10.0, (fitted, directions)
+
+
+def test_free_fingers_keep_their_shape_across_proportions(rig):
+    """Other proportions (every digit 5-12% longer or shorter), fingertips apart: the fit
+    keeps the tracked bone directions (the true angles) instead of bending fingers to chase
+    fingertip places they cannot reach."""
+    other = _proportions(rig, {"thumb": 1.12, "index": 0.92, "middle": 0.95, "ring": 1.05,
+                               "little": 0.9})
+    truth = random_angles(rig, 200, seed=11)
+    truth[:, WRIST] = 0.0
+    apart = _tip_gap(other, truth) > 40.0
+    got = solve(rig, joints_from_rig(other, truth))
+    err = np.abs(got.angles - truth)[apart]
+    assert apart.sum() > 100
+    assert err.mean() < 1.0 and np.percentile(err, 95) < 3.0, (err.mean(), err.max())
 
 
 def test_thumb_reaches_the_index_tip(rig):
     """The rig's two CMC DOFs, MP and IP put the thumb tip on the index tip of a curled index
-    finger (the reach of the sample hand's thumb; an open 'O' pinch is beyond it)."""
+    finger (the sample hand's thumb alone does not reach an open 'O' pinch's: there the fit's
+    contact term moves the index too)."""
     for index_pose in [(55, 0, 60, 30), (60, 0, 80, 40)]:
         assert _pinch(rig, index_pose)[1] < 0.01
 

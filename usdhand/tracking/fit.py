@@ -9,9 +9,23 @@ equations with convex constraints", J. Comput. Appl. Math. 2004): a DOF at a lim
 gradient pushes outward is held, the damped Gauss-Newton step (J^T J + lambda diag(J^T J))
 dx = -J^T r of the others is projected onto the limits, and a frame takes it only when its
 cost falls (else its lambda grows), so every iterate is a pose the rig can make and nothing is
-clamped afterwards. The residuals are w_k (x_k(angles) - target_k) for the tracked joints the
-DOFs move, fingertips weighted more, so a contact the recording shows (a pinch) is what the
-fit keeps when the rig's proportions differ. The Jacobian is analytic: a revolute DOF with
+clamped afterwards.
+
+The residuals (all in rig units, so one weighting fits any hand size) are
+
+* positions: w_k (x_k(angles) - target_k) for the tracked joints the DOFs move, fingertips
+  weighted more than the other joints;
+* contacts: c_p ((x_thumb tip - x_tip) - (target_thumb tip - target_tip)) for the thumb tip
+  and each fingertip, c_p = :data:`CONTACT_WEIGHT` exp(-(d / d0)^2) falling with their
+  tracked distance d (d0 = :data:`CONTACT_DISTANCE` hand lengths): tips that touch or nearly
+  touch in the recording (a pinch) keep their relative place on the rig however its
+  proportions differ, where absolute positions alone would leave a gap;
+* a prior: p (angles - direction solution), p = :data:`PRIOR` hand lengths per radian, so a
+  finger whose proportions differ is not bent out of its tracked shape (a zig-zag of its
+  joints) to chase an absolute fingertip position it cannot reach.
+
+On exact data of the rig's own proportions every residual is 0 at the direction solution.
+The Jacobian is analytic: a revolute DOF with
 posed axis w through the posed joint c moves a joint x below it by w x (x - c) per radian
 (the flexion axis turns with the parent bone, the abduction axis with the joint's own,
 :func:`usdhand.geometry.kinematics.local_rotations`).
@@ -26,7 +40,17 @@ from usdhand.tracking.rigjoints import posed_joints
 FIXED_DOFS = ("wrist_flex", "wrist_dev")
 """DOFs the fit leaves at 0: no hand tracker sees the forearm they turn the hand against."""
 TIP_WEIGHT = 1.0
-JOINT_WEIGHT = 0.1
+"""Weight of a fingertip's position residual."""
+JOINT_WEIGHT = 0.25
+"""Weight of another tracked joint's position residual."""
+CONTACT_WEIGHT = 10.0
+"""Weight of the thumb-tip-to-fingertip residual of tips that touch in the recording."""
+CONTACT_DISTANCE = 0.1
+"""Tracked tip distance, in hand lengths (wrist to middle fingertip), at which the contact
+weight has fallen to 1/e."""
+PRIOR = 0.5
+"""Weight of the angles' distance from the direction solution, in hand lengths per radian
+(a lever of that length turning by the angle)."""
 MAX_STEPS = 10
 """Levenberg-Marquardt steps per frame (the direction solution starts it close)."""
 _LAMBDA = 1e-3
@@ -48,7 +72,8 @@ class PositionFit:
     """The fit problem of one rig and one set of tracked joints (see the module doc)."""
 
     def __init__(self, rig, targets: np.ndarray, observed: np.ndarray,
-                 tip_weight: float = TIP_WEIGHT, joint_weight: float = JOINT_WEIGHT):
+                 tip_weight: float = TIP_WEIGHT, joint_weight: float = JOINT_WEIGHT,
+                 contact_weight: float = CONTACT_WEIGHT, prior: float = PRIOR):
         self.rig = rig
         dofs = rig.dofs
         self.free = np.array([d for d, n in enumerate(dofs.names) if n not in FIXED_DOFS])
@@ -64,6 +89,17 @@ class PositionFit:
         self.pattern = np.nonzero(below[dof_joint][:, self.rows].T)
         self.lower = dofs.lower[self.free]
         self.upper = dofs.upper[self.free]
+        rows = list(self.rows)
+        names = list(rig.joint_names)
+        thumb = rows.index(names.index("thumb_tip"))
+        self.pairs = np.array([(thumb, rows.index(names.index(f"{f}_tip")))
+                               for f in FINGERS[1:]])
+        gap = np.linalg.norm(self.targets[:, self.pairs[:, 0]]
+                             - self.targets[:, self.pairs[:, 1]], axis=2)
+        d0 = CONTACT_DISTANCE * rig.frame.length
+        self.contact = contact_weight * np.exp(-(gap / d0) ** 2)  # (F, P)
+        self.prior = prior * rig.frame.length * np.pi / 180.0
+        self.start = None
 
     def full(self, x: np.ndarray) -> np.ndarray:
         """All DOFs (F, 24) from the free ones (F, D)."""
@@ -74,8 +110,8 @@ class PositionFit:
     def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residuals (F, R) and Jacobian (F, R, D) (per degree) at free angles x (F, D)."""
         rig = self.rig
+        nf = len(x)
         pos, rot = posed_joints(rig, self.full(x))
-        res = ((pos[:, self.rows] - self.targets) * self.weights[:, None]).reshape(len(x), -1)
         dofs = rig.dofs
         j = dofs.joints[self.free]
         parent = np.asarray(rig.parents)[j]
@@ -85,15 +121,27 @@ class PositionFit:
         axes = np.einsum("fdab,db->fda", turn, axis_rest)  # (F, D, 3)
         r_idx, c_idx = self.pattern
         lever = pos[:, self.rows[r_idx]] - pos[:, j[c_idx]]  # (F, nnz, 3)
-        d = np.cross(axes[:, c_idx], lever) * (np.pi / 180.0) * self.weights[r_idx, None]
-        jac = np.zeros((len(x), len(self.rows), 3, len(self.free)))
+        d = np.cross(axes[:, c_idx], lever) * (np.pi / 180.0)
+        jac = np.zeros((nf, len(self.rows), 3, len(self.free)))
         jac[:, r_idx, :, c_idx] = np.swapaxes(d, 0, 1)
-        return res, jac.reshape(len(x), -1, len(self.free))
+        err = pos[:, self.rows] - self.targets
+        w = self.weights[:, None]
+        a, b = self.pairs.T
+        c = self.contact[:, :, None]
+        res = [(err * w).reshape(nf, -1), (c * (err[:, a] - err[:, b])).reshape(nf, -1)]
+        jacs = [(jac * w[:, :, None]).reshape(nf, -1, len(self.free)),
+                (c[..., None] * (jac[:, a] - jac[:, b])).reshape(nf, -1, len(self.free))]
+        if self.start is not None and self.prior > 0:
+            res.append(self.prior * (x - self.start))
+            jacs.append(np.broadcast_to(self.prior * np.eye(len(self.free)),
+                                        (nf, len(self.free), len(self.free))))
+        return np.concatenate(res, axis=1), np.concatenate(jacs, axis=1)
 
     def solve(self, start: np.ndarray, max_steps: int = MAX_STEPS) -> np.ndarray:
         """In-limit angles (F, 24) fitted from ``start`` (F, 24) (see the module doc)."""
         lo, hi = self.lower, self.upper
         x = np.clip(start[:, self.free], lo, hi)
+        self.start = x.copy()
         res, jac = self.evaluate(x)
         cost = np.einsum("fr,fr->f", res, res)
         lam = np.full(len(x), _LAMBDA)

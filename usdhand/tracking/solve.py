@@ -5,7 +5,9 @@
 2. The direction solution (:mod:`usdhand.tracking.directions`): each joint's flexion and
    abduction from its tracked bone direction in the rig's frame of the parent bone.
 3. The position fit (:mod:`usdhand.tracking.fit`): bounded least squares on the joint and
-   fingertip positions from there, so contacts survive other proportions.
+   fingertip positions and the thumb-to-fingertip contacts from there, held near the
+   direction solution, so contacts survive other proportions and free fingers keep their
+   shape.
 4. Optionally the One Euro filter on the angles (:mod:`usdhand.tracking.filtering`).
 
 The wrist DOFs stay 0 (a tracker sees no forearm). The recording's hand must be the rig's,
