@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import sys
 import warnings
 
 import numpy as np
@@ -364,3 +365,11 @@ def test_any_recording_gives_angles_within_limits(rig):
         seq.source = "collapsed.json"
         with pytest.raises(TrackingError, match="collapsed.json: the joints all coincide"):
             solve(rig, seq)
+
+
+def test_fit_in_chunks_is_the_fit_at_once(rig, truth, monkeypatch):
+    solve_mod = sys.modules["usdhand.tracking.solve"]  # the attribute is the function
+    seq = joints_from_rig(_proportions(rig, {"index": 0.9}), truth[:50])
+    whole = solve(rig, seq)
+    monkeypatch.setattr(solve_mod, "FIT_CHUNK", 7)
+    np.testing.assert_allclose(solve(rig, seq).angles, whole.angles, atol=1e-9)

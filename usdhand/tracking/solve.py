@@ -28,6 +28,9 @@ from usdhand.tracking.handspace import hand_space, mirrored
 from usdhand.tracking.rigjoints import posed_joints
 from usdhand.tracking.sequence import HandSequence
 
+FIT_CHUNK = 4096
+"""Frames fitted together (each frame is its own problem; this bounds the memory)."""
+
 
 @dataclass
 class Solution:
@@ -95,8 +98,11 @@ def solve(rig, seq: HandSequence, *, mirror: bool = False, fit: bool = True,
         seq = resample(seq, fps)
     space = hand_space(rig, seq, use_orientations)
     angles = direction_angles(rig, space.targets)
-    if fit:
-        angles = PositionFit(rig, space.targets, space.observed).solve(angles, max_steps)
+    if fit:  # in chunks of frames: the fit's arrays grow with frames x DOFs^2
+        for s in range(0, len(angles), FIT_CHUNK):
+            part = slice(s, s + FIT_CHUNK)
+            angles[part] = PositionFit(rig, space.targets[part], space.observed).solve(
+                angles[part], max_steps)
     if smooth is not None:
         angles = one_euro(seq.times, angles, *smooth)
     return Solution(seq.times, angles, tip_errors(rig, angles, space.targets),
