@@ -35,7 +35,8 @@ def _cmd_rig(args) -> int:
 
     report = rig_file(args.input, args.output, weights=args.weights, joint_map=args.joint_map,
                       prim_path=args.prim, creases=args.creases,
-                      crease_depth_mm=args.crease_depth, no_creases=args.no_creases)
+                      crease_depth_mm=args.crease_depth, no_creases=args.no_creases,
+                      joints=args.joints)
     rig = report.rig
     palm = f", {len(rig.palm.vertices)} on the palm surface" if rig.palm is not None else ""
     creases = ""
@@ -57,11 +58,62 @@ def _cmd_creases(args) -> int:
 
 
 def _cmd_animate(args) -> int:
+    if args.source is not None:
+        return _animate_from(args)
+    for flag, value in (("--fps", args.fps), ("--smooth", args.smooth),
+                        ("--start-frame", args.start_frame), ("--format", args.format)):
+        if value is not None:
+            raise _usage(f"{flag} goes with --from, not --preset")
+    if args.mirror:
+        raise _usage("--mirror goes with --from, not --preset")
     from usdhand.usd.authoring import animate_file  # lazy: start-up time
 
     out, n = animate_file(args.input, args.preset, args.output, args.frames, args.prim,
                           max_frames=args.max_frames)
     print(f"wrote {out}: preset {args.preset}, {n} frames of hand:pose:angles")
+    return EXIT_OK
+
+
+def _usage(message: str) -> Exception:
+    from usdhand.errors import UsdhandError  # lazy: start-up time
+
+    return UsdhandError(message)
+
+
+def _smooth(text: str) -> tuple[float, float]:
+    """``--smooth MINCUTOFF,BETA``: two numbers."""
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected MINCUTOFF,BETA, e.g. "
+                                         "1.0,0.01") from None
+    return a, b
+
+
+def _animate_from(args) -> int:
+    from usdhand.usd.trackingio import animate_from_tracking  # lazy: start-up time
+
+    if args.frames is not None:
+        raise _usage("--frames goes with --preset; a recording sets its own frames "
+                     "(--start-frame N, --fps N)")
+    report = animate_from_tracking(
+        args.input, args.source, args.output, format=args.format, fps=args.fps,
+        smooth=args.smooth, mirror=args.mirror,
+        start_frame=1 if args.start_frame is None else args.start_frame,
+        prim_path=args.prim, max_frames=args.max_frames)
+    sol = report.solution
+    print(f"wrote {report.output}: {report.frames} frames of hand:pose:angles from "
+          f"{args.source} ({report.family}, {report.fps:g} fps, frames {report.start_frame}:"
+          f"{report.start_frame + report.frames - 1}); {report.residual_text()}; "
+          f"{sol.filled_frames} frames filled")
+    return EXIT_OK
+
+
+def _cmd_export_joints(args) -> int:
+    from usdhand.usd.trackingio import export_joints  # lazy: start-up time
+
+    out, n = export_joints(args.input, args.output, args.format, args.prim)
+    print(f"wrote {out}: {n} frames of posed joints ({args.format})")
     return EXIT_OK
 
 
@@ -193,6 +245,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--crease-depth", type=float, default=1.5, metavar="MM",
                    help="maximum depth of creases read from a mask, millimetres (default 1.5)")
     p.add_argument("--no-creases", action="store_true", help="rig without palm creases")
+    p.add_argument("--joints", metavar="JOINTS.json",
+                   help="rig a USD mesh that has no skeleton: one frame of hand tracking "
+                   "(any format `animate --from` reads) in the mesh's rest pose and space")
     p.set_defaults(func=_cmd_rig)
 
     p = sub.add_parser("creases", help="write the palm (u, v) template to paint creases on")
@@ -203,15 +258,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_creases)
 
-    p = sub.add_parser("animate", help="write a preset joint-angle animation")
+    p = sub.add_parser("animate", help="write a joint-angle animation: a preset, or a "
+                       "hand-tracking recording solved onto the rig")
     p.add_argument("input", help="rigged USD layer")
-    p.add_argument("--preset", required=True,
-                   choices=("open", "fist", "grasp", "point", "count", "wave"))
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--preset", choices=("open", "fist", "grasp", "point", "count", "wave"))
+    what.add_argument("--from", dest="source", metavar="FILE",
+                      help="hand tracking: webxr-hand / openxr-hand / mediapipe-hand JSON "
+                      "or CSV (docs/tracking.md)")
     p.add_argument("-o", "--output", required=True, help="animation layer (.usda/.usdc)")
-    p.add_argument("--frames", help="frame range A:B (default 1:48, 24 fps)")
+    p.add_argument("--frames", help="preset frame range A:B (default 1:48, 24 fps)")
     _add_max_frames(p)
+    p.add_argument("--format", choices=("webxr-hand", "openxr-hand", "mediapipe-hand", "csv"),
+                   help="--from: what the file must be (default: JSON by its 'format', "
+                   "else CSV)")
+    p.add_argument("--fps", type=float,
+                   help="--from: frames per second written (default: the stage's "
+                   "timeCodesPerSecond); the recording is resampled to it")
+    p.add_argument("--smooth", type=_smooth, metavar="MINCUTOFF,BETA",
+                   help="--from: One Euro filter on the angles (min cutoff Hz, beta); off "
+                   "by default")
+    p.add_argument("--mirror", action="store_true",
+                   help="--from: mirror the recording (it holds the other hand)")
+    p.add_argument("--start-frame", type=int, metavar="N",
+                   help="--from: time code of the first frame (default 1)")
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_animate)
+
+    p = sub.add_parser("export-joints", help="write the posed rig's joints at each pose "
+                       "sample as a hand-tracking file")
+    p.add_argument("input", help="posed, rigged USD layer")
+    p.add_argument("-o", "--output", required=True, help="tracking file (.json/.csv)")
+    p.add_argument("--format", choices=("webxr-hand", "openxr-hand", "mediapipe-hand", "csv"),
+                   default="webxr-hand", help="default webxr-hand")
+    p.add_argument("--prim", help="rigged mesh prim path")
+    p.set_defaults(func=_cmd_export_joints)
 
     p = sub.add_parser("bake", help="bake point, normal and extent time samples")
     p.add_argument("input", help="posed, rigged USD layer")

@@ -93,3 +93,28 @@ def pair_hits(origins: np.ndarray, directions: np.ndarray, vertices: np.ndarray,
     t = np.einsum("pc,pc->p", qvec, e2) * inv
     ok &= (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
     return np.where(ok, t, np.inf)
+
+
+PARITY_DIRECTIONS = np.array([[0.5773, 0.5774, 0.5775], [-0.8017, 0.2672, 0.5345],
+                              [0.1543, -0.6172, -0.7715]])
+"""Three ray directions for :func:`inside_mesh`, off the axes so rays rarely graze edges."""
+
+
+def inside_mesh(queries: np.ndarray, vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(Q,) bool: each point inside the closed mesh, by the parity of the crossings of rays
+    cast from it (the majority of three directions, so a ray through an edge or a small hole
+    does not decide alone)."""
+    q = np.asarray(queries, dtype=np.float64)
+    tri = np.asarray(triangles)
+    votes = np.zeros(len(q), dtype=np.int64)
+    ray, face = (a.ravel() for a in np.meshgrid(np.arange(len(q)), np.arange(len(tri)),
+                                                indexing="ij"))
+    for d in PARITY_DIRECTIONS:
+        dirs = np.broadcast_to(d / np.linalg.norm(d), q.shape)
+        crossings = np.zeros(len(q), dtype=np.int64)
+        for s in range(0, len(ray), PAIRS_PER_CHUNK):
+            r, t = ray[s:s + PAIRS_PER_CHUNK], face[s:s + PAIRS_PER_CHUNK]
+            hit = np.isfinite(pair_hits(q, dirs, vertices, tri, r, t))
+            crossings += np.bincount(r[hit], minlength=len(q))
+        votes += crossings % 2
+    return votes >= 2

@@ -44,7 +44,7 @@ from usdhand.io.jointmap import detect_side, load_joint_map, match_joints, missi
 from usdhand.io.mesh_rules import index_range_problem
 from usdhand.io.skinweights import compact_weights, dense_weights, nearest_hand_joints, normalize
 
-__all__ = ["find_hand_mesh", "read_usdskel"]
+__all__ = ["find_hand_mesh", "find_plain_mesh", "read_usd_mesh", "read_usdskel"]
 
 _TIPS = {chain(f)[-1]: chain(f)[-2] for f in FINGERS}  # tip -> its DIP/IP
 
@@ -252,6 +252,53 @@ def read_usdskel(path, prim_path: str | None = None,
         name=mesh_prim.GetName(),
         source=str(path),
     )
+
+
+def find_plain_mesh(stage, prim_path: str | None = None):
+    """The mesh prim of a hand without a skeleton: ``prim_path``, else the stage's only mesh
+    that is no rig guide; a mesh bound to a Skeleton is refused (it has its own joints)."""
+    _, Usd, UsdGeom, UsdSkel = _pxr()
+    path = stage.GetRootLayer().identifier
+    if prim_path is not None:
+        prim = stage.GetPrimAtPath(str(prim_path))
+        if not prim or not prim.IsA(UsdGeom.Mesh):
+            raise UsdhandError(f"{path}: no UsdGeom.Mesh at {prim_path}")
+    else:
+        meshes = [p for p in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies())
+                  if p.IsA(UsdGeom.Mesh) and UsdGeom.Imageable(p).ComputePurpose()
+                  != UsdGeom.Tokens.guide]
+        if len(meshes) != 1:
+            raise UsdhandError(f"{path}: {len(meshes)} meshes "
+                               f"{[str(p.GetPath()) for p in meshes]}; choose one with --prim")
+        prim = meshes[0]
+    rel = UsdSkel.BindingAPI(prim).GetSkeletonRel() if prim.HasAPI(UsdSkel.BindingAPI) \
+        else None
+    if rel and rel.GetTargets():
+        raise UsdhandError(f"{path}: mesh {prim.GetPath()} is bound to a Skeleton "
+                           f"{rel.GetTargets()[0]}; rig it without --joints")
+    return prim
+
+
+def read_usd_mesh(path, joint_positions_m: np.ndarray, side: str,
+                  prim_path: str | None = None) -> HandAsset:
+    """A hand mesh without a skeleton (``prim_path``, else the stage's only mesh that is no
+    rig guide) as a HandAsset whose rest joints are ``joint_positions_m`` ((25, 3) metres, in
+    the mesh's own point space): the points as authored, no skin weights."""
+    _, Usd, UsdGeom, _ = _pxr()
+    path = Path(path)
+    stage = _open(path, Usd)
+    prim = find_plain_mesh(stage, prim_path)
+    mesh = UsdGeom.Mesh(prim)
+    points, counts, indices = _topology(mesh, path)
+    mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
+    return HandAsset(
+        points=points, face_counts=counts.astype(np.int32),
+        face_indices=indices.astype(np.int32),
+        joint_positions=np.asarray(joint_positions_m, dtype=np.float64) / mpu,
+        normals=_normals(mesh, counts, indices, len(points)),
+        uvs=_uvs(mesh, counts, indices, len(points), path), side=side,
+        meters_per_unit=mpu, up_axis=str(UsdGeom.GetStageUpAxis(stage)),
+        name=prim.GetName(), source=str(path))
 
 
 def _open(path: Path, Usd):

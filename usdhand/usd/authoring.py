@@ -13,7 +13,7 @@ from usdhand.frames import MAX_FRAMES, check_frame_range
 from usdhand.io.asset import HandAsset
 from usdhand.io.jointmap import load_joint_map
 from usdhand.io.loaders import load_hand
-from usdhand.io.usdskel import find_hand_mesh
+from usdhand.io.usdskel import find_hand_mesh, find_plain_mesh
 from usdhand.rig.build import build_rig
 from usdhand.rig.crease_files import load_crease_source, template_image
 from usdhand.rig.creases import DEFAULT_MASK_DEPTH_MM
@@ -34,6 +34,7 @@ from usdhand.usd.stage import (
     new_layer_over,
     open_stage,
 )
+from usdhand.usd.trackingio import mesh_with_joints
 
 FPS = 24.0
 
@@ -79,29 +80,35 @@ class RigReport:
 def rig_file(input_path: str, output: str, weights: str | None = None,
              joint_map: str | None = None, prim_path: str | None = None,
              creases: str | None = None, crease_depth_mm: float = DEFAULT_MASK_DEPTH_MM,
-             no_creases: bool = False) -> RigReport:
+             no_creases: bool = False, joints: str | None = None) -> RigReport:
     """Rig the hand of ``input_path`` (USD or glTF/GLB) into a new layer at ``output``.
 
     USD input: the new layer sublayers the input and adds the rig as an ``over`` on the mesh.
     glTF input: the new layer holds the converted mesh and skeleton with the rig on it.
     ``creases``: a JSON crease file or a painted mask image of the palm's (u, v) square
     (depth ``crease_depth_mm``); default: the crease set in ``samples/creases.json``.
+    ``joints``: a one-frame tracking file holding the rest joints of a USD mesh without a
+    skeleton (:func:`usdhand.usd.trackingio.mesh_with_joints`), rigged with funnel weights.
     """
     overrides = load_joint_map(joint_map) if joint_map else None
     suffix = Path(input_path).suffix.lower()
+    if joints is not None:
+        _check_joints_options(input_path, suffix, joint_map, weights)
     if suffix in USD_EXTENSIONS:
         src_stage = open_stage(input_path)
         check_output_path(output, [input_path, *layer_paths(src_stage)])
     else:
         check_output_path(output, [input_path])
-    asset = load_hand(input_path, prim_path=prim_path, joint_map=overrides)
+    asset = mesh_with_joints(input_path, joints, prim_path) if joints is not None else \
+        load_hand(input_path, prim_path=prim_path, joint_map=overrides)
     crease_args: dict = {"creases": [] if no_creases else None}
     if creases and not no_creases:
         src = load_crease_source(creases, asset.meters_per_unit, crease_depth_mm)
         crease_args = {"creases": src.curves, "crease_mask": src.mask,
                        "mask_depth": src.mask_depth, "crease_source": src.source}
     if suffix in USD_EXTENSIONS:
-        src_mesh = find_hand_mesh(src_stage, prim_path)
+        src_mesh = find_plain_mesh(src_stage, prim_path) if joints is not None else \
+            find_hand_mesh(src_stage, prim_path)
         _to_authored_space(asset, np.array(UsdGeom.Mesh(src_mesh).GetPointsAttr().Get(),
                                            dtype=np.float64))
         rig = build_rig(asset, weights=weights, **crease_args)
@@ -117,6 +124,19 @@ def rig_file(input_path: str, output: str, weights: str | None = None,
     write_guides(stage, mesh, rig)
     export_layer(layer, output)
     return RigReport(Path(output), str(mesh.GetPath()), rig)
+
+
+def _check_joints_options(input_path: str, suffix: str, joint_map: str | None,
+                          weights: str | None) -> None:
+    """``--joints`` takes a USD mesh and excludes a joint map and skin weights."""
+    if suffix not in USD_EXTENSIONS:
+        raise UsdInputError(f"{input_path}: --joints takes a USD mesh (.usd/.usda/.usdc/.usdz)")
+    if joint_map:
+        raise UsdInputError("--joints and --joint-map exclude each other (the joints file "
+                            "is the skeleton)")
+    if weights == "skin":
+        raise UsdInputError(f"{input_path}: --joints rigs a mesh without a skin: "
+                            "--weights skin needs one")
 
 
 def _to_authored_space(asset: HandAsset, authored: np.ndarray) -> None:
