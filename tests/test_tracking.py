@@ -6,15 +6,20 @@ other hand proportions; the hand must be the rig's or be mirrored explicitly."""
 from __future__ import annotations
 
 import copy
-import dataclasses
 import sys
 import warnings
 
 import numpy as np
 import pytest
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
-from tracking_hands import random_angles, small_rig, smooth_angles
+from tracking_hands import (
+    pinch_pose,
+    proportions,
+    random_angles,
+    small_rig,
+    smooth_angles,
+    tip_gap,
+)
 
 from usdhand.anatomy import FINGERS, chain
 from usdhand.errors import TrackingError
@@ -165,74 +170,30 @@ def test_one_euro_cuts_fingertip_jitter(rig):
     assert np.all(smooth.angles >= rig.dofs.lower) and np.all(smooth.angles <= rig.dofs.upper)
 
 
-def _proportions(rig, factors: dict[str, float]):
-    """The rig's skeleton with each digit's bones scaled by ``factors`` (directions kept)."""
-    names = list(rig.joint_names)
-    p = np.asarray(rig.joint_positions, dtype=np.float64)
-    new = p.copy()
-    for f, k in factors.items():
-        ids = [names.index(n) for n in chain(f)]
-        for a, b in zip(ids[:-1], ids[1:]):
-            new[b] = new[a] + (p[b] - p[a]) * k
-    return dataclasses.replace(rig, joint_positions=new)
-
-
-def _pinch(rig, index_pose) -> tuple[np.ndarray, float]:
-    """Thumb angles putting the thumb tip on the index tip of ``index_pose`` (MP flex, MP
-    abduction, PIP, DIP), within the limits: (angles (24,), the gap left in mm)."""
-    d = rig.dofs
-    names = list(rig.joint_names)
-    thumb = [d.index(n) for n in ("thumb_cmc_flex", "thumb_cmc_abd", "thumb_mp_flex",
-                                  "thumb_ip_flex")]
-    base = np.zeros(24)
-    base[[d.index(f"index_{k}") for k in ("mp_flex", "mp_abd", "pip_flex", "dip_flex")]] = \
-        index_pose
-    ti, ii = names.index("thumb_tip"), names.index("index_tip")
-
-    def gap(x):
-        a = base.copy()
-        a[thumb] = x
-        p = posed_joints(rig, a[None])[0][0]
-        return p[ti] - p[ii]
-
-    starts = np.random.default_rng(0).uniform(d.lower[thumb], d.upper[thumb], (10, 4))
-    best = min((least_squares(gap, x0, bounds=(d.lower[thumb], d.upper[thumb]))
-                for x0 in starts), key=lambda r: r.cost)
-    base[thumb] = best.x
-    return base, float(np.linalg.norm(best.fun) * rig.meters_per_unit * 1e3)
-
-
-def _tip_gap(rig, angles) -> np.ndarray:
-    names = list(rig.joint_names)
-    p = posed_joints(rig, angles)[0]
-    gap = p[:, names.index("thumb_tip")] - p[:, names.index("index_tip")]
-    return np.linalg.norm(gap, axis=1) * rig.meters_per_unit * 1e3
-
-
 @pytest.mark.parametrize("index_pose", [(55, 0, 60, 30), (50, 0, 70, 35), (60, 0, 80, 40),
                                         (45, 0, 55, 25)])
-def test_pinch_survives_other_proportions(rig, index_pose):
+def test_pinch_survives_otherproportions(rig, index_pose):
     """A hand with a 12% longer thumb and a shorter index and middle finger pinches (thumb
     tip on index tip); on the sample rig the fit keeps the contact, the bone directions
     alone do not."""
-    other = _proportions(rig, {"thumb": 1.12, "index": 0.92, "middle": 0.95})
-    pose, gap = _pinch(other, index_pose)
+    other = proportions(rig, {"thumb": 1.12, "index": 0.92, "middle": 0.95})
+    pose, gap = pinch_pose(other, index_pose)
     assert gap < 0.01
     seq = _reference_space(joints_from_rig(other, np.repeat(pose[None], 3, axis=0)))
-    fitted = _tip_gap(rig, solve(rig, seq).angles)
-    directions = _tip_gap(rig, solve(rig, seq, fit=False).angles)
+    fitted = tip_gap(rig, solve(rig, seq).angles)
+    directions = tip_gap(rig, solve(rig, seq, fit=False).angles)
     assert fitted.max() < 1.0 and directions.min() > 10.0, (fitted, directions)
 
 
-def test_free_fingers_keep_their_shape_across_proportions(rig):
+def test_free_fingers_keep_their_shape_acrossproportions(rig):
     """Other proportions (every digit 5-12% longer or shorter), fingertips apart: the fit
     keeps the tracked bone directions (the true angles) instead of bending fingers to chase
     fingertip places they cannot reach."""
-    other = _proportions(rig, {"thumb": 1.12, "index": 0.92, "middle": 0.95, "ring": 1.05,
+    other = proportions(rig, {"thumb": 1.12, "index": 0.92, "middle": 0.95, "ring": 1.05,
                                "little": 0.9})
     truth = random_angles(rig, 200, seed=11)
     truth[:, WRIST] = 0.0
-    apart = _tip_gap(other, truth) > 40.0
+    apart = tip_gap(other, truth) > 40.0
     got = solve(rig, joints_from_rig(other, truth))
     err = np.abs(got.angles - truth)[apart]
     assert apart.sum() > 100
@@ -244,7 +205,7 @@ def test_thumb_reaches_the_index_tip(rig):
     finger (the sample hand's thumb alone does not reach an open 'O' pinch's: there the fit's
     contact term moves the index too)."""
     for index_pose in [(55, 0, 60, 30), (60, 0, 80, 40)]:
-        assert _pinch(rig, index_pose)[1] < 0.01
+        assert pinch_pose(rig, index_pose)[1] < 0.01
 
 
 def test_handedness_must_match_or_be_mirrored(tmp_path, rig, truth):
@@ -369,7 +330,7 @@ def test_any_recording_gives_angles_within_limits(rig):
 
 def test_fit_in_chunks_is_the_fit_at_once(rig, truth, monkeypatch):
     solve_mod = sys.modules["usdhand.tracking.solve"]  # the attribute is the function
-    seq = joints_from_rig(_proportions(rig, {"index": 0.9}), truth[:50])
+    seq = joints_from_rig(proportions(rig, {"index": 0.9}), truth[:50])
     whole = solve(rig, seq)
     monkeypatch.setattr(solve_mod, "FIT_CHUNK", 7)
     np.testing.assert_allclose(solve(rig, seq).angles, whole.angles, atol=1e-9)

@@ -1,13 +1,17 @@
 """The sample hand's rig and recordings of it for the hand-tracking tests (built once)."""
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 
 import numpy as np
+from scipy.optimize import least_squares
 
 import usdhand
+from usdhand.anatomy import chain
 from usdhand.tracking import joints_from_rig
+from usdhand.tracking.rigjoints import posed_joints
 
 
 @functools.lru_cache(maxsize=None)
@@ -42,3 +46,49 @@ def recording(family: str = "webxr", frames: int = 4, seed: int = 0):
 def dump(path, doc) -> str:
     path.write_text(json.dumps(doc))
     return str(path)
+
+
+def proportions(rig, factors: dict[str, float], first_bone: int = 0):
+    """The rig's skeleton with each digit's bones scaled by ``factors`` (directions kept):
+    from its ``first_bone`` on (0: the metacarpal too, 1: the phalanges only)."""
+    names = list(rig.joint_names)
+    p = np.asarray(rig.joint_positions, dtype=np.float64)
+    new = p.copy()
+    for f, k in factors.items():
+        ids = [names.index(n) for n in chain(f)]
+        for i, (a, b) in enumerate(zip(ids[:-1], ids[1:])):
+            new[b] = new[a] + (p[b] - p[a]) * (k if i >= first_bone else 1.0)
+    return dataclasses.replace(rig, joint_positions=new)
+
+
+def pinch_pose(rig, index_pose) -> tuple[np.ndarray, float]:
+    """Thumb angles putting the thumb tip on the index tip of ``index_pose`` (MP flex, MP
+    abduction, PIP, DIP), within the limits: (angles (24,), the gap left in mm)."""
+    d = rig.dofs
+    names = list(rig.joint_names)
+    thumb = [d.index(n) for n in ("thumb_cmc_flex", "thumb_cmc_abd", "thumb_mp_flex",
+                                  "thumb_ip_flex")]
+    base = np.zeros(24)
+    base[[d.index(f"index_{k}") for k in ("mp_flex", "mp_abd", "pip_flex", "dip_flex")]] = \
+        index_pose
+    ti, ii = names.index("thumb_tip"), names.index("index_tip")
+
+    def gap(x):
+        a = base.copy()
+        a[thumb] = x
+        p = posed_joints(rig, a[None])[0][0]
+        return p[ti] - p[ii]
+
+    starts = np.random.default_rng(0).uniform(d.lower[thumb], d.upper[thumb], (10, 4))
+    best = min((least_squares(gap, x0, bounds=(d.lower[thumb], d.upper[thumb]))
+                for x0 in starts), key=lambda r: r.cost)
+    base[thumb] = best.x
+    return base, float(np.linalg.norm(best.fun) * rig.meters_per_unit * 1e3)
+
+
+def tip_gap(rig, angles) -> np.ndarray:
+    """(F,) thumb tip to index tip distance (mm) of the rig posed by ``angles``."""
+    names = list(rig.joint_names)
+    p = posed_joints(rig, angles)[0]
+    gap = p[:, names.index("thumb_tip")] - p[:, names.index("index_tip")]
+    return np.linalg.norm(gap, axis=1) * rig.meters_per_unit * 1e3

@@ -90,10 +90,10 @@ def rig_file(input_path: str, output: str, weights: str | None = None,
     ``joints``: a one-frame tracking file holding the rest joints of a USD mesh without a
     skeleton (:func:`usdhand.usd.trackingio.mesh_with_joints`), rigged with funnel weights.
     """
-    overrides = load_joint_map(joint_map) if joint_map else None
     suffix = Path(input_path).suffix.lower()
     if joints is not None:
         _check_joints_options(input_path, suffix, joint_map, weights)
+    overrides = load_joint_map(joint_map) if joint_map else None
     if suffix in USD_EXTENSIONS:
         src_stage = open_stage(input_path)
         check_output_path(output, [input_path, *layer_paths(src_stage)])
