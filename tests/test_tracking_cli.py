@@ -352,3 +352,22 @@ def test_wrong_hand_and_usage_errors(tmp_path, capsys, rigged):
     one_line(capsys, ["export-joints", src, "-o", str(tmp_path / "j.json")],
              "no pose time samples")
     assert not (tmp_path / "b.usda").exists() and not (tmp_path / "j.json").exists()
+
+
+def test_sample_recording(tmp_path, capsys, rigged):
+    """samples/pinch-mediapipe.json is :func:`pinch_recording` (the README tour's file);
+    animated onto the sample rig, the pinch at its middle brings the fingertips within 5 mm."""
+    from tracking_hands import PINCH_SAMPLE, pinch_recording
+
+    from usdhand.tracking import read
+
+    path = Path(__file__).resolve().parents[1] / "samples" / PINCH_SAMPLE
+    got, want = read(path), pinch_recording()
+    np.testing.assert_array_equal(got.times, want.times)
+    np.testing.assert_allclose(got.positions, want.positions, atol=1e-12)
+    out = _run(capsys, "animate", rigged["sample"], "--from", path, "-o", tmp_path / "p.usda",
+               "--smooth", "1.0,0.01")
+    assert "37 frames" in out and "24 fps" in out  # 1.5 s at 30 fps resampled to 24
+    rig = _stage_rig(rigged["sample"])[2]
+    gap = tip_gap(rig, _angles(tmp_path / "p.usda"))
+    assert gap[15:22].min() < 5.0 and gap[0] > 50.0, gap.round(1)

@@ -92,3 +92,25 @@ def tip_gap(rig, angles) -> np.ndarray:
     p = posed_joints(rig, angles)[0]
     gap = p[:, names.index("thumb_tip")] - p[:, names.index("index_tip")]
     return np.linalg.norm(gap, axis=1) * rig.meters_per_unit * 1e3
+
+
+PINCH_SAMPLE = "pinch-mediapipe.json"
+"""The sample recording in ``samples/`` (:func:`pinch_recording`)."""
+
+
+def pinch_recording(fps: float = 30.0, seconds: float = 1.5, noise_m: float = 0.0015,
+                    seed: int = 17):
+    """A MediaPipe recording of an "OK" pinch and its release on a hand of other proportions
+    than the sample rig's (thumb 10% longer, index 7% shorter), with Gaussian noise on every
+    landmark, positions rounded to 0.1 mm: the sample file ``samples/pinch-mediapipe.json``."""
+    rig = small_rig()
+    other = proportions(rig, {"thumb": 1.1, "index": 0.93})
+    peak, _ = pinch_pose(other, (55, 0, 60, 30))
+    for f in ("middle", "ring", "little"):
+        peak[rig.dofs.index(f"{f}_mp_flex")] = 10.0
+    t = np.arange(int(round(seconds * fps)) + 1) / fps
+    s = np.sin(np.pi * t / seconds) ** 2  # rest -> pinch at half time -> rest
+    seq = joints_from_rig(other, s[:, None] * peak[None], "mediapipe", times=t)
+    rng = np.random.default_rng(seed)
+    seq.positions = np.round(seq.positions + rng.normal(0.0, noise_m, seq.positions.shape), 4)
+    return seq
