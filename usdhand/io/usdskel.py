@@ -1,6 +1,7 @@
 """UsdSkel hand importer: a ``UsdGeom.Mesh`` bound to a ``UsdSkel.Skeleton`` -> HandAsset.
 
-:func:`read_usdskel` reads ``.usd``/``.usda``/``.usdc``/``.usdz``.
+:func:`read_usdskel` reads ``.usd``/``.usda``/``.usdc``/``.usdz``; :func:`read_usd_mesh` reads a
+mesh that has no skeleton, with rest joints given from elsewhere (``usdhand rig --joints``).
 
 Conventions
 -----------
