@@ -112,8 +112,8 @@ def _animate_from(args) -> int:
 def _cmd_export_joints(args) -> int:
     from usdhand.usd.trackingio import export_joints  # lazy: start-up time
 
-    out, n = export_joints(args.input, args.output, args.format, args.prim)
-    print(f"wrote {out}: {n} frames of posed joints ({args.format})")
+    out, fmt, n = export_joints(args.input, args.output, args.format, args.prim)
+    print(f"wrote {out}: {n} frames of posed joints ({fmt})")
     return EXIT_OK
 
 
@@ -290,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", help="posed, rigged USD layer")
     p.add_argument("-o", "--output", required=True, help="tracking file (.json/.csv)")
     p.add_argument("--format", choices=("webxr-hand", "openxr-hand", "mediapipe-hand", "csv"),
-                   default="webxr-hand", help="default webxr-hand")
+                   help="default: csv for a .csv output, else webxr-hand")
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_export_joints)
 

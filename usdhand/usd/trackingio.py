@@ -105,11 +105,14 @@ def animate_from_tracking(input_path: str, tracking_path: str, output: str, *,
     return TrackingReport(Path(output), start_frame, rate, sol, seq.family)
 
 
-def export_joints(input_path: str, output: str, format: str = "webxr-hand",
-                  prim_path: str | None = None) -> tuple[Path, int]:
+def export_joints(input_path: str, output: str, format: str | None = None,
+                  prim_path: str | None = None) -> tuple[Path, str, int]:
     """Write the posed joints of the rig of ``input_path`` at each of its pose samples as a
-    tracking file (``format``: a key of :data:`EXPORT_FAMILY`; times in seconds, the time
-    code over the stage's timeCodesPerSecond): (the output, the frames written)."""
+    tracking file (``format``: a key of :data:`EXPORT_FAMILY`; None: ``csv`` for a ``.csv``
+    output, else ``webxr-hand``; times in seconds, the time code over the stage's
+    timeCodesPerSecond): (the output, the format, the frames written)."""
+    if format is None:
+        format = "csv" if Path(output).suffix.lower() == ".csv" else "webxr-hand"
     if format not in EXPORT_FAMILY:
         raise TrackingError(f"unknown tracking format {format!r}; choose from "
                             f"{', '.join(EXPORT_FAMILY)}")
@@ -126,7 +129,7 @@ def export_joints(input_path: str, output: str, format: str = "webxr-hand",
                                    times=np.asarray(times) / _stage_fps(stage))
     seq.source = str(input_path)
     tracking.write(output, seq, format)
-    return Path(output), len(times)
+    return Path(output), format, len(times)
 
 
 def mesh_with_joints(mesh_path: str, joints_path: str, prim_path: str | None = None
