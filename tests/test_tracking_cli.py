@@ -347,8 +347,10 @@ def test_wrong_hand_and_usage_errors(tmp_path, capsys, rigged):
     with pytest.raises(SystemExit) as info:  # argparse's usage error: exit 2, one line
         main(["animate", src, "--from", left, "--smooth", "1", "-o", str(tmp_path / "b.usda")])
     assert info.value.code == 2 and "MINCUTOFF,BETA" in capsys.readouterr().err
-    one_line(capsys, ["animate", src, "--from", left, "--mirror", "--smooth", "0,1", "-o",
+    one_line(capsys, ["animate", src, "--from", left, "--smooth", "0,1", "-o",
                       str(tmp_path / "b.usda")], "One Euro parameters")
+    one_line(capsys, ["animate", src, "--from", left, "--fps", "0", "-o",
+                      str(tmp_path / "b.usda")], "--fps 0")
     one_line(capsys, ["export-joints", src, "-o", str(tmp_path / "j.json")],
              "no pose time samples")
     assert not (tmp_path / "b.usda").exists() and not (tmp_path / "j.json").exists()

@@ -29,6 +29,14 @@ def _alpha(cutoff: np.ndarray, dt: float) -> np.ndarray:
     return 1.0 / (1.0 + tau / dt)
 
 
+def check_one_euro(min_cutoff: float, beta: float, d_cutoff: float = D_CUTOFF) -> None:
+    """Refuse One Euro parameters the filter cannot run with (checked before any work)."""
+    if not (np.isfinite(min_cutoff) and min_cutoff > 0 and np.isfinite(beta) and beta >= 0
+            and np.isfinite(d_cutoff) and d_cutoff > 0):
+        raise TrackingError(f"One Euro parameters must be min_cutoff > 0, beta >= 0, "
+                            f"d_cutoff > 0; got {min_cutoff}, {beta}, {d_cutoff}")
+
+
 def one_euro(times: np.ndarray, values: np.ndarray, min_cutoff: float, beta: float,
              d_cutoff: float = D_CUTOFF) -> np.ndarray:
     """One Euro filtered ``values`` (F, ...) sampled at ``times`` (F,) seconds.
@@ -37,10 +45,7 @@ def one_euro(times: np.ndarray, values: np.ndarray, min_cutoff: float, beta: flo
     ``beta`` (1 / value unit) how fast the cutoff rises with speed (higher: less lag in fast
     motion), ``d_cutoff`` (Hz) the smoothing of the speed.
     """
-    if not (np.isfinite(min_cutoff) and min_cutoff > 0 and np.isfinite(beta) and beta >= 0
-            and np.isfinite(d_cutoff) and d_cutoff > 0):
-        raise TrackingError(f"One Euro parameters must be min_cutoff > 0, beta >= 0, "
-                            f"d_cutoff > 0; got {min_cutoff}, {beta}, {d_cutoff}")
+    check_one_euro(min_cutoff, beta, d_cutoff)
     t = np.asarray(times, dtype=np.float64)
     x = np.asarray(values, dtype=np.float64)
     out = np.empty_like(x)

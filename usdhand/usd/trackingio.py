@@ -18,7 +18,7 @@ from usdhand.geometry.mesh import triangulate
 from usdhand.geometry.raycast import inside_mesh
 from usdhand.io.asset import HandAsset
 from usdhand.io.usdskel import read_usd_mesh
-from usdhand.tracking.filtering import fixed_times, is_regular
+from usdhand.tracking.filtering import check_one_euro, fixed_times, is_regular
 from usdhand.tracking.jointnames import RIG_NAMES
 from usdhand.tracking.restjoints import rest_joints
 from usdhand.usd.poseio import pose_times, read_pose, write_pose
@@ -85,6 +85,8 @@ def animate_from_tracking(input_path: str, tracking_path: str, output: str, *,
     rate = _stage_fps(stage) if fps is None else float(fps)
     if not (np.isfinite(rate) and rate > 0):
         raise UsdInputError(f"--fps {fps}: must be a positive frame rate")
+    if smooth is not None:
+        check_one_euro(*smooth)
     seq = tracking.read(tracking_path, format)
     n = len(fixed_times(seq.times, rate))
     check_frame_range(float(start_frame), float(start_frame + n - 1),
