@@ -262,7 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "hand-tracking recording solved onto the rig")
     p.add_argument("input", help="rigged USD layer")
     what = p.add_mutually_exclusive_group(required=True)
-    what.add_argument("--preset", choices=("open", "fist", "grasp", "point", "count", "wave"))
+    what.add_argument("--preset", choices=("open", "fist", "grasp", "point", "count", "wave"),
+                      help="a preset animation over --frames")
     what.add_argument("--from", dest="source", metavar="FILE",
                       help="hand tracking: webxr-hand / openxr-hand / mediapipe-hand JSON "
                       "or CSV (docs/tracking.md)")
