@@ -23,6 +23,9 @@ def rig():
     return build_rig(usdhand.make_sample_hand(1000, "right"))
 
 
+N = len(DOF_NAMES)
+
+
 def _nan_at(frame: int, dof: str, value=np.nan, frames: int = 3) -> np.ndarray:
     a = np.zeros((frames, len(DOF_NAMES)))
     a[frame, DOF_NAMES.index(dof)] = value
@@ -30,23 +33,23 @@ def _nan_at(frame: int, dof: str, value=np.nan, frames: int = 3) -> np.ndarray:
 
 
 BAD = {
-    "all NaN": (np.full((3, 24), np.nan), r"^deform: thumb_cmc_flex is nan at frame index 0"),
+    "all NaN": (np.full((3, N), np.nan), r"^deform: thumb_cmc_flex is nan at frame index 0"),
     "inf at frame 2": (_nan_at(2, "ring_pip_flex", np.inf),
                        r"^deform: ring_pip_flex is inf at frame index 2"),
     "-inf in one pose": (_nan_at(0, "wrist_dev", -np.inf, 1)[0],
                          r"^deform: wrist_dev is -inf at frame index 0"),
-    "None": (None, r"^deform: no angles \(None\); expected \(frames, 24\)"),
-    "object array": (np.array([[None] * 24], dtype=object),
+    "None": (None, r"^deform: no angles \(None\); expected \(frames, 25\)"),
+    "object array": (np.array([[None] * N], dtype=object),
                      r"^deform: angles must be numbers.*an array of objects \(e\.g\. None\)"),
-    "object array of numbers": (np.zeros((2, 24), dtype=object), r"an array of objects"),
-    "strings": (np.array([["10"] * 24]), r"an array of strings \(e\.g\. '10'\)"),
-    "booleans": (np.zeros((1, 24), dtype=bool), r"an array of booleans"),
-    "complex": (np.zeros((1, 24), dtype=complex), r"an array of complex numbers"),
-    "ragged": ([[0.0] * 24, [0.0] * 23], r"^deform: angles are not a \(frames, 24\) array"),
-    "23 wide": (np.zeros((2, 23)), r"^deform: 23 angles for 24 DOFs; expected \(frames, 24\)"),
-    "25 wide": (np.zeros(25), r"^deform: 25 angles for 24 DOFs"),
-    "3-D": (np.zeros((2, 3, 24)), r"^deform: shape \(2, 3, 24\) for 24 DOFs"),
-    "scalar": (np.float64(1.0), r"^deform: shape \(\) for 24 DOFs"),
+    "object array of numbers": (np.zeros((2, N), dtype=object), r"an array of objects"),
+    "strings": (np.array([["10"] * N]), r"an array of strings \(e\.g\. '10'\)"),
+    "booleans": (np.zeros((1, N), dtype=bool), r"an array of booleans"),
+    "complex": (np.zeros((1, N), dtype=complex), r"an array of complex numbers"),
+    "ragged": ([[0.0] * N, [0.0] * (N - 1)], r"^deform: angles are not a \(frames, 25\) array"),
+    "24 wide": (np.zeros((2, 24)), r"^deform: 24 angles for 25 DOFs; expected \(frames, 25\)"),
+    "26 wide": (np.zeros(26), r"^deform: 26 angles for 25 DOFs"),
+    "3-D": (np.zeros((2, 3, N)), r"^deform: shape \(2, 3, 25\) for 25 DOFs"),
+    "scalar": (np.float64(1.0), r"^deform: shape \(\) for 25 DOFs"),
     "dict NaN": ({"index_mp_flex": float("nan")}, r"^deform: index_mp_flex is nan at frame "
                  r"index 0"),
     "dict None": ({"index_mp_flex": None}, r"^deform: index_mp_flex = None is not a number"),
@@ -86,7 +89,7 @@ def test_good_poses_deform_to_finite_points_in_every_form(rig):
     assert np.all(np.isfinite(a))
     moved = np.linalg.norm(a[0] - rig.rest_points, axis=1).max()
     assert moved > 0.05 * rig.frame.length  # the index finger folded
-    assert deform(rig, np.zeros((0, 24))).shape == (0, rig.n_points, 3)
+    assert deform(rig, np.zeros((0, N))).shape == (0, rig.n_points, 3)
 
 
 def test_out_of_limit_angles_still_clamp_with_a_warning(rig):

@@ -201,7 +201,7 @@ def _poke(t, a, value, frame=5.0):
 @pytest.mark.parametrize("edit,words", [
     (_angles(lambda t, a: _poke(t, a, np.nan)), ["NaN or infinite angle", "time 5"]),
     (_angles(lambda t, a: _poke(t, a, -np.inf)), ["NaN or infinite angle", "time 5"]),
-    (_angles(lambda t, a: a[:-2] if t == 7 else a), ["22 angles at time 7", "expected 24"]),
+    (_angles(lambda t, a: a[:-2] if t == 7 else a), ["23 angles at time 7", "expected 25"]),
     (lambda p: p.GetAttribute("hand:pose:dofs").Set(["index_mp_flex", "bogus_flex"]),
      ["hand:pose:dofs", "bogus_flex"]),
 ])

@@ -143,7 +143,7 @@ def test_default_stack_has_the_fold_stages(sample_rig):
 
 
 def test_rest_pose_is_unchanged_by_the_fold_stages(hand_rig):
-    out = DeformerStack(hand_rig, FULL).evaluate(np.zeros((1, 24)))[0]
+    out = DeformerStack(hand_rig, FULL).evaluate(np.zeros((1, len(hand_rig.dofs.names))))[0]
     length = np.ptp(hand_rig.rest_points, axis=0).max()
     assert np.abs(out - hand_rig.rest_points).max() < 1e-5 * length
 

@@ -9,6 +9,7 @@ from pxr import Usd, UsdGeom
 import usdhand
 from usdhand.anatomy import FINGERS
 from usdhand.geometry.mesh import triangulate
+from usdhand.rig.skeleton import DOF_NAMES
 from usdhand.usd.guides import CURVE_SAMPLES, GUIDE_KINDS, guide_points, guides_path, weight_colors
 
 
@@ -92,7 +93,7 @@ def test_rigged_layer_has_guides_beside_the_mesh(demo_dir):
 
 def test_rest_guides_lie_inside_the_rest_mesh(sample_asset, sample_rig):
     tris = triangulate(sample_asset.face_counts, sample_asset.face_indices)
-    curves = guide_points(sample_rig, np.zeros((1, 24)))["sweepCurves"][0]
+    curves = guide_points(sample_rig, np.zeros((1, len(sample_rig.dofs.names))))["sweepCurves"][0]
     for finger in FINGERS:
         part, _ = _finger_part(sample_rig, curves, finger)
         assert len(part) >= 4
@@ -214,8 +215,8 @@ def test_bake_of_a_rig_without_guides_still_works(demo_dir, tmp_path):
 
 @pytest.mark.parametrize("kind", [k.name for k in GUIDE_KINDS])
 def test_guide_points_shapes(sample_rig, kind):
-    angles = np.zeros((3, 24))
-    angles[:, 5] = [0, 30, 60]
+    angles = np.zeros((3, len(DOF_NAMES)))
+    angles[:, DOF_NAMES.index("index_mp_abd")] = [0, 30, 60]
     pts = guide_points(sample_rig, angles)[kind]
     assert pts.ndim == 3 and pts.shape[0] == 3 and pts.shape[2] == 3
     assert np.all(np.isfinite(pts))

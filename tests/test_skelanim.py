@@ -163,7 +163,10 @@ def _old_skel_animation_angles(prim: Usd.Prim, rig, times: list[float],
             ab /= np.linalg.norm(ab)
             basis = np.stack([fx, ab, np.cross(fx, ab)], axis=1)
             e = Rotation.from_matrix(basis.T @ local @ basis).as_euler("XYZ", degrees=True)
-            out[f, d] = e[0] if t.is_flex[d] else e[1]
+            if t.kinds[d] == "rot":  # the twist, signed by the rig's axis
+                out[f, d] = e[2] * np.sign(basis[:, 2] @ rig.axes.twist[j])
+            else:
+                out[f, d] = e[0] if t.is_flex[d] else e[1]
     return out
 
 
@@ -196,7 +199,8 @@ def _read(path: str):
 
 def test_known_angles_come_back(rigged, tmp_path):
     """Random angles anywhere within the rig's limits -> SkelAnimation -> the same angles
-    (the rig has no twist, so every rotation it makes decomposes exactly)."""
+    (the rig twists only where it has an axial rotation DOF, which reads the twist back, so
+    every rotation it makes decomposes exactly)."""
     path, rig = rigged
     angles = _random_angles(rig, 40)
     _write_animation(path, str(tmp_path / "a.usda"), rig, angles)

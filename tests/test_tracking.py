@@ -289,7 +289,7 @@ def test_one_euro_filter_properties():
 
 
 def test_joints_from_rig_frames_follow_the_convention(rig):
-    seq = joints_from_rig(rig, np.zeros((1, 24)), "openxr")
+    seq = joints_from_rig(rig, np.zeros((1, len(rig.dofs.names))), "openxr")
     rot = Rotation.from_quat(seq.orientations[0]).as_matrix()
     assert np.allclose(np.linalg.det(rot), 1.0)
     bones = bone_directions(rig)
@@ -302,7 +302,7 @@ def test_joints_from_rig_frames_follow_the_convention(rig):
     mc, mm = (list(rig.joint_names).index(n) + 1 for n in ("middle_cmc", "middle_mp"))
     np.testing.assert_allclose(seq.positions[0, 0], 0.5 * (seq.positions[0, mc]
                                                            + seq.positions[0, mm]))
-    marks = joints_from_rig(rig, np.zeros((1, 24)), "mediapipe")
+    marks = joints_from_rig(rig, np.zeros((1, len(rig.dofs.names))), "mediapipe")
     assert marks.orientations is None and np.allclose(marks.positions[0].mean(axis=0), 0.0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -316,7 +316,7 @@ def test_any_recording_gives_angles_within_limits(rig):
     a recording whose joints all coincide is refused, naming it."""
     rng = np.random.default_rng(0)
     for family in ("webxr", "openxr", "mediapipe"):
-        seq = joints_from_rig(rig, np.zeros((6, 24)), family)
+        seq = joints_from_rig(rig, np.zeros((6, len(rig.dofs.names))), family)
         seq.positions = rng.normal(0.0, 0.05, seq.positions.shape)
         seq.positions[3:, 3:] = seq.positions[3:, 3:4]
         got = solve(rig, seq, smooth=(1.0, 0.1))

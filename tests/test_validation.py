@@ -224,7 +224,7 @@ USD_CORRUPTIONS = [
      "expected 81 (one per key: the sum of hand:sweep:keyCounts)"),
     (_set("hand:sweep:keyCounts", Vt.IntArray([14, 17, 17, 3, 31])), "hand:sweep:keyCounts",
      "needs >= 4"),
-    (_set("hand:dof:names", ["bogus"] * 24), "hand:dof:names", "unknown DOF name"),
+    (_set("hand:dof:names", ["bogus"] * 25), "hand:dof:names", "unknown DOF name"),
     (_set("hand:schemaVersion", 7), "hand:schemaVersion", "newer than this usdhand"),
     (_set("hand:frame:origin", (np.nan, 0.0, 0.0)), "hand:frame:origin", "NaN or infinite"),
     (_set("faceVertexIndices", Vt.IntArray([0, 1, 99999])), "faceVertexCounts", "indices"),
@@ -283,7 +283,7 @@ def test_info_summarizes_a_baked_rig(files, capsys):
     out = capsys.readouterr().out
     rig = read_rig(_mesh(files / "baked.usdc"))
     assert f"prim {MESH}: {rig.n_points} vertices" in out
-    assert "left hand" in out and "25 joints" in out and "24 DOFs" in out
+    assert "left hand" in out and "25 joints" in out and "25 DOFs" in out
     assert "wrist > index_cmc > index_mp > index_pip > index_dip > index_tip" in out
     for k, s in enumerate(rig.sweeps):
         assert f"{s.name}: {len(s.positions)} keys, {int(np.sum(rig.weights[:, k] > 0))} " \

@@ -21,13 +21,13 @@ def small_rig(side: str = "right"):
 
 
 def random_angles(rig, frames: int, seed: int) -> np.ndarray:
-    """(frames, 24) uniform random angles within the rig's limits."""
+    """(frames, 25) uniform random angles within the rig's limits."""
     rng = np.random.default_rng(seed)
     return rng.uniform(rig.dofs.lower, rig.dofs.upper, size=(frames, len(rig.dofs.names)))
 
 
 def smooth_angles(rig, frames: int, fps: float, seed: int) -> np.ndarray:
-    """(frames, 24) sinusoids at 0.3-0.8 Hz over 60% of each DOF's range (wrist still)."""
+    """(frames, 25) sinusoids at 0.3-0.8 Hz over 60% of each DOF's range (wrist still)."""
     rng = np.random.default_rng(seed)
     t = np.arange(frames) / fps
     lo, hi = rig.dofs.lower, rig.dofs.upper
@@ -63,12 +63,12 @@ def proportions(rig, factors: dict[str, float], first_bone: int = 0):
 
 def pinch_pose(rig, index_pose) -> tuple[np.ndarray, float]:
     """Thumb angles putting the thumb tip on the index tip of ``index_pose`` (MP flex, MP
-    abduction, PIP, DIP), within the limits: (angles (24,), the gap left in mm)."""
+    abduction, PIP, DIP), within the limits: (angles (25,), the gap left in mm)."""
     d = rig.dofs
     names = list(rig.joint_names)
     thumb = [d.index(n) for n in ("thumb_cmc_flex", "thumb_cmc_abd", "thumb_mp_flex",
                                   "thumb_ip_flex")]
-    base = np.zeros(24)
+    base = np.zeros(len(rig.dofs.names))
     base[[d.index(f"index_{k}") for k in ("mp_flex", "mp_abd", "pip_flex", "dip_flex")]] = \
         index_pose
     ti, ii = names.index("thumb_tip"), names.index("index_tip")

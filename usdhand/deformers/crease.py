@@ -36,7 +36,7 @@ class CreaseDeformer(Deformer):
         self.mp_max = rig.creases.mp_max
 
     def depths(self, angles: np.ndarray) -> np.ndarray:
-        """WrkDepth (F, n) of the crease vertices for clamped angles (F, 24), eq. (4)."""
+        """WrkDepth (F, n) of the crease vertices for clamped angles (F, 25), eq. (4)."""
         return working_depth(self.max_depth, self.weights, angles[:, self.dofs], self.mp_max)
 
     def deform(self, batch: FrameBatch) -> np.ndarray:

@@ -60,7 +60,7 @@ class DeformerStack:
 
     def batches(self, angles: np.ndarray, times=None, batch: int | None = None,
                 threads: int | None = None) -> Iterator[tuple[slice, np.ndarray]]:
-        """Yield (frame slice, points (f, N, 3)) over angles (F, 24), clamping to the limits,
+        """Yield (frame slice, points (f, N, 3)) over angles (F, 25), clamping to the limits,
         in order; consecutive batches are deformed on ``threads`` threads at once (default
         :func:`deform_threads`; the results do not depend on it), ``batch`` frames each
         (default :data:`BATCH` per thread, docs/performance.md).
@@ -119,7 +119,7 @@ class DeformerStack:
 
     def evaluate(self, angles: np.ndarray | Mapping[str, float], times=None,
                  where: str = "angles") -> np.ndarray:
-        """All frames at once: angles (F, 24) or a {dof: degrees} dict -> (F, N, 3).
+        """All frames at once: angles (F, 25) or a {dof: degrees} dict -> (F, N, 3).
 
         None, non-numbers, a wrong shape or NaN/inf angles are a
         :class:`~usdhand.rig.pose.PoseError` naming ``where``, the DOF and the frame."""
@@ -132,7 +132,7 @@ class DeformerStack:
 
 def deform(rig, angles: np.ndarray | Mapping[str, float],
            deformers: list[str] | None = None) -> np.ndarray:
-    """Deformed points of ``rig`` for one pose (dict of DOF degrees) or a batch (F, 24) of
+    """Deformed points of ``rig`` for one pose (dict of DOF degrees) or a batch (F, 25) of
     degrees in ``rig.dofs.names`` order -> (F, N, 3), by the stages ``deformers`` (default:
     the rig's own stack). Angles that are not finite numbers of that shape raise
     :class:`~usdhand.rig.pose.PoseError` naming the DOF and the frame."""

@@ -1,7 +1,8 @@
 """Forward kinematics of the hand skeleton, batched over frames (paper section 2.1, 2.6).
 
 Each joint j rotates its bone (and everything distal) about its rest position p_j by a local
-rotation given in rest-world axes: G_j(x) = G_parent(p_j + R_j (x - p_j)). Transforms are
+rotation given in rest-world axes (flexion, abduction and the bone's axial rotation,
+:func:`local_rotations`): G_j(x) = G_parent(p_j + R_j (x - p_j)). Transforms are
 returned as (rotation, translation) pairs with x' = rotation @ x + translation.
 """
 from __future__ import annotations
@@ -12,13 +13,22 @@ from usdhand.geometry.rotations import axis_angle_matrices
 
 
 def local_rotations(flex_axes: np.ndarray, abd_axes: np.ndarray, flex_deg: np.ndarray,
-                    abd_deg: np.ndarray) -> np.ndarray:
-    """R_j = Rot(flex axis, flex) @ Rot(abduction axis, abd) per frame and joint -> (F, J, 3, 3)."""
+                    abd_deg: np.ndarray, twist_axes: np.ndarray, twist_deg: np.ndarray
+                    ) -> np.ndarray:
+    """R_j = Rot(flex axis, flex) @ Rot(abduction axis, abd) @ Rot(twist axis, twist) per frame
+    and joint -> (F, J, 3, 3): the bone turns about its own long axis (the twist axis, at
+    rest) first, so its direction depends on flexion and abduction alone. The twist factor is
+    applied only where its angle is not 0 (a pose without it costs no float change)."""
     rf = axis_angle_matrices(np.broadcast_to(flex_axes, flex_deg.shape + (3,)),
                              np.radians(flex_deg))
     ra = axis_angle_matrices(np.broadcast_to(abd_axes, abd_deg.shape + (3,)),
                              np.radians(abd_deg))
-    return rf @ ra
+    local = rf @ ra
+    turned = twist_deg != 0.0
+    if np.any(turned):
+        axes = np.broadcast_to(twist_axes, twist_deg.shape + (3,))[turned]
+        local[turned] = local[turned] @ axis_angle_matrices(axes, np.radians(twist_deg[turned]))
+    return local
 
 
 def forward_kinematics(parents: np.ndarray, positions: np.ndarray,

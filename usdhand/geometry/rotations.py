@@ -137,6 +137,20 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
     return np.asarray(q, dtype=np.float64) * np.array([1.0, -1.0, -1.0, -1.0])
 
 
+def euler_z(q: np.ndarray) -> np.ndarray:
+    """The third angle c (radians) of the intrinsic X-Y-Z Euler decomposition of unit
+    quaternions (..., 4) (w, x, y, z), R(q) = Rx(a) Ry(b) Rz(c) (:func:`euler_xy` gives a
+    and b): the first row of Rx(a) Ry(b) Rz(c) is (cos b cos c, -cos b sin c, sin b), so
+    c = atan2(-R01, R00) in [-pi, pi]; 0 at gimbal lock (cos b < 1e-9), as scipy takes it."""
+    q = np.asarray(q, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    r00 = 1.0 - 2.0 * (y * y + z * z)
+    r01 = 2.0 * (x * y - w * z)
+    r12 = 2.0 * (y * z - w * x)
+    r22 = 1.0 - 2.0 * (x * x + y * y)
+    return np.where(np.hypot(r12, r22) < 1e-9, 0.0, np.arctan2(-r01, r00))
+
+
 def euler_xy(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """First two angles (radians) of the intrinsic X-Y-Z Euler decomposition of unit
     quaternions (..., 4) (w, x, y, z): R(q) = Rx(a) Ry(b) Rz(c); c is dropped.

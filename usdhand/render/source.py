@@ -84,7 +84,7 @@ class RenderSource:
         return np.array(xf, dtype=np.float64)
 
     def angles(self, times: list[float | None]) -> np.ndarray:
-        """(F, 24) pose angles at ``times`` (zeros for the rest)."""
+        """(F, 25) pose angles at ``times`` (zeros for the rest)."""
         if times == [REST] or not pose_times(self.prim):
             return np.zeros((len(times), len(self.rig.dofs.names)))
         return read_pose(self.prim, times, self.rig)
@@ -106,7 +106,7 @@ class RenderSource:
 
 def rig_guides(rig: HandRig, angles: np.ndarray,
                worlds: list[np.ndarray] | None = None) -> list[GuideGeometry]:
-    """Every guide kind of the rig posed by ``angles`` (F, 24), as triangles per frame, mapped
+    """Every guide kind of the rig posed by ``angles`` (F, 25), as triangles per frame, mapped
     by the row-vector 4x4 ``worlds`` (default: the mesh's own space)."""
     per_kind = guide_points(rig, angles)
     out = []

@@ -9,7 +9,7 @@ import numpy as np
 from usdhand.errors import UsdhandError
 from usdhand.geometry.kernels.posing import Bones, Keys, Skeleton, posed_bones, posed_keys
 from usdhand.rig.keys import SweepKeys
-from usdhand.rig.skeleton import DOF_NAMES, DofTable
+from usdhand.rig.skeleton import DOF_KINDS, DOF_NAMES, DofTable
 
 CLAMP_SILENT = 1e-3
 """Degrees beyond a limit that are clamped without a warning."""
@@ -21,7 +21,7 @@ class PoseError(UsdhandError):
 
 def angles_array(dofs: Sequence[str], values, where: str = "pose",
                  times: Sequence[float] | None = None) -> np.ndarray:
-    """Reorder angles given for ``dofs`` (F, len(dofs)) into the full DOF order (F, 24).
+    """Reorder angles given for ``dofs`` (F, len(dofs)) into the full DOF order (F, 25).
 
     Missing DOFs are 0; unknown names, values that are not numbers, a wrong shape and
     non-finite values are :class:`PoseError` naming ``where``, the DOF and the frame (its
@@ -84,7 +84,7 @@ def _first(a: np.ndarray):
 
 
 def angles_from_mapping(pose: Mapping[str, float], where: str = "pose") -> np.ndarray:
-    """A {dof: degrees} dict -> (1, 24)."""
+    """A {dof: degrees} dict -> (1, 25)."""
     for dof, v in pose.items():
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
             raise PoseError(f"{where}: {dof} = {v!r} is not a number (degrees)")
@@ -92,8 +92,8 @@ def angles_from_mapping(pose: Mapping[str, float], where: str = "pose") -> np.nd
 
 
 def pose_angles(angles, where: str = "pose") -> np.ndarray:
-    """The (F, 24) angles of an API pose: a {dof: degrees} dict, or an array (24,) or
-    (F, 24) in :data:`DOF_NAMES` order, checked by :func:`angles_array`."""
+    """The (F, 25) angles of an API pose: a {dof: degrees} dict, or an array (25,) or
+    (F, 25) in :data:`DOF_NAMES` order, checked by :func:`angles_array`."""
     if isinstance(angles, Mapping):
         return angles_from_mapping(angles, where)
     return angles_array(DOF_NAMES, angles, where)
@@ -101,7 +101,7 @@ def pose_angles(angles, where: str = "pose") -> np.ndarray:
 
 def clamp_angles(table: DofTable, angles: np.ndarray,
                  times: Sequence[float] | None = None) -> np.ndarray:
-    """Clamp (F, 24) angles to the rig's limits, warning once per DOF with the first time
+    """Clamp (F, 25) angles to the rig's limits, warning once per DOF with the first time
     (excesses below ``CLAMP_SILENT`` degrees, round-off of converted poses, clamp silently)."""
     clamped = np.clip(angles, table.lower, table.upper)
     excess = np.abs(clamped - angles) > CLAMP_SILENT
@@ -114,17 +114,27 @@ def clamp_angles(table: DofTable, angles: np.ndarray,
     return clamped
 
 
-def pose_skeleton(rig, angles: np.ndarray) -> Bones:
-    """Forward kinematics for clamped angles (F, 24) -> joint rotations, translations
-    (:func:`usdhand.geometry.kernels.posing.posed_bones`)."""
+def joint_angles(rig, angles: np.ndarray) -> dict[str, np.ndarray]:
+    """{kind: (F, J) degrees per joint} of DOF angles (F, D) in ``rig.dofs.names`` order, for
+    each of :data:`~usdhand.rig.skeleton.DOF_KINDS` (0 where a joint has no such DOF)."""
     frames, nj = len(angles), len(rig.joint_names)
-    flex = np.zeros((frames, nj))
-    abd = np.zeros((frames, nj))
     t = rig.dofs
-    np.add.at(flex, (slice(None), t.joints[t.is_flex]), angles[:, t.is_flex])
-    np.add.at(abd, (slice(None), t.joints[~t.is_flex]), angles[:, ~t.is_flex])
-    return posed_bones(Skeleton(rig.parents, rig.joint_positions, rig.axes.flex, rig.axes.abd),
-                       flex, abd)
+    out = {}
+    for kind in DOF_KINDS:
+        a = np.zeros((frames, nj))
+        sel = t.of_kind(kind)
+        np.add.at(a, (slice(None), t.joints[sel]), angles[:, sel])
+        out[kind] = a
+    return out
+
+
+def pose_skeleton(rig, angles: np.ndarray) -> Bones:
+    """Forward kinematics for clamped angles (F, D) -> joint rotations, translations
+    (:func:`usdhand.geometry.kernels.posing.posed_bones`)."""
+    a = joint_angles(rig, angles)
+    ax = rig.axes
+    return posed_bones(Skeleton(rig.parents, rig.joint_positions, ax.flex, ax.abd, ax.twist),
+                       a["flex"], a["abd"], a["rot"])
 
 
 def concatenated_keys(sweeps: Sequence[SweepKeys]) -> SweepKeys:

@@ -50,7 +50,7 @@ def _ease(s: np.ndarray) -> np.ndarray:
 
 
 def preset_angles(name: str, frames: int) -> np.ndarray:
-    """(frames, 24) angles of preset ``name`` sampled on ``frames`` evenly spaced frames."""
+    """(frames, 25) angles of preset ``name`` sampled on ``frames`` evenly spaced frames."""
     if name not in PRESETS:
         raise UsdhandError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}")
     if frames < 2:

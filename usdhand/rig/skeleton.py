@@ -17,16 +17,20 @@ from usdhand.errors import UsdhandError
 JOINT_INDEX = {n: i for i, n in enumerate(JOINT_NAMES)}
 
 DOF_NAMES: tuple[str, ...] = (
-    "thumb_cmc_flex", "thumb_cmc_abd", "thumb_mp_flex", "thumb_ip_flex",
+    "thumb_cmc_flex", "thumb_cmc_abd", "thumb_cmc_rot", "thumb_mp_flex", "thumb_ip_flex",
     *(f"{f}_{d}" for f in FINGERS[1:] for d in ("mp_flex", "mp_abd", "pip_flex", "dip_flex")),
     "ring_cmc_flex", "little_cmc_flex", "wrist_flex", "wrist_dev",
 )
-"""The fixed pose interface (`hand:pose:dofs`, docs/usd-schema.md)."""
+"""The fixed pose interface (`hand:pose:dofs`, docs/usd-schema.md). Each name is a joint and a
+kind: ``flex`` (flexion), ``abd`` (abduction; wrist: deviation) or ``rot`` (the axial rotation
+of the joint's bone about its own long axis: only the thumb's CMC, opposition)."""
 
 # Anatomical ranges in degrees from a straight hand (flexion positive), after the usual
-# clinical tables (AAOS); the rig's limits are these minus the rest pose's own flexion.
+# clinical tables (AAOS); the rig's limits are these minus the rest pose's own flexion. The
+# thumb metacarpal's axial rotation: -10 (supination) to 45 (pronation, opposition) degrees.
 ANATOMICAL_LIMITS: dict[str, tuple[float, float]] = {
     "thumb_cmc_flex": (-20.0, 50.0), "thumb_cmc_abd": (-20.0, 60.0),
+    "thumb_cmc_rot": (-10.0, 45.0),
     "thumb_mp_flex": (-10.0, 65.0), "thumb_ip_flex": (-15.0, 85.0),
     "mp_flex": (-30.0, 100.0), "mp_abd": (-20.0, 20.0),
     "pip_flex": (-5.0, 115.0), "dip_flex": (-10.0, 90.0),
@@ -35,10 +39,16 @@ ANATOMICAL_LIMITS: dict[str, tuple[float, float]] = {
 }
 
 
+DOF_KINDS: tuple[str, ...] = ("flex", "abd", "rot")
+"""The kinds of DOF, in the order a joint's local rotation applies them right to left
+(:func:`usdhand.geometry.kinematics.local_rotations`)."""
+
+
 def dof_joint(dof: str) -> tuple[str, str]:
-    """Split a DOF name into its joint and kind: ``index_mp_abd`` -> (``index_mp``, ``abd``)."""
+    """Split a DOF name into its joint and kind: ``index_mp_abd`` -> (``index_mp``, ``abd``);
+    ``wrist_dev`` is the wrist's ``abd``."""
     joint, kind = dof.rsplit("_", 1)
-    return joint, ("flex" if kind == "flex" else "abd")
+    return joint, (kind if kind in ("flex", "rot") else "abd")
 
 
 @dataclass
@@ -103,13 +113,37 @@ def _child(name: str) -> str | None:
 
 @dataclass
 class JointAxes:
-    """Per-joint rest axes: flexion axis, abduction axis, and the palm-side direction of the
-    bone (where flexion moves it). Zero rows where a joint has no such DOF."""
+    """Per-joint rest axes: flexion axis, abduction axis, the palm-side direction of the
+    bone (where flexion moves it), the rest flexion, and the axial rotation axis
+    (:func:`twist_axes`, derived, not stored). Zero rows where a joint has no such DOF."""
 
     flex: np.ndarray
     abd: np.ndarray
     palm_side: np.ndarray
     rest_flex_deg: np.ndarray
+    twist: np.ndarray
+
+
+TWIST_JOINTS: tuple[str, ...] = ("thumb_cmc",)
+"""The joints with an axial rotation DOF (``rot``)."""
+
+
+def twist_axes(joints: np.ndarray, palm_side: np.ndarray, palm_normal: np.ndarray
+               ) -> np.ndarray:
+    """(J, 3) the axial rotation axis of each joint of :data:`TWIST_JOINTS`, zero elsewhere.
+
+    The axis is the bone's own long axis (the joint to its child, at rest), signed so that a
+    positive rotation turns the pad of the digit (the palm side of its next joint) toward the
+    palm and the fingers, i.e. out of the palm normal's side: opposition of the thumb, on a
+    right and a left hand alike (the sign follows the geometry, not the handedness).
+    """
+    out = np.zeros((len(JOINT_NAMES), 3))
+    for name in TWIST_JOINTS:
+        i, c = JOINT_INDEX[name], JOINT_INDEX[_child(name)]
+        b = _unit(joints[c] - joints[i])
+        turn = np.cross(b, palm_side[c]).dot(palm_normal)  # + when +b turns the pad outward
+        out[i] = -b if turn > 0 else b
+    return out
 
 
 def joint_axes(joints: np.ndarray, frame: HandFrame) -> JointAxes:
@@ -169,35 +203,55 @@ def joint_axes(joints: np.ndarray, frame: HandFrame) -> JointAxes:
     flex[w] = _unit(np.cross(fd, n))
     abd[w] = n if np.cross(n, fd).dot(-radial) > 0 else -n
     side_dir[w] = n
-    return JointAxes(flex, abd, side_dir, rest)
+    return JointAxes(flex, abd, side_dir, rest, twist_axes(joints, side_dir, n))
 
 
 @dataclass
 class DofTable:
-    """The rig's degrees of freedom: names, joint index, kind, and limits in degrees."""
+    """The rig's degrees of freedom: names, joint index, kind (:data:`DOF_KINDS`), and limits
+    in degrees."""
 
     names: tuple[str, ...]
     joints: np.ndarray
-    is_flex: np.ndarray
+    kinds: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
 
     def index(self, name: str) -> int:
         return self.names.index(name)
 
+    @property
+    def is_flex(self) -> np.ndarray:
+        return self.kinds == "flex"
 
-def dof_table(axes: JointAxes) -> DofTable:
-    """Limits: anatomical ranges shifted by the rest pose's own flexion, always containing 0."""
-    joints, is_flex, lower, upper = [], [], [], []
+    def of_kind(self, kind: str) -> np.ndarray:
+        """(D,) bool: the DOFs of ``kind``."""
+        return self.kinds == kind
+
+
+def default_limits(dof: str, rest_flex_deg: np.ndarray) -> tuple[float, float]:
+    """A DOF's limits: its anatomical range shifted by the rest pose's own flexion, always
+    containing 0 (the rest pose is always reachable)."""
+    joint, kind = dof_joint(dof)
+    key = dof if dof in ANATOMICAL_LIMITS else dof.split("_", 1)[1]
+    lo, hi = ANATOMICAL_LIMITS[key]
+    shift = rest_flex_deg[JOINT_INDEX[joint]] if kind == "flex" else 0.0
+    return min(lo - shift, 0.0), max(hi - shift, 0.0)
+
+
+def dof_table(axes: JointAxes, stored: dict[str, tuple[float, float]] | None = None
+              ) -> DofTable:
+    """The table of :data:`DOF_NAMES`: the ``stored`` limits where given ({name: (lower,
+    upper)}, a rig's own), else :func:`default_limits` (a rig stored before a DOF was added
+    gets it with its anatomical range)."""
+    stored = stored or {}
+    joints, kinds, lower, upper = [], [], [], []
     for dof in DOF_NAMES:
         joint, kind = dof_joint(dof)
-        i = JOINT_INDEX[joint]
-        key = dof if dof in ANATOMICAL_LIMITS else dof.split("_", 1)[1]
-        lo, hi = ANATOMICAL_LIMITS[key]
-        shift = axes.rest_flex_deg[i] if kind == "flex" else 0.0
-        joints.append(i)
-        is_flex.append(kind == "flex")
-        lower.append(min(lo - shift, 0.0))  # the rest pose is always reachable
-        upper.append(max(hi - shift, 0.0))
-    return DofTable(DOF_NAMES, np.array(joints), np.array(is_flex), np.array(lower),
+        lo, hi = stored[dof] if dof in stored else default_limits(dof, axes.rest_flex_deg)
+        joints.append(JOINT_INDEX[joint])
+        kinds.append(kind)
+        lower.append(lo)
+        upper.append(hi)
+    return DofTable(DOF_NAMES, np.array(joints), np.array(kinds), np.array(lower),
                     np.array(upper))

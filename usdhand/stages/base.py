@@ -17,7 +17,7 @@ import numpy as np
 class FrameBatch:
     """What every stage sees for a batch of frames.
 
-    ``angles`` (F, 24) clamped DOF angles in degrees; ``rotations`` (F, J, 3, 3) and
+    ``angles`` (F, 25) clamped DOF angles in degrees; ``rotations`` (F, J, 3, 3) and
     ``translations`` (F, J, 3) the posed joints; ``points`` (F, N, 3) the result of the
     previous stages (the rest points broadcast, before the first); ``memo`` values derived
     from the pose alone that several stages share (see :meth:`once`).

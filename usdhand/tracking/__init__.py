@@ -4,7 +4,7 @@
 
     from usdhand import tracking
     seq = tracking.read("hand.json")              # WebXR/OpenXR poses, MediaPipe, CSV
-    result = tracking.solve(rig, seq)             # result.angles: (F, 24) degrees
+    result = tracking.solve(rig, seq)             # result.angles: (F, 25) degrees
     tracking.write("out.json", tracking.joints_from_rig(rig, result.angles), "webxr-hand")
 """
 from __future__ import annotations

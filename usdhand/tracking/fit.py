@@ -27,14 +27,15 @@ The residuals (all in rig units, so one weighting fits any hand size) are
 On exact data of the rig's own proportions every residual is 0 at the direction solution.
 The Jacobian is analytic: a revolute DOF with
 posed axis w through the posed joint c moves a joint x below it by w x (x - c) per radian
-(the flexion axis turns with the parent bone, the abduction axis with the joint's own,
-:func:`usdhand.geometry.kinematics.local_rotations`).
+(:meth:`PositionFit.posed_axes`, :func:`usdhand.geometry.kinematics.local_rotations`).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from usdhand.anatomy import FINGERS
+from usdhand.geometry.rotations import axis_angle_matrices
+from usdhand.rig.pose import joint_angles
 from usdhand.tracking.rigjoints import posed_joints
 
 FIXED_DOFS = ("wrist_flex", "wrist_dev")
@@ -102,7 +103,7 @@ class PositionFit:
         self.start = None
 
     def full(self, x: np.ndarray) -> np.ndarray:
-        """All DOFs (F, 24) from the free ones (F, D)."""
+        """All DOFs (F, 25) from the free ones (F, D)."""
         a = np.zeros((len(x), len(self.rig.dofs.names)))
         a[:, self.free] = x
         return a
@@ -115,10 +116,7 @@ class PositionFit:
         dofs = rig.dofs
         j = dofs.joints[self.free]
         parent = np.asarray(rig.parents)[j]
-        flex = dofs.is_flex[self.free]
-        axis_rest = np.where(flex[:, None], rig.axes.flex[j], rig.axes.abd[j])
-        turn = np.where(flex[None, :, None, None], rot[:, np.maximum(parent, 0)], rot[:, j])
-        axes = np.einsum("fdab,db->fda", turn, axis_rest)  # (F, D, 3)
+        axes = self.posed_axes(x, rot)
         r_idx, c_idx = self.pattern
         lever = pos[:, self.rows[r_idx]] - pos[:, j[c_idx]]  # (F, nnz, 3)
         d = np.cross(axes[:, c_idx], lever) * (np.pi / 180.0)
@@ -137,8 +135,30 @@ class PositionFit:
                                         (nf, len(self.free), len(self.free))))
         return np.concatenate(res, axis=1), np.concatenate(jacs, axis=1)
 
+    def posed_axes(self, x: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """(F, D, 3) each free DOF's posed axis at free angles x (F, D) with bone rotations
+        ``rot`` (F, J, 3, 3): R_j = Rot(f) Rot(a) Rot(t) turns the flexion axis with the
+        parent bone, the abduction axis with the parent and the flexion (the joint's bone
+        untwisted), the twist axis with the joint's own bone."""
+        rig, dofs = self.rig, self.rig.dofs
+        j = dofs.joints[self.free]
+        kind = dofs.kinds[self.free]
+        parent = np.asarray(rig.parents)[j]
+        ax = rig.axes
+        axis_rest = np.select([kind[:, None] == "flex", kind[:, None] == "abd"], [ax.flex[j], ax.abd[j]],
+                              ax.twist[j])
+        flex = kind == "flex"
+        turn = np.where(flex[None, :, None, None], rot[:, np.maximum(parent, 0)], rot[:, j])
+        axes = np.einsum("fdab,db->fda", turn, axis_rest)
+        twist = joint_angles(rig, self.full(x))["rot"]  # (F, J)
+        for d in np.flatnonzero((kind == "abd") & np.any(twist[:, j] != 0.0, axis=0)):
+            back = axis_angle_matrices(np.broadcast_to(ax.twist[j[d]], (len(x), 3)),
+                                       -np.radians(twist[:, j[d]]))
+            axes[:, d] = np.einsum("fab,fbc,c->fa", rot[:, j[d]], back, ax.abd[j[d]])
+        return axes
+
     def solve(self, start: np.ndarray, max_steps: int = MAX_STEPS) -> np.ndarray:
-        """In-limit angles (F, 24) fitted from ``start`` (F, 24) (see the module doc)."""
+        """In-limit angles (F, 25) fitted from ``start`` (F, 25) (see the module doc)."""
         lo, hi = self.lower, self.upper
         x = np.clip(start[:, self.free], lo, hi)
         self.start = x.copy()

@@ -23,6 +23,7 @@ from scipy.spatial.transform import Rotation
 from usdhand.errors import TrackingError
 from usdhand.tracking.jointnames import RIG_NAMES
 from usdhand.tracking.poses import quaternion_matrices
+from usdhand.tracking.rigjoints import rest_frames
 from usdhand.tracking.sequence import HandSequence
 
 PALM_JOINTS: tuple[str, ...] = ("wrist", "thumb_cmc", "index_cmc", "middle_cmc", "ring_cmc",
@@ -40,7 +41,10 @@ class HandSpace:
     the family has no such joint; ``observed`` (25,) which rig joints the family has;
     ``scale``: rig units per metre of the recording (the rig's bone lengths over the
     tracked ones); ``palm`` (F, 3, 3) and ``origin`` (F, 3): the palm's rotation and
-    translation into the (scaled) tracker space, x_tracker * scale = palm @ x + origin.
+    translation into the (scaled) tracker space, x_tracker * scale = palm @ x + origin;
+    ``bones`` (F, 25, 3, 3): with orientations, each tracked joint's bone rotation from the
+    rig's rest frame of that joint (:func:`~usdhand.tracking.rigjoints.rest_frames`) in this
+    space, NaN where the family has no such joint; None without.
     """
 
     targets: np.ndarray
@@ -48,6 +52,7 @@ class HandSpace:
     scale: float
     palm: np.ndarray
     origin: np.ndarray
+    bones: np.ndarray | None = None
 
 
 def mirrored(seq: HandSequence) -> HandSequence:
@@ -131,11 +136,29 @@ def hand_space(rig, seq: HandSequence, use_orientations: bool = True) -> HandSpa
     palm_ids = [names.index(n) for n in PALM_JOINTS if observed[names.index(n)]]
     rest = np.asarray(rig.joint_positions, np.float64)
     palm = kabsch(rest[palm_ids], pos[:, palm_ids])
+    bones = None
     if use_orientations and seq.orientations is not None:
         w = RIG_NAMES[seq.family].index("wrist")
         wrist = quaternion_matrices(seq.orientations[:, w])
         offset = Rotation.from_matrix(np.swapaxes(wrist, 1, 2) @ palm).mean().as_matrix()
         palm = wrist @ offset
+        bones = tracked_bones(rig, seq, palm)
     origin = pos[:, palm_ids].mean(axis=1) - palm @ rest[palm_ids].mean(axis=0)
     targets = np.einsum("fba,fjb->fja", palm, pos - origin[:, None])
-    return HandSpace(targets, observed, scale, palm, origin)
+    return HandSpace(targets, observed, scale, palm, origin, bones)
+
+
+def tracked_bones(rig, seq: HandSequence, palm: np.ndarray) -> np.ndarray:
+    """(F, 25, 3, 3) the bone rotation of each rig joint the recording orients: its tracked
+    frame carried into the rig's hand space (palm^T Q) times the rig's rest frame of the
+    joint transposed (a posed joint frame is its bone's rotation times its rest frame); NaN
+    where the family has no such joint."""
+    names = list(rig.joint_names)
+    out = np.full((seq.n_frames, len(names), 3, 3), np.nan)
+    rest = rest_frames(rig)
+    for k, n in enumerate(RIG_NAMES[seq.family]):
+        if n is not None:
+            j = names.index(n)
+            q = quaternion_matrices(seq.orientations[:, k])
+            out[:, j] = np.swapaxes(palm, 1, 2) @ q @ rest[j].T
+    return out

@@ -51,7 +51,7 @@ def rest_frames(rig) -> np.ndarray:
 
 def posed_joints(rig, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Posed positions (F, J, 3) in rig units and bone rotations (F, J, 3, 3) of in-limit
-    angles (F, 24)."""
+    angles (F, 25)."""
     rot, trans = pose_skeleton(rig, angles)
     pos = np.einsum("fjab,jb->fja", rot, np.asarray(rig.joint_positions, np.float64)) + trans
     return pos, rot
@@ -59,7 +59,7 @@ def posed_joints(rig, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def joints_from_rig(rig, angles, family: str = "webxr", times=None,
                     fps: float = 90.0) -> HandSequence:
-    """The rig posed by ``angles`` ((F, 24) degrees in ``rig.dofs.names`` order, or a dict;
+    """The rig posed by ``angles`` ((F, 25) degrees in ``rig.dofs.names`` order, or a dict;
     clamped to the limits) as a ``family`` tracking sequence in metres: the rig's joints in
     the rig's own space (``webxr``/``openxr``, with the joint frames as orientations; OpenXR's
     ``palm`` halfway along the middle metacarpal with its frame) or ``mediapipe`` landmarks

@@ -3,7 +3,9 @@
 1. The recording is put in the rig's rest hand space (:mod:`usdhand.tracking.handspace`):
    scaled to the rig's bone lengths, its palm carried onto the rig's.
 2. The direction solution (:mod:`usdhand.tracking.directions`): each joint's flexion and
-   abduction from its tracked bone direction in the rig's frame of the parent bone.
+   abduction from its tracked bone direction in the rig's frame of the parent bone; the
+   thumb metacarpal's axial rotation from its tracked frame, or from the thumb's joints
+   beyond it when there are only positions.
 3. The position fit (:mod:`usdhand.tracking.fit`): bounded least squares on the joint and
    fingertip positions and the thumb-to-fingertip contacts from there, held near the
    direction solution, so contacts survive other proportions and free fingers keep their
@@ -36,7 +38,7 @@ FIT_CHUNK = 4096
 class Solution:
     """What :func:`solve` returns.
 
-    ``times`` (F,) seconds; ``angles`` (F, 24) degrees in ``rig.dofs.names`` order, within
+    ``times`` (F,) seconds; ``angles`` (F, 25) degrees in ``rig.dofs.names`` order, within
     the rig's limits; ``tip_error_mm`` (F, 5) each fingertip's distance (thumb first) from
     its scaled tracked place, millimetres at the rig's size; ``filled_frames``: frames in
     which the recording had untracked joints (filled); ``scale``: rig units per metre of
@@ -89,15 +91,15 @@ def solve(rig, seq: HandSequence, *, mirror: bool = False, fit: bool = True,
 
     ``mirror``: mirror the recording (the other hand) first; ``fit``: run the position fit
     after the direction solution; ``use_orientations``: take the palm's motion from the
-    wrist's tracked orientation when the recording has orientations (else from the palm
-    joints' positions alone); ``smooth``: (min_cutoff Hz, beta) of a One Euro filter on the
+    wrist's tracked orientation and the thumb metacarpal's axial rotation from its tracked
+    frame when the recording has orientations (else both from positions alone); ``smooth``: (min_cutoff Hz, beta) of a One Euro filter on the
     angles, None for none; ``fps``: resample the recording to this frame rate first.
     """
     seq = check_side(rig, seq, mirror)
     if fps is not None:
         seq = resample(seq, fps)
     space = hand_space(rig, seq, use_orientations)
-    angles = direction_angles(rig, space.targets)
+    angles = direction_angles(rig, space.targets, space.bones)
     if fit:  # in chunks of frames: the fit's arrays grow with frames x DOFs^2
         for s in range(0, len(angles), FIT_CHUNK):
             part = slice(s, s + FIT_CHUNK)

@@ -243,7 +243,7 @@ def guide_kinds(rig: HandRig) -> list[GuideKind]:
 
 def guide_points(rig: HandRig, angles: np.ndarray, posed: FrameBatch | None = None,
                  swept: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Every guide's points for a batch of poses: angles (F, 24) degrees -> {name: (F, n, 3)}.
+    """Every guide's points for a batch of poses: angles (F, 25) degrees -> {name: (F, n, 3)}.
 
     Angles are clamped to the rig's limits silently (the deformer already warned about them).
     A caller that has already posed the batch (the bake) passes its ``posed`` FrameBatch and

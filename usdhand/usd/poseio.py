@@ -11,6 +11,7 @@ from pxr import Sdf, Usd, UsdSkel, Vt
 from usdhand.frames import MAX_FRAMES, check_frame_range
 from usdhand.geometry.rotations import (
     euler_xy,
+    euler_z,
     frame_from_axes,
     matrices_to_quats,
     nearest_rotations,
@@ -47,7 +48,7 @@ def pose_times(prim: Usd.Prim) -> list[float]:
 
 
 def read_pose(prim: Usd.Prim, times: list[float], rig=None) -> np.ndarray:
-    """(F, 24) angles at ``times``: from hand:pose:angles, else from a bound SkelAnimation."""
+    """(F, 25) angles at ``times``: from hand:pose:angles, else from a bound SkelAnimation."""
     attr = prim.GetAttribute("hand:pose:angles")
     where = f"{prim.GetPath()}.hand:pose:angles"
     if attr and (attr.GetNumTimeSamples() or attr.HasAuthoredValue()):
@@ -91,11 +92,11 @@ def _skel_animation(prim: Usd.Prim) -> UsdSkel.Animation | None:
 
 
 def skel_animation_angles(prim: Usd.Prim, rig, times: list[float]) -> np.ndarray:
-    """Convert the bound SkelAnimation's joint rotations to DOF angles (F, 24) in degrees.
+    """Convert the bound SkelAnimation's joint rotations to DOF angles (F, D) in degrees.
 
     Each rig joint's rotation relative to its parent, in rest-world axes, is decomposed as
-    Rot(flex axis, flex) Rot(abduction axis, abd) Rot(bone, twist); twist is dropped (the
-    rig has no twist DOF). The animation's rotations are read once per time; everything
+    Rot(flex axis, flex) Rot(abduction axis, abd) Rot(bone, twist); the twist is the axial
+    rotation DOF where the joint has one (``thumb_cmc_rot``), else dropped. The animation's rotations are read once per time; everything
     after that is array code over (frames, joints) (:func:`~usdhand.geometry.rotations.
     euler_xy` for the angles).
 
@@ -254,12 +255,21 @@ def _read_rotations(anim: UsdSkel.Animation, anim_joints: list[str], times: list
 
 def _angles_from_rotations(rig, setup: _Skeleton, skel_index: np.ndarray, quats: np.ndarray,
                            geom_bind: np.ndarray | None = None) -> np.ndarray:
-    """DOF angles (F, 24) from the animation's unit quaternions (F, A, 4) (w, x, y, z)."""
+    """DOF angles (F, D) from the animation's unit quaternions (F, A, 4) (w, x, y, z): each
+    DOF the angle of its kind in its joint's frame (:func:`_dof_frames`), an axial rotation
+    signed by its axis (the frame's third column is the bone, either way)."""
     t = rig.dofs
-    flex, abd = euler_xy(_dof_rotations(rig, setup, skel_index, quats, geom_bind))
+    q = _dof_rotations(rig, setup, skel_index, quats, geom_bind)
+    flex, abd = euler_xy(q)
+    rot = t.of_kind("rot")
+    twist = np.zeros_like(flex)
+    if np.any(rot):
+        along = np.sign(np.einsum("da,da->d", _dof_frames(rig)[rot, :, 2],
+                                  rig.axes.twist[t.joints[rot]]))
+        twist[rot] = along[:, None] * euler_z(q[rot])
     out = np.zeros((len(quats), len(DOF_NAMES)))
     out[:, [DOF_NAMES.index(n) for n in t.names]] = np.degrees(
-        np.where(t.is_flex[:, None], flex, abd)).T
+        np.where(t.is_flex[:, None], flex, np.where(rot[:, None], twist, abd))).T
     return out
 
 

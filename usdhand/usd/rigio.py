@@ -2,7 +2,8 @@
 
 Stored: what is expensive to recompute (bindings, weights) and what defines the rig (joints,
 axes, limits, keys). Derived at load: key parameters (chord length of the keys), joint
-parameters, DOF joint indices.
+parameters, DOF joint indices and kinds, the axial rotation axes (from the rest joints), and
+the limits of DOFs a rig stored before they were added (their anatomical ranges).
 """
 from __future__ import annotations
 
@@ -15,7 +16,15 @@ from usdhand.geometry.mesh import triangulate
 from usdhand.geometry.rotations import matrices_to_quats, quats_to_matrices
 from usdhand.rig.keys import SweepKeys
 from usdhand.rig.model import SCHEMA_VERSION, HandRig
-from usdhand.rig.skeleton import JOINT_INDEX, DofTable, HandFrame, JointAxes, dof_joint
+from usdhand.rig.skeleton import (
+    DOF_NAMES,
+    JOINT_INDEX,
+    DofTable,
+    HandFrame,
+    JointAxes,
+    dof_table,
+    twist_axes,
+)
 from usdhand.usd.palmio import read_palm, write_palm
 from usdhand.usd.schema import SCHEMA_NAME
 from usdhand.usd.stage import UsdInputError
@@ -151,13 +160,14 @@ def read_unchecked(prim: Usd.Prim) -> HandRig:
         side=str(_get(prim, "hand:side")),
         length=float(_get(prim, "hand:frame:length")),
         palm_width=float(_get(prim, "hand:frame:palmWidth")))
+    positions = _array(prim, "hand:jointRestPositions")
+    palm_side = _array(prim, "hand:jointPalmSide")
+    twist = twist_axes(positions, palm_side, frame.palm_normal) \
+        if positions.shape == (len(JOINT_INDEX), 3) else np.zeros_like(positions)
     axes = JointAxes(_array(prim, "hand:jointFlexAxes"), _array(prim, "hand:jointAbductionAxes"),
-                     _array(prim, "hand:jointPalmSide"), _array(prim, "hand:jointRestFlex"))
-    names = tuple(_get(prim, "hand:dof:names"))
-    dofs = DofTable(names,
-                    np.array([JOINT_INDEX[dof_joint(d)[0]] for d in names]),
-                    np.array([dof_joint(d)[1] == "flex" for d in names]),
-                    _array(prim, "hand:dof:lowerLimits"), _array(prim, "hand:dof:upperLimits"))
+                     palm_side, _array(prim, "hand:jointRestFlex"), twist)
+    dofs = _dofs(tuple(str(d) for d in _get(prim, "hand:dof:names")), axes,
+                 _array(prim, "hand:dof:lowerLimits"), _array(prim, "hand:dof:upperLimits"))
     counts = _array(prim, "hand:sweep:keyCounts", np.int64)
     starts = np.concatenate([[0], np.cumsum(counts)])
     kj = _array(prim, "hand:sweep:keyJoints", np.int64)
@@ -187,13 +197,25 @@ def read_unchecked(prim: Usd.Prim) -> HandRig:
     palm, creases = read_palm(prim, n)
     skin_idx, skin_w = read_skin(prim, n)
     return HandRig(points, joint_names, _array(prim, "hand:jointParents", np.int64),
-                   _array(prim, "hand:jointRestPositions"), axes, frame, dofs, sweeps,
+                   positions, axes, frame, dofs, sweeps,
                    per_vertex("hand:binding:t"), tdh, weights,
                    str(_get(prim, "hand:weights:method")),
                    [str(x) for x in _get(prim, "hand:deformers")], mpu,
                    tuple(str(x) for x in (prim.GetAttribute("hand:sourceJoints").Get() or ())),
                    version, palm, creases, _triangles(prim), skin_indices=skin_idx,
                    skin_weights=skin_w)
+
+
+def _dofs(names: tuple[str, ...], axes: JointAxes, lower: np.ndarray, upper: np.ndarray
+          ) -> DofTable:
+    """The table of :data:`DOF_NAMES` with the stored limits, a DOF the rig does not store
+    (a rig written before it was added) with its default range; names that are unknown,
+    repeat or do not match the limits are kept as stored, for the rig rules to name."""
+    if len(set(names)) == len(names) == len(lower) == len(upper) and \
+            set(names) <= set(DOF_NAMES):
+        return dof_table(axes, dict(zip(names, zip(lower, upper))))
+    n = len(names)
+    return DofTable(names, np.zeros(n, np.int64), np.full(n, "flex"), lower, upper)
 
 
 def read_skin(prim: Usd.Prim, n: int) -> tuple[np.ndarray | None, np.ndarray | None]:

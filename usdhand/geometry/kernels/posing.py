@@ -5,7 +5,8 @@ body behind its function. The three numba bodies share this module's compiled 3x
 (numba's cache of a body is invalidated only by a change of its own file, so they live here).
 
 The bones: each joint j turns its bone, and everything distal, about its rest position p_j by
-the local rotation R_j = Rot(flex axis, flex) Rot(abduction axis, abd) in rest-world axes,
+the local rotation R_j = Rot(flex axis, flex) Rot(abduction axis, abd) Rot(twist axis, twist)
+in rest-world axes (the twist factor only where its angle is not 0),
 G_j(x) = G_parent(p_j + R_j (x - p_j)), parents first. The keys: a key moves rigidly with its
 joint's bone (joint -1: the forearm, fixed); a key with blend b != 1 turns only the fraction b
 of the way (slerp) from the parent bone's rotation to its joint's. The slerp: between keys a
@@ -31,12 +32,14 @@ from usdhand.geometry.rotations import axis_angle, skew, slerp_matrices
 
 class Skeleton(NamedTuple):
     """The rest skeleton: ``parents`` (J,) (-1 at a root, parents before children), the
-    joints' rest ``positions`` (J, 3) and unit ``flex_axes`` and ``abd_axes`` (J, 3)."""
+    joints' rest ``positions`` (J, 3) and unit ``flex_axes``, ``abd_axes`` and ``twist_axes``
+    (J, 3) (zero rows where a joint has no such DOF)."""
 
     parents: np.ndarray
     positions: np.ndarray
     flex_axes: np.ndarray
     abd_axes: np.ndarray
+    twist_axes: np.ndarray
 
 
 class Bones(NamedTuple):
@@ -68,33 +71,40 @@ class Basis(NamedTuple):
     angle: np.ndarray
 
 
-def posed_bones(skeleton: Skeleton, flex: np.ndarray, abd: np.ndarray) -> Bones:
-    """The bones posed by flexion and abduction angles in degrees (F, J): the compiled body
-    when the kernels run (:mod:`.backend`), else the numpy one."""
+def posed_bones(skeleton: Skeleton, flex: np.ndarray, abd: np.ndarray,
+                twist: np.ndarray) -> Bones:
+    """The bones posed by flexion, abduction and axial rotation angles in degrees (F, J):
+    the compiled body when the kernels run (:mod:`.backend`), else the numpy one."""
     if not available():
-        return skeleton_numpy(skeleton, flex, abd)
+        return skeleton_numpy(skeleton, flex, abd, twist)
     frames, joints = flex.shape
     rot, trans = np.empty((frames, joints, 3, 3)), np.empty((frames, joints, 3))
     skeleton_numba(np.asarray(skeleton.parents, np.int64), _float64(skeleton.positions),
-                   _float64(skeleton.flex_axes), _float64(skeleton.abd_axes), np.radians(flex),
-                   np.radians(abd), rot, trans)
+                   _float64(skeleton.flex_axes), _float64(skeleton.abd_axes),
+                   _float64(skeleton.twist_axes), np.radians(flex), np.radians(abd),
+                   np.radians(twist), rot, trans)
     return Bones(rot, trans)
 
 
-def skeleton_numpy(skeleton: Skeleton, flex: np.ndarray, abd: np.ndarray) -> Bones:
+def skeleton_numpy(skeleton: Skeleton, flex: np.ndarray, abd: np.ndarray,
+                   twist: np.ndarray) -> Bones:
     """:func:`posed_bones` in numpy: the local rotations of every frame and joint at once,
     then the tree a level at a time (:mod:`usdhand.geometry.kinematics`)."""
-    local = local_rotations(skeleton.flex_axes, skeleton.abd_axes, flex, abd)
+    local = local_rotations(skeleton.flex_axes, skeleton.abd_axes, flex, abd,
+                            skeleton.twist_axes, twist)
     return Bones(*forward_kinematics(skeleton.parents, skeleton.positions, local))
 
 
 @jit(cache=True, nogil=True)
-def skeleton_numba(parents, positions, flex_axes, abd_axes, flex, abd, rot, trans
-                   ):  # pragma: no cover - compiled
-    """Fills ``rot`` (F, J, 3, 3) and ``trans`` (F, J, 3) for flex and abduction angles in
-    radians (F, J) about the joints' rest axes (J, 3), frame by frame and joint by joint."""
+def skeleton_numba(parents, positions, flex_axes, abd_axes, twist_axes, flex, abd, twist, rot,
+                   trans):  # pragma: no cover - compiled
+    """Fills ``rot`` (F, J, 3, 3) and ``trans`` (F, J, 3) for flex, abduction and twist
+    angles in radians (F, J) about the joints' rest axes (J, 3), frame by frame and joint by
+    joint (the twist factor only where its angle is not 0)."""
     rf = np.empty((3, 3))
     ra = np.empty((3, 3))
+    rt = np.empty((3, 3))
+    turned = np.empty((3, 3))
     local = np.empty((3, 3))
     pivot = np.empty(3)
     for f in range(flex.shape[0]):
@@ -102,6 +112,11 @@ def skeleton_numba(parents, positions, flex_axes, abd_axes, flex, abd, rot, tran
             _rodrigues(rf, flex_axes[j, 0], flex_axes[j, 1], flex_axes[j, 2], flex[f, j])
             _rodrigues(ra, abd_axes[j, 0], abd_axes[j, 1], abd_axes[j, 2], abd[f, j])
             _matmul(local, rf, ra)
+            if twist[f, j] != 0.0:
+                _rodrigues(rt, twist_axes[j, 0], twist_axes[j, 1], twist_axes[j, 2],
+                           twist[f, j])
+                _matmul(turned, local, rt)
+                local[:, :] = turned
             p = positions[j]
             for i in range(3):
                 pivot[i] = p[i] - (local[i, 0] * p[0] + local[i, 1] * p[1] + local[i, 2] * p[2])
