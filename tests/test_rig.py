@@ -56,14 +56,16 @@ def _subtree(j: int) -> set[int]:
 
 
 @pytest.mark.parametrize("dof", ["index_mp_flex", "middle_pip_flex", "thumb_mp_flex",
-                                 "little_dip_flex", "ring_mp_abd", "thumb_cmc_abd"])
+                                 "little_dip_flex", "ring_mp_abd", "thumb_cmc_abd",
+                                 "thumb_cmc_rot"])
 def test_one_dof_rotates_distal_keys_exactly(rig, dof):
     angle = 60.0 if dof.endswith("flex") else 15.0
     d = DOF_NAMES.index(dof)
     angles = np.zeros((1, len(DOF_NAMES)))
     angles[0, d] = angle
     j = rig.dofs.joints[d]
-    axis = rig.axes.flex[j] if rig.dofs.is_flex[d] else rig.axes.abd[j]
+    axis = {"flex": rig.axes.flex, "abd": rig.axes.abd, "rot": rig.axes.twist}[
+        rig.dofs.kinds[d]][j]
     rot = axis_angle_matrices(axis, np.radians(angle))
     pivot = rig.joint_positions[j]
     R, t = pose_skeleton(rig, angles)

@@ -17,7 +17,15 @@ import pytest
 from conftest import GLB_HANDS, finger_vertex_mask
 from pxr import Usd, UsdGeom
 from test_confinement import one_line
-from tracking_hands import dump, pinch_pose, proportions, random_angles, tip_gap
+from tracking_hands import (
+    dump,
+    pad_pinch_pose,
+    pad_skin,
+    pinch_pose,
+    proportions,
+    random_angles,
+    tip_gap,
+)
 
 from usdhand.anatomy import FINGERS
 from usdhand.cli import main
@@ -117,6 +125,8 @@ def test_round_trip_through_the_cli(tmp_path, capsys, rigged, hand, fmt, limit):
     hand_truth[:, -2:] = 0.0
     err = np.abs(got - hand_truth).max(axis=0)
     assert err.max() < limit, dict(zip(rig.dofs.names, err.round(2)))
+    rot = rig.dofs.index("thumb_cmc_rot")  # the opposition, over its whole range
+    assert np.ptp(hand_truth[:, rot]) > 50.0 and err[rot] < limit
     tip = _tip_mm(rig, got, hand_truth)
     assert tip.max() < 2.0, tip.max()
     median, worst, filled = _printed_residual(out)
@@ -165,10 +175,7 @@ def test_pinch_of_other_proportions_baked_on_the_real_hand(tmp_path, capsys, rig
     _run(capsys, "animate", path, "--from", tmp_path / "pinch.json", "-o",
          tmp_path / "pinch.usda")
     assert tip_gap(rig, _angles(tmp_path / "pinch.usda")).max() < 1.0
-    _run(capsys, "bake", tmp_path / "pinch.usda", "-o", tmp_path / "pinch.usdc")
-    stage = Usd.Stage.Open(str(tmp_path / "pinch.usdc"))
-    mesh = UsdGeom.Mesh(find_rigged_mesh(stage))
-    baked = np.array(mesh.GetPointsAttr().Get(Usd.TimeCode(2)), dtype=np.float64)
+    baked = _baked(capsys, tmp_path / "pinch.usda", tmp_path / "pinch.usdc")
     rest = np.asarray(rig.rest_points)
     names = list(rig.joint_names)
 
@@ -181,6 +188,45 @@ def test_pinch_of_other_proportions_baked_on_the_real_hand(tmp_path, capsys, rig
 
     thumb, index = tip_skin("thumb"), tip_skin("index")
     assert len(thumb) > 5 and len(index) > 5
+    gap_mm = np.linalg.norm(thumb[:, None] - index[None], axis=2).min() \
+        * rig.meters_per_unit * 1e3
+    assert gap_mm < 5.0, gap_mm
+
+
+def _baked(capsys, anim: Path, out: Path, time: float = 2.0) -> np.ndarray:
+    """``anim`` baked to ``out``: the rigged mesh's points at ``time``."""
+    _run(capsys, "bake", anim, "-o", out)
+    stage = Usd.Stage.Open(str(out))
+    mesh = UsdGeom.Mesh(find_rigged_mesh(stage))
+    return np.array(mesh.GetPointsAttr().Get(Usd.TimeCode(time)), dtype=np.float64)
+
+
+@pytest.mark.parametrize("family", ["webxr", "mediapipe"])
+@pytest.mark.parametrize("factors", [{"thumb": 1.15, "index": 0.85},
+                                     {"thumb": 0.85, "index": 1.15}])
+def test_pad_pinch_of_other_proportions_baked_on_the_real_hand(tmp_path, capsys, rigged,
+                                                              factors, family,
+                                                              shared_glb_path):
+    """Pad to pad: the thumb's pad on the index finger's pad, the pads facing within 45
+    degrees (which takes the thumb's opposition, thumb_cmc_rot), on the real hand with its
+    thumb's and index finger's phalanges 15% longer and shorter; animated from that
+    recording (with orientations, and positions only) and baked on the real hand's rig, the
+    two pads' skins stay within 5 mm."""
+    path = rigged["shared"]
+    _, _, rig = _stage_rig(path)
+    other = proportions(rig, factors, first_bone=1)
+    pose, gap, facing = pad_pinch_pose(other, rig)
+    rot = rig.dofs.index("thumb_cmc_rot")
+    assert gap < 0.5 and facing < 45.0 and pose[rot] > 10.0, (gap, facing, pose[rot])
+    write(tmp_path / "pinch.json", joints_from_rig(other, np.repeat(pose[None], 3, axis=0),
+                                                   family))
+    _run(capsys, "animate", path, "--from", tmp_path / "pinch.json", "-o",
+         tmp_path / "pinch.usda")
+    got = _angles(tmp_path / "pinch.usda")
+    assert np.abs(got[:, rot] - pose[rot]).max() < 3.0
+    baked = _baked(capsys, tmp_path / "pinch.usda", tmp_path / "pinch.usdc")
+    thumb, index = (baked[pad_skin(rig, f)[0]] for f in ("thumb", "index"))
+    assert len(thumb) >= 3 and len(index) >= 3
     gap_mm = np.linalg.norm(thumb[:, None] - index[None], axis=2).min() \
         * rig.meters_per_unit * 1e3
     assert gap_mm < 5.0, gap_mm

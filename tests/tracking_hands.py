@@ -11,6 +11,7 @@ from scipy.optimize import least_squares
 import usdhand
 from usdhand.anatomy import chain
 from usdhand.tracking import joints_from_rig
+from usdhand.rig.pose import pose_skeleton
 from usdhand.tracking.rigjoints import posed_joints
 
 
@@ -114,3 +115,66 @@ def pinch_recording(fps: float = 30.0, seconds: float = 1.5, noise_m: float = 0.
     rng = np.random.default_rng(seed)
     seq.positions = np.round(seq.positions + rng.normal(0.0, noise_m, seq.positions.shape), 4)
     return seq
+
+
+def _distal(rig, finger: str) -> tuple[int, int]:
+    """The joints at the two ends of ``finger``'s distal phalanx (thumb: IP, tip)."""
+    names = list(rig.joint_names)
+    return tuple(names.index(f"{finger}_{k}") for k in
+                 ("ip" if finger == "thumb" else "dip", "tip"))
+
+
+def pad_skin(rig, finger: str) -> tuple[np.ndarray, float]:
+    """The pad of ``finger`` on the rig's rest mesh: the vertices (a mask) on the palm side
+    of the middle of its distal phalanx, and the pad's depth from the bone (rig units)."""
+    from conftest import finger_vertex_mask
+
+    a, b = _distal(rig, finger)
+    p = np.asarray(rig.joint_positions)
+    bone = p[b] - p[a]
+    length = np.linalg.norm(bone)
+    rel = rig.rest_points - 0.5 * (p[a] + p[b])
+    side = rig.axes.palm_side[a]
+    mid = finger_vertex_mask(rig, finger) & (np.abs(rel @ bone / length) < 0.3 * length)
+    depth = float(np.median((rel @ side)[mid & (rel @ side > 0)]))
+    return mid & (rel @ side > 0.5 * depth), depth
+
+
+def pad_pinch_pose(rig, skin) -> tuple[np.ndarray, float, float]:
+    """Thumb and index angles (within the limits, the index in a pinch's range) putting the
+    thumb's pad on the index finger's pad of ``rig``, the pads facing as nearly as the rig
+    lets them; the pads' depths from the bones are those of the rig ``skin`` (a rig of the
+    same mesh): (angles (25,), the pads' gap in mm, the angle between their normals and
+    facing, degrees)."""
+    d = rig.dofs
+    free = [d.index(n) for n in ("thumb_cmc_flex", "thumb_cmc_abd", "thumb_cmc_rot",
+                                 "thumb_mp_flex", "thumb_ip_flex", "index_mp_flex",
+                                 "index_mp_abd", "index_pip_flex", "index_dip_flex")]
+    lo, hi = d.lower[free].copy(), d.upper[free].copy()
+    lo[5:], hi[5:] = np.maximum(lo[5:], [30, -10, 30, 0]), np.minimum(hi[5:], [80, 10, 90, 45])
+    p = np.asarray(rig.joint_positions)
+    pads = [(*_distal(rig, f), pad_skin(skin, f)[1]) for f in ("thumb", "index")]
+
+    def posed(x):
+        a = np.zeros(len(d.names))
+        a[free] = x
+        rot, trans = pose_skeleton(rig, a[None])
+        out = []
+        for j, k, depth in pads:
+            r = rot[0, j]
+            side = r @ rig.axes.palm_side[j]
+            out.append((r @ (0.5 * (p[j] + p[k])) + trans[0, j] + depth * side, side))
+        return out
+
+    def residual(x):
+        (pt, nt), (pi, ni) = posed(x)
+        return np.concatenate([100.0 * (pt - pi) / rig.frame.length, nt + ni])
+
+    starts = np.random.default_rng(0).uniform(lo, hi, (4, len(free)))
+    best = min((least_squares(residual, x0, bounds=(lo, hi), x_scale=10.0) for x0 in starts),
+               key=lambda r: r.cost)
+    (pt, nt), (pi, ni) = posed(best.x)
+    angles = np.zeros(len(d.names))
+    angles[free] = best.x
+    return (angles, float(np.linalg.norm(pt - pi) * rig.meters_per_unit * 1e3),
+            float(np.degrees(np.arccos(np.clip(-nt @ ni, -1.0, 1.0)))))
