@@ -236,7 +236,8 @@ def test_pad_pinch_of_other_proportions_baked_on_the_real_hand(tmp_path, capsys,
 
 @pytest.fixture(scope="module")
 def bare_mesh(tmp_path_factory):
-    """The sample hand's mesh alone (no skeleton, no skin) and its rest joints (metres)."""
+    """The sample hand's mesh alone (no skeleton, no skin) as a USD layer, its points in the
+    sample's units, and its rest joints (metres)."""
     asset = make_sample_hand(1500, "right")
     path = tmp_path_factory.mktemp("bare") / "bare.usda"
     stage = Usd.Stage.CreateNew(str(path))
@@ -250,6 +251,28 @@ def bare_mesh(tmp_path_factory):
     mesh.CreateFaceVertexIndicesAttr(asset.face_indices.tolist())
     stage.GetRootLayer().Save()
     return path, asset, np.asarray(asset.joint_positions) * asset.meters_per_unit
+
+
+@pytest.fixture(scope="module")
+def bare_glb(tmp_path_factory, bare_mesh):
+    """The same mesh as a GLB without a skin (no joint nodes), its points in the sample's
+    units under a mesh node whose matrix scales them to metres (the scene's space)."""
+    from gltf_writer import gltf_doc, pack
+
+    _, asset, _ = bare_mesh
+    mpu = asset.meters_per_unit
+    doc, blob = gltf_doc(asset.points, asset.triangles, [], np.zeros((0, 4, 4)),
+                         skinned=False, mesh_node="scan", mesh_matrix=np.diag([mpu] * 3 + [1]))
+    return pack(tmp_path_factory.mktemp("bare-glb") / "bare.glb", doc, blob)
+
+
+def _bare(mesh: str, bare_mesh, bare_glb) -> tuple[Path, np.ndarray, np.ndarray, float]:
+    """The bare ``mesh`` ("usd" or "glb"): its file, rest points and rest joints in its own
+    units, and its units in the sample's (the sample's metres per unit for the GLB)."""
+    path, asset, joints_m = bare_mesh
+    if mesh == "glb":
+        return bare_glb, asset.points * asset.meters_per_unit, joints_m, asset.meters_per_unit
+    return path, asset.points, np.asarray(asset.joint_positions), 1.0
 
 
 def _joints_file(path: Path, family: str, joints_m: np.ndarray, frames: int = 1) -> Path:
@@ -268,28 +291,32 @@ def _joints_file(path: Path, family: str, joints_m: np.ndarray, frames: int = 1)
     return path
 
 
+@pytest.mark.parametrize("mesh", ["usd", "glb"])
 @pytest.mark.parametrize("family", ["webxr", "mediapipe"])
-def test_mesh_without_a_skeleton_rigs_animates_and_bakes(tmp_path, capsys, bare_mesh, family):
-    path, asset, joints_m = bare_mesh
-    joints = _joints_file(tmp_path / "rest.json", family, joints_m)
+def test_mesh_without_a_skeleton_rigs_animates_and_bakes(tmp_path, capsys, bare_mesh, bare_glb,
+                                                         family, mesh):
+    """A USD mesh and a GLB mesh without a skin, each with a joints file: rigged (the
+    skeleton the joints, funnel weights), animated and baked, the rest pose exact."""
+    path, rest, want, unit = _bare(mesh, bare_mesh, bare_glb)
+    joints = _joints_file(tmp_path / "rest.json", family, bare_mesh[2])
     out = _run(capsys, "rig", path, "--joints", joints, "-o", tmp_path / "rigged.usda")
     assert "funnel weights" in out
     _, _, rig = _stage_rig(tmp_path / "rigged.usda")
-    want = np.asarray(asset.joint_positions)
+    want = want.copy()
     if family == "mediapipe":  # no metacarpal bases: placed on the wrist-knuckle line
         for f in FINGERS[1:]:
             cmc, mp = (list(rig.joint_names).index(f"{f}_{k}") for k in ("cmc", "mp"))
             want[cmc] = want[0] + CMC_FRACTION * (want[mp] - want[0])
-    np.testing.assert_allclose(rig.joint_positions, want, atol=1e-5)
+    np.testing.assert_allclose(rig.joint_positions, want, atol=1e-5 * unit)
     _run(capsys, "animate", tmp_path / "rigged.usda", "--preset", "fist", "-o",
          tmp_path / "fist.usda", "--frames", "1:4")
     _run(capsys, "bake", tmp_path / "fist.usda", "-o", tmp_path / "fist.usdc")
     baked = Usd.Stage.Open(str(tmp_path / "fist.usdc"))
-    mesh = UsdGeom.Mesh(find_rigged_mesh(baked))
-    rest = np.asarray(asset.points, dtype=np.float32)
+    points = UsdGeom.Mesh(find_rigged_mesh(baked)).GetPointsAttr()
+    rest = np.asarray(rest, dtype=np.float32)
     # exact to the project's tolerance (float32 storage), as a rig from a skeleton is
-    assert np.abs(np.array(mesh.GetPointsAttr().Get(1)) - rest).max() <= 1e-5 * rig.frame.length
-    assert np.abs(np.array(mesh.GetPointsAttr().Get(4)) - rest).max() > 1.0
+    assert np.abs(np.array(points.Get(1)) - rest).max() <= 1e-5 * rig.frame.length
+    assert np.abs(np.array(points.Get(4)) - rest).max() > 1.0 * unit
 
 
 def test_rig_from_joints_equals_rig_from_its_skeleton(tmp_path, capsys, bare_mesh):
@@ -313,10 +340,15 @@ def test_rig_from_joints_equals_rig_from_its_skeleton(tmp_path, capsys, bare_mes
     ("untracked", ["rest.json", "joint thumb-tip", "not tracked"]),
     ("skinned", ["bound to a Skeleton", "without --joints"]),
     ("joint map", ["--joints and --joint-map"]),
+    ("moved glb", ["rest.json", "frame 0 (time 0 s)", "joint wrist", "outside the mesh",
+                   "bare.glb:scan"]),
+    ("skinned glb", ["generated-hand-right.glb", "bound to a skin", "without --joints"]),
+    ("unsupported", ["hand.obj", "unsupported file type '.obj'", ".glb"]),
 ])
-def test_bad_joints_files_are_one_line(tmp_path, capsys, bare_mesh, how, words):
+def test_bad_joints_files_are_one_line(tmp_path, capsys, bare_mesh, bare_glb,
+                                       generated_glb_path, how, words):
     path, _, joints_m = bare_mesh
-    if how == "moved":
+    if how.startswith("moved"):
         joints_m = joints_m + np.array([0.0, 0.0, 0.3])
     joints = _joints_file(tmp_path / "rest.json", "webxr", joints_m,
                           2 if how == "two frames" else 1)
@@ -330,6 +362,11 @@ def test_bad_joints_files_are_one_line(tmp_path, capsys, bare_mesh, how, words):
         args[1] = str(tmp_path / "s.usda")
     if how == "joint map":
         args += ["--joint-map", str(tmp_path / "map.json")]
+    if how.endswith("glb"):
+        args[1] = str(generated_glb_path if how == "skinned glb" else bare_glb)
+    if how == "unsupported":
+        args[1] = str(tmp_path / "hand.obj")
+        (tmp_path / "hand.obj").write_text("v 0 0 0\n")
     one_line(capsys, args, *words)
     assert not (tmp_path / "r.usda").exists()
 

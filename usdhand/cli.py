@@ -246,7 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="maximum depth of creases read from a mask, millimetres (default 1.5)")
     p.add_argument("--no-creases", action="store_true", help="rig without palm creases")
     p.add_argument("--joints", metavar="JOINTS.json",
-                   help="rig a USD mesh that has no skeleton: one frame of hand tracking "
+                   help="rig a mesh that has no skeleton (USD, or glTF without a skin): one "
+                   "frame of hand tracking "
                    "(any format `animate --from` reads) in the mesh's rest pose and space")
     p.set_defaults(func=_cmd_rig)
 

@@ -1,7 +1,8 @@
 """glTF 2.0 / GLB hand importer: pure Python (json, struct, base64, numpy; no pxr).
 
 :func:`read_gltf` returns a :class:`~usdhand.io.asset.HandAsset` from a ``.glb`` or a ``.gltf``
-(buffers embedded as ``data:`` URIs or in files beside it).
+(buffers embedded as ``data:`` URIs or in files beside it); :func:`read_gltf_mesh` the mesh of
+one without a skin, its rest joints given (``usdhand rig MESH --joints``).
 
 Conventions
 -----------
@@ -654,12 +655,7 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
     if not mesh_nodes:
         raise GltfError(f"{path}: no mesh node in the scene")
     if mesh_node is not None:
-        chosen = [i for i in mesh_nodes
-                  if g.node_name(i) == str(mesh_node) or str(i) == str(mesh_node)]
-        if not chosen:
-            raise GltfError(f"{path}: mesh node {mesh_node!r} not found (mesh nodes: "
-                            f"{brief_list(g.node_name(i) for i in mesh_nodes)})")
-        node_i = chosen[0]
+        node_i = _named_node(g, mesh_nodes, mesh_node)
     else:
         skinned = [i for i in mesh_nodes if "skin" in nodes[i]]
         if len(skinned) > 1:
@@ -778,19 +774,9 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
 
     # ---- geometry space ------------------------------------------------------------------
     if skin is None:
-        m = world_gl[node_i]
-        _check_range(g, m[:3, :3], f"{g.node_label(node_i)}: mesh transform", None)
-        _check_range(g, m[:3, 3], f"{g.node_label(node_i)}: mesh position", RANGE * size)
-        points = points @ m[:3, :3].T + m[:3, 3]
-        if normals is not None:
-            nmat = np.linalg.inv(m[:3, :3]).T
-            normals = normals @ nmat.T
-        if np.linalg.det(m[:3, :3]) < 0:
-            tris = tris[:, [0, 2, 1]]
-    if normals is not None:
-        length = np.linalg.norm(normals, axis=1, keepdims=True)
-        normals = normals / np.where(length > 0, length, 1.0)
-    uvs = None if st is None else np.stack([st[:, 0], 1.0 - st[:, 1]], axis=1)
+        points, normals, tris = _to_scene(g, node_i, world_gl[node_i], points, normals, tris,
+                                          size)
+    normals, uvs = _unit_normals(normals), _usd_uvs(st)
 
     skin_indices = skin_weights = None
     if skin is not None and skin_attr is not None:
@@ -815,6 +801,90 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
         name=_valid_identifier(node.get("name") or mesh_name, "Hand"),
         source=str(path),
     )
+
+
+def _named_node(g: _Gltf, mesh_nodes: list[int], mesh_node) -> int:
+    """The mesh node called (or numbered) ``mesh_node``, else a GltfError listing them."""
+    chosen = [i for i in mesh_nodes
+              if g.node_name(i) == str(mesh_node) or str(i) == str(mesh_node)]
+    if not chosen:
+        raise GltfError(f"{g.path}: mesh node {mesh_node!r} not found (mesh nodes: "
+                        f"{brief_list(g.node_name(i) for i in mesh_nodes)})")
+    return chosen[0]
+
+
+def _to_scene(g: _Gltf, node_i: int, m: np.ndarray, points: np.ndarray,
+              normals: np.ndarray | None, tris: np.ndarray, size: float
+              ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """An unskinned mesh's points, normals and triangles carried by its node's world matrix
+    ``m`` (column-vector convention) into scene space (a mirroring matrix flips the
+    triangles)."""
+    _check_range(g, m[:3, :3], f"{g.node_label(node_i)}: mesh transform", None)
+    _check_range(g, m[:3, 3], f"{g.node_label(node_i)}: mesh position", RANGE * size)
+    points = points @ m[:3, :3].T + m[:3, 3]
+    if normals is not None:
+        nmat = np.linalg.inv(m[:3, :3]).T
+        normals = normals @ nmat.T
+    if np.linalg.det(m[:3, :3]) < 0:
+        tris = tris[:, [0, 2, 1]]
+    return points, normals, tris
+
+
+def _unit_normals(normals: np.ndarray | None) -> np.ndarray | None:
+    if normals is None:
+        return None
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return normals / np.where(length > 0, length, 1.0)
+
+
+def _usd_uvs(st: np.ndarray | None) -> np.ndarray | None:
+    """glTF texture coordinates (origin top left) as USD's (origin bottom left)."""
+    return None if st is None else np.stack([st[:, 0], 1.0 - st[:, 1]], axis=1)
+
+
+def read_gltf_mesh(path, joint_positions_m: np.ndarray, side: str,
+                   mesh_node: str | None = None) -> HandAsset:
+    """A hand mesh without a skin from a ``.glb``/``.gltf`` file (``mesh_node``, else the
+    scene's only mesh node) as a HandAsset whose rest joints are ``joint_positions_m``
+    ((25, 3) metres, in the scene's space: the mesh's node transforms applied): no skin
+    weights. A skinned mesh is refused (it has its own joints)."""
+    path = Path(path)
+    g = _Gltf(path)
+    try:
+        nodes = g.doc.get("nodes", [])
+        parent, in_scene = g.hierarchy()
+        mesh_nodes = [i for i in in_scene if "mesh" in nodes[i]]
+        if not mesh_nodes:
+            raise GltfError(f"{path}: no mesh node in the scene")
+        if mesh_node is not None:
+            node_i = _named_node(g, mesh_nodes, mesh_node)
+        elif len(mesh_nodes) == 1:
+            node_i = mesh_nodes[0]
+        else:
+            raise GltfError(f"{path}: several mesh nodes "
+                            f"{brief_list(g.node_name(i) for i in mesh_nodes)}; choose one "
+                            "with --prim NAME")
+        node = nodes[node_i]
+        if "skin" in node:
+            raise GltfError(f"{path}: mesh node {g.node_name(node_i)!r} is bound to a skin "
+                            f"(skins[{node['skin']}]); rig it without --joints")
+        points, normals, st, tris, _, mesh_name = _read_primitives(
+            g, node["mesh"], f"nodes[{node_i}] ({g.node_name(node_i)})")
+        size = float(np.linalg.norm(points.max(0) - points.min(0))) or 1.0
+        points, normals, tris = _to_scene(g, node_i, g.world_matrices(parent)[node_i], points,
+                                          normals, tris, size)
+    except GltfError:
+        raise
+    except (KeyError, IndexError, TypeError, AttributeError, OverflowError, ValueError) as exc:
+        raise GltfError(f"{path}: malformed glTF ({type(exc).__name__}: {exc})") from None
+    return HandAsset(
+        points=np.ascontiguousarray(points, dtype=np.float64),
+        face_counts=np.full(len(tris), 3, dtype=np.int32),
+        face_indices=tris.reshape(-1).astype(np.int32),
+        joint_positions=np.asarray(joint_positions_m, dtype=np.float64),
+        normals=_unit_normals(normals), uvs=_usd_uvs(st), side=side, meters_per_unit=1.0,
+        up_axis="Y", name=_valid_identifier(node.get("name") or mesh_name, "Hand"),
+        source=str(path))
 
 
 def _skin_weights(g: _Gltf, skin_attr, skin_joints: list[int], canon_node: dict[str, int],

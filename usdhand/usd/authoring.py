@@ -87,12 +87,13 @@ def rig_file(input_path: str, output: str, weights: str | None = None,
     glTF input: the new layer holds the converted mesh and skeleton with the rig on it.
     ``creases``: a JSON crease file or a painted mask image of the palm's (u, v) square
     (depth ``crease_depth_mm``); default: the crease set in ``samples/creases.json``.
-    ``joints``: a one-frame tracking file holding the rest joints of a USD mesh without a
-    skeleton (:func:`usdhand.usd.trackingio.mesh_with_joints`), rigged with funnel weights.
+    ``joints``: a one-frame tracking file holding the rest joints of a mesh without a
+    skeleton, USD or glTF (:func:`usdhand.usd.trackingio.mesh_with_joints`), rigged with
+    funnel weights.
     """
     suffix = Path(input_path).suffix.lower()
     if joints is not None:
-        _check_joints_options(input_path, suffix, joint_map, weights)
+        _check_joints_options(input_path, joint_map, weights)
     overrides = load_joint_map(joint_map) if joint_map else None
     if suffix in USD_EXTENSIONS:
         src_stage = open_stage(input_path)
@@ -126,11 +127,10 @@ def rig_file(input_path: str, output: str, weights: str | None = None,
     return RigReport(Path(output), str(mesh.GetPath()), rig)
 
 
-def _check_joints_options(input_path: str, suffix: str, joint_map: str | None,
+def _check_joints_options(input_path: str, joint_map: str | None,
                           weights: str | None) -> None:
-    """``--joints`` takes a USD mesh and excludes a joint map and skin weights."""
-    if suffix not in USD_EXTENSIONS:
-        raise UsdInputError(f"{input_path}: --joints takes a USD mesh (.usd/.usda/.usdc/.usdz)")
+    """``--joints`` excludes a joint map and skin weights (the file's type is checked where
+    it is read, as without ``--joints``)."""
     if joint_map:
         raise UsdInputError("--joints and --joint-map exclude each other (the joints file "
                             "is the skeleton)")

@@ -17,7 +17,7 @@ from usdhand.frames import MAX_FRAMES, check_frame_range
 from usdhand.geometry.mesh import triangulate
 from usdhand.geometry.raycast import inside_mesh
 from usdhand.io.asset import HandAsset
-from usdhand.io.usdskel import read_usd_mesh
+from usdhand.io.loaders import load_mesh
 from usdhand.tracking.filtering import check_one_euro, fixed_times, is_regular
 from usdhand.tracking.jointnames import RIG_NAMES
 from usdhand.tracking.restjoints import rest_joints
@@ -136,11 +136,12 @@ def export_joints(input_path: str, output: str, format: str | None = None,
 
 def mesh_with_joints(mesh_path: str, joints_path: str, prim_path: str | None = None
                      ) -> HandAsset:
-    """The hand mesh of ``mesh_path`` (a USD mesh without a skeleton) with the rest joints of
-    the one-frame tracking file ``joints_path`` (metres, in the mesh's rest pose and point
-    space); a joint neither inside the mesh nor within :data:`NEAR_MM` of it is refused."""
+    """The hand mesh of ``mesh_path`` (a USD or glTF mesh without a skeleton,
+    :func:`usdhand.io.loaders.load_mesh`) with the rest joints of the one-frame tracking file
+    ``joints_path`` (metres, in the mesh's rest pose and point space); a joint neither inside
+    the mesh nor within :data:`NEAR_MM` of it is refused."""
     seq = tracking.read(joints_path)
-    asset = read_usd_mesh(mesh_path, rest_joints(seq), seq.handedness, prim_path)
+    asset = load_mesh(mesh_path, rest_joints(seq), seq.handedness, prim_path)
     check_joints_in_mesh(asset, seq, joints_path)
     return asset
 
