@@ -10,8 +10,8 @@ from scipy.optimize import least_squares
 
 import usdhand
 from usdhand.anatomy import chain
-from usdhand.tracking import joints_from_rig
 from usdhand.rig.pose import pose_skeleton
+from usdhand.tracking import joints_from_rig
 from usdhand.tracking.rigjoints import posed_joints
 
 

@@ -651,26 +651,7 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
     nodes = g.doc.get("nodes", [])
     parent, in_scene = g.hierarchy()
     scene_set = set(in_scene)
-    mesh_nodes = [i for i in in_scene if "mesh" in nodes[i]]
-    if not mesh_nodes:
-        raise GltfError(f"{path}: no mesh node in the scene")
-    if mesh_node is not None:
-        node_i = _named_node(g, mesh_nodes, mesh_node)
-    else:
-        skinned = [i for i in mesh_nodes if "skin" in nodes[i]]
-        if len(skinned) > 1:
-            raise GltfError(f"{path}: several skinned meshes "
-                            f"{brief_list(g.node_name(i) for i in skinned)}; exactly one is "
-                            "supported "
-                            "(choose one with --prim, or mesh_node= in Python)")
-        if skinned:
-            node_i = skinned[0]
-        elif len(mesh_nodes) == 1:
-            node_i = mesh_nodes[0]
-        else:
-            raise GltfError(f"{path}: no skinned mesh and several mesh nodes "
-                            f"{brief_list(g.node_name(i) for i in mesh_nodes)}; choose one with "
-                            "--prim NAME (mesh_node= in Python)")
+    node_i = _mesh_node(g, in_scene, mesh_node, skinned_first=True)
     node = nodes[node_i]
     node_name = g.node_name(node_i)
     points, normals, st, tris, skin_attr, mesh_name = _read_primitives(
@@ -803,14 +784,33 @@ def _build_asset(g: _Gltf, overrides, mesh_node, side) -> HandAsset:
     )
 
 
-def _named_node(g: _Gltf, mesh_nodes: list[int], mesh_node) -> int:
-    """The mesh node called (or numbered) ``mesh_node``, else a GltfError listing them."""
-    chosen = [i for i in mesh_nodes
-              if g.node_name(i) == str(mesh_node) or str(i) == str(mesh_node)]
-    if not chosen:
-        raise GltfError(f"{g.path}: mesh node {mesh_node!r} not found (mesh nodes: "
-                        f"{brief_list(g.node_name(i) for i in mesh_nodes)})")
-    return chosen[0]
+def _mesh_node(g: _Gltf, in_scene: list[int], mesh_node, skinned_first: bool) -> int:
+    """The scene's mesh node called (or numbered) ``mesh_node``; without one, the only
+    skinned mesh node (``skinned_first``), else the only mesh node; else a GltfError."""
+    path, nodes = g.path, g.doc.get("nodes", [])
+    mesh_nodes = [i for i in in_scene if "mesh" in nodes[i]]
+    if not mesh_nodes:
+        raise GltfError(f"{path}: no mesh node in the scene")
+    if mesh_node is not None:
+        chosen = [i for i in mesh_nodes
+                  if g.node_name(i) == str(mesh_node) or str(i) == str(mesh_node)]
+        if not chosen:
+            raise GltfError(f"{path}: mesh node {mesh_node!r} not found (mesh nodes: "
+                            f"{brief_list(g.node_name(i) for i in mesh_nodes)})")
+        return chosen[0]
+    skinned = [i for i in mesh_nodes if "skin" in nodes[i]] if skinned_first else []
+    if len(skinned) > 1:
+        raise GltfError(f"{path}: several skinned meshes "
+                        f"{brief_list(g.node_name(i) for i in skinned)}; exactly one is "
+                        "supported "
+                        "(choose one with --prim, or mesh_node= in Python)")
+    if skinned:
+        return skinned[0]
+    if len(mesh_nodes) == 1:
+        return mesh_nodes[0]
+    raise GltfError(f"{path}: {'no skinned mesh and ' if skinned_first else ''}several mesh "
+                    f"nodes {brief_list(g.node_name(i) for i in mesh_nodes)}; choose one with "
+                    "--prim NAME (mesh_node= in Python)")
 
 
 def _to_scene(g: _Gltf, node_i: int, m: np.ndarray, points: np.ndarray,
@@ -851,20 +851,9 @@ def read_gltf_mesh(path, joint_positions_m: np.ndarray, side: str,
     path = Path(path)
     g = _Gltf(path)
     try:
-        nodes = g.doc.get("nodes", [])
         parent, in_scene = g.hierarchy()
-        mesh_nodes = [i for i in in_scene if "mesh" in nodes[i]]
-        if not mesh_nodes:
-            raise GltfError(f"{path}: no mesh node in the scene")
-        if mesh_node is not None:
-            node_i = _named_node(g, mesh_nodes, mesh_node)
-        elif len(mesh_nodes) == 1:
-            node_i = mesh_nodes[0]
-        else:
-            raise GltfError(f"{path}: several mesh nodes "
-                            f"{brief_list(g.node_name(i) for i in mesh_nodes)}; choose one "
-                            "with --prim NAME")
-        node = nodes[node_i]
+        node_i = _mesh_node(g, in_scene, mesh_node, skinned_first=False)
+        node = g.doc["nodes"][node_i]
         if "skin" in node:
             raise GltfError(f"{path}: mesh node {g.node_name(node_i)!r} is bound to a skin "
                             f"(skins[{node['skin']}]); rig it without --joints")

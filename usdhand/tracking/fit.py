@@ -113,9 +113,7 @@ class PositionFit:
         rig = self.rig
         nf = len(x)
         pos, rot = posed_joints(rig, self.full(x))
-        dofs = rig.dofs
-        j = dofs.joints[self.free]
-        parent = np.asarray(rig.parents)[j]
+        j = rig.dofs.joints[self.free]
         axes = self.posed_axes(x, rot)
         r_idx, c_idx = self.pattern
         lever = pos[:, self.rows[r_idx]] - pos[:, j[c_idx]]  # (F, nnz, 3)
@@ -145,8 +143,8 @@ class PositionFit:
         kind = dofs.kinds[self.free]
         parent = np.asarray(rig.parents)[j]
         ax = rig.axes
-        axis_rest = np.select([kind[:, None] == "flex", kind[:, None] == "abd"], [ax.flex[j], ax.abd[j]],
-                              ax.twist[j])
+        axis_rest = np.select([kind[:, None] == "flex", kind[:, None] == "abd"],
+                              [ax.flex[j], ax.abd[j]], ax.twist[j])
         flex = kind == "flex"
         turn = np.where(flex[None, :, None, None], rot[:, np.maximum(parent, 0)], rot[:, j])
         axes = np.einsum("fdab,db->fda", turn, axis_rest)

@@ -92,8 +92,9 @@ def solve(rig, seq: HandSequence, *, mirror: bool = False, fit: bool = True,
     ``mirror``: mirror the recording (the other hand) first; ``fit``: run the position fit
     after the direction solution; ``use_orientations``: take the palm's motion from the
     wrist's tracked orientation and the thumb metacarpal's axial rotation from its tracked
-    frame when the recording has orientations (else both from positions alone); ``smooth``: (min_cutoff Hz, beta) of a One Euro filter on the
-    angles, None for none; ``fps``: resample the recording to this frame rate first.
+    frame when the recording has orientations (else both from positions alone);
+    ``smooth``: (min_cutoff Hz, beta) of a One Euro filter on the angles, None for none;
+    ``fps``: resample the recording to this frame rate first.
     """
     seq = check_side(rig, seq, mirror)
     if fps is not None:

@@ -96,9 +96,9 @@ def skel_animation_angles(prim: Usd.Prim, rig, times: list[float]) -> np.ndarray
 
     Each rig joint's rotation relative to its parent, in rest-world axes, is decomposed as
     Rot(flex axis, flex) Rot(abduction axis, abd) Rot(bone, twist); the twist is the axial
-    rotation DOF where the joint has one (``thumb_cmc_rot``), else dropped. The animation's rotations are read once per time; everything
-    after that is array code over (frames, joints) (:func:`~usdhand.geometry.rotations.
-    euler_xy` for the angles).
+    rotation DOF where the joint has one (``thumb_cmc_rot``), else dropped. The animation's
+    rotations are read once per time; everything after that is array code over (frames,
+    joints) (:func:`~usdhand.geometry.rotations.euler_xy` and ``euler_z`` for the angles).
 
     UsdSkel semantics: skeleton joints the animation does not list keep their rest local
     rotations (``restTransforms``, else the bind pose's); animation joints the skeleton does
