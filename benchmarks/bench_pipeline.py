@@ -73,7 +73,7 @@ INPUT = {"skel": "rig", "angles": "angles"}
 
 
 def wandering_angles(table, frames: int, seed: int = 14) -> np.ndarray:
-    """(frames, 24) angles that never repeat over ``frames``: each DOF is the middle of its
+    """(frames, 25) angles that never repeat over ``frames``: each DOF is the middle of its
     limits plus three sines of incommensurate periods (40-400 frames), kept inside 5-95% of
     its range."""
     rng = np.random.default_rng(seed)

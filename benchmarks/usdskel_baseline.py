@@ -17,7 +17,7 @@ from pxr import Gf, Sdf, Usd, UsdSkel
 
 def write_usdskel_input(asset, rig, angles, times, path: Path, own_skin: bool = False) -> None:
     """The asset as a UsdSkel-bound mesh with a SkelAnimation of the rig's pose ``angles``
-    (F, 24) at ``times``; LBS weights: the asset's own with ``own_skin``, else the rig's sweep
+    (F, 25) at ``times``; LBS weights: the asset's own with ``own_skin``, else the rig's sweep
     weights given to the joint of the key nearest each bound t (4 influences)."""
     import numpy as np
     from pxr import Vt
