@@ -113,6 +113,26 @@ def test_wrist_frame_convention_does_not_bias_the_angles(rig, truth):
     assert with_orientation.mean() < positions_only.mean()
 
 
+def test_thumb_frame_convention_does_not_bias_its_opposition(rig, truth):
+    """A runtime whose thumb-metacarpal frames are rolled 15 degrees about the bone from the
+    rig's (a real WebXR hand's are) and whose positions carry 2 mm of noise: thumb_cmc_rot
+    takes the frame-to-frame motion from the frames and their roll from the positions."""
+    seq = _reference_space(joints_from_rig(rig, truth, "webxr"))
+    t = seq.joint("thumb-metacarpal")
+    roll = Rotation.from_rotvec(np.radians(15.0) * np.array([0.0, 0.0, 1.0]))  # about -Z
+    seq.orientations[:, t] = (Rotation.from_quat(seq.orientations[:, t]) * roll).as_quat()
+    rot = rig.dofs.index("thumb_cmc_rot")
+    exact = solve(rig, seq)
+    assert np.abs(exact.angles[:, rot] - truth[:, rot]).max() < 1.0
+    noisy = copy.deepcopy(seq)
+    noisy.positions = noisy.positions + np.random.default_rng(3).normal(
+        0.0, 0.002, seq.positions.shape)
+    with_frames = np.abs(solve(rig, noisy, fit=False).angles[:, rot] - truth[:, rot])
+    positions_only = np.abs(solve(rig, noisy, fit=False, use_orientations=False).angles[:, rot]
+                            - truth[:, rot])
+    assert with_frames.mean() < 0.5 * positions_only.mean() and with_frames.mean() < 2.0
+
+
 @pytest.mark.parametrize("how", ["mediapipe", "csv positions", "orientations ignored"])
 def test_round_trip_positions_only(tmp_path, rig, truth, how):
     family = "mediapipe" if how == "mediapipe" else "webxr"

@@ -11,12 +11,18 @@ flexion: f.v = sin(phi) f.(a x b) gives phi, then theta is the angle about f fro
 to v. One-DOF joints have phi = 0. The axial rotation leaves b where it is, so it is read from
 what it turns:
 
-* with orientations, from the bone's tracked frame: psi is the angle about t from a
-  direction across the bone (f) to where (Rot(f, theta) Rot(a, phi))^T R_tracked carries it;
-* from positions only, from the digit's joints beyond it: the psi whose direction solution of
+* from positions, from the digit's joints beyond it: the psi whose direction solution of
   the next joints (flexion-only joints bend in their own planes, which the twist turns) leaves
-  the smallest misfit of their bones, found on a grid over the limits and refined twice by
-  the parabola through the best three values.
+  the smallest misfit of their bones, found on a grid over the limits (and
+  :data:`GRID_MARGIN` beyond) and refined twice by the parabola through the best three
+  values;
+* with orientations, from the bone's tracked frame: the third angle of the tracked joint
+  rotation's X-Y-Z decomposition in the frame (f, a, f x a) (t is f x a or its opposite),
+  plus one constant over the recording, the weighted median of the positions' psi minus it
+  (each frame weighted by how sharply its positions tell psi): the frames carry the
+  frame-to-frame motion (exact where the positions are noisy), the constant removes the
+  runtime's own convention for the roll of its joint frames about the bone (a real hand's is
+  not the rig's).
 
 Each solved joint, clamped to its limits, becomes the parent rotation of the next, from the
 palm outward, so nothing depends on the hand's size.
@@ -30,7 +36,11 @@ from usdhand.geometry.rotations import axis_angle_matrices
 from usdhand.tracking.rigjoints import bone_directions
 
 GRID_STEP = 1.0
-"""Degrees between the axial rotations tried first (positions only)."""
+"""Degrees between the axial rotations tried first (from positions)."""
+GRID_MARGIN = 30.0
+"""Degrees the grid reaches beyond the limits (so a rotation beyond them is told, not cut)."""
+TWIST_CHUNK = 1024
+"""Frames whose grid is evaluated together (bounds the memory)."""
 REFINE_STEP = 0.05
 """Degrees either side of the first parabola's minimum for the second."""
 
@@ -85,49 +95,76 @@ def _unit_dirs(x: np.ndarray, a: int, b: int) -> np.ndarray:
     return u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
 
 
-def _twist_from_frame(joints: _Joints, j: int, swing: np.ndarray, bone: np.ndarray
+def _twist_from_frame(joints: _Joints, j: int, parent: np.ndarray, bone: np.ndarray
                       ) -> np.ndarray:
     """Axial rotation (F,) degrees of joint ``j`` from its tracked bone rotation ``bone``
-    (F, 3, 3), its parent's posed rotation times its flexion and abduction being ``swing``."""
+    (F, 3, 3), its parent's posed rotation being ``parent``: the third angle of the joint's
+    rotation Rot(f, theta) Rot(a, phi) Rot(t, psi) in the frame (f, a, f x a), whatever the
+    bone's tracked direction (the frame alone, not the noisier positions)."""
     axes = joints.rig.axes
-    across = axes.flex[j]  # perpendicular to the bone, so to the twist axis
-    turned = np.einsum("fba,fbc,c->fa", swing, bone, across)
-    return np.degrees(_signed_angle(np.broadcast_to(across, turned.shape), turned,
-                                    axes.twist[j]))
+    f, a = axes.flex[j], axes.abd[j]
+    basis = np.stack([f, a, np.cross(f, a)], axis=1)
+    local = basis.T @ np.swapaxes(parent, 1, 2) @ bone @ basis
+    along = np.sign(basis[:, 2] @ axes.twist[j])
+    return along * np.degrees(np.arctan2(-local[:, 0, 1], local[:, 0, 0]))
 
 
 def _twist_from_positions(joints: _Joints, j: int, swing: np.ndarray, x: np.ndarray,
-                          after: list[tuple[int, int]]) -> np.ndarray:
+                          after: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
     """Axial rotation (F,) degrees of joint ``j`` from the bones ``after`` it ((joint, child)
-    pairs) of the tracked positions ``x`` (F, J, 3): the least misfit of their direction
-    solution (see the module doc)."""
+    pairs) of the tracked positions ``x`` (F, J, 3), the least misfit of their direction
+    solution (see the module doc), not yet clamped to the limits; and how sharply the misfit
+    rises about it (F,), its curvature (0 where the least lies at the grid's end), which
+    weighs the frames in :func:`_frame_offset`."""
     d = joints.kinds[j]["rot"]
-    lo, hi = joints.dofs.lower[d], joints.dofs.upper[d]
+    lo, hi = joints.dofs.lower[d] - GRID_MARGIN, joints.dofs.upper[d] + GRID_MARGIN
     axis = joints.rig.axes.twist[j]
-    dirs = [_unit_dirs(x, a, b) for a, b in after]
-
-    def misfit(psi: np.ndarray) -> np.ndarray:  # psi (F, G) -> (F, G)
-        parent = swing[:, None] @ _turn(axis, psi)
-        cost = np.zeros(psi.shape)
-        for (a, _), u in zip(after, dirs):
-            if a not in joints.kinds:
-                continue
-            v = np.einsum("fgba,fb->fga", parent, u)
-            _, local = joints.bend(a, v)
-            cost += np.sum((local @ joints.bones[a] - v) ** 2, axis=-1)
-            parent = parent @ local
-        return cost
-
-    n = len(x)
-    grid = np.linspace(lo, hi, max(int(np.ceil((hi - lo) / GRID_STEP)) + 1, 2))
-    cost = misfit(np.broadcast_to(grid, (n, len(grid))))
-    k = np.clip(np.argmin(cost, axis=1), 1, len(grid) - 2)
-    best = grid[k] + _parabola(cost[np.arange(n), k - 1], cost[np.arange(n), k],
-                               cost[np.arange(n), k + 1], grid[1] - grid[0])
+    grid = np.linspace(lo, hi, max(int(np.ceil((hi - lo) / GRID_STEP)) + 1, 3))
     h = REFINE_STEP
-    around = misfit(np.clip(best[:, None] + np.array([-h, 0.0, h]), lo - h, hi + h))
-    best = best + _parabola(*around.T, h)
-    return joints.clip(d, best)
+    psi, weight = np.empty(len(x)), np.empty(len(x))
+    for s in range(0, len(x), TWIST_CHUNK):  # the grid's arrays grow with frames x grid
+        part = slice(s, s + TWIST_CHUNK)
+        dirs = [_unit_dirs(x[part], a, b) for a, b in after]
+
+        def misfit(turns: np.ndarray) -> np.ndarray:  # (f, G) -> (f, G)
+            parent = swing[part, None] @ _turn(axis, turns)
+            cost = np.zeros(turns.shape)
+            for (a, _), u in zip(after, dirs):
+                if a not in joints.kinds:
+                    continue
+                v = np.einsum("fgba,fb->fga", parent, u)
+                _, local = joints.bend(a, v)
+                cost += np.sum((local @ joints.bones[a] - v) ** 2, axis=-1)
+                parent = parent @ local
+            return cost
+
+        n = len(dirs[0])
+        cost = misfit(np.broadcast_to(grid, (n, len(grid))))
+        k = np.argmin(cost, axis=1)
+        inside = (k > 0) & (k < len(grid) - 1)
+        k = np.clip(k, 1, len(grid) - 2)
+        rows = np.arange(n)
+        best = grid[k] + _parabola(cost[rows, k - 1], cost[rows, k], cost[rows, k + 1],
+                                   grid[1] - grid[0])
+        below, at, above = misfit(best[:, None] + np.array([-h, 0.0, h])).T
+        psi[part] = best + _parabola(below, at, above, h)
+        weight[part] = np.where(inside, np.maximum(below - 2.0 * at + above, 0.0), 0.0) \
+            / (2.0 * h * h)
+    return psi, weight
+
+
+def _frame_offset(from_frames: np.ndarray, from_positions: np.ndarray, weight: np.ndarray
+                  ) -> float:
+    """The constant (degrees) that carries a tracker's axial rotations, read from its own
+    joint frames, onto the rig's, read from the positions: the weighted median over the
+    recording of their difference, each frame weighted by how sharply its positions tell the
+    rotation (robust to the frames whose positions mislead; 0 when none tells it)."""
+    diff = (from_positions - from_frames + 180.0) % 360.0 - 180.0
+    order = np.argsort(diff)
+    cum = np.cumsum(weight[order])
+    if not cum[-1] > 0:
+        return 0.0
+    return float(diff[order][np.searchsorted(cum, 0.5 * cum[-1])])
 
 
 def _parabola(below: np.ndarray, at: np.ndarray, above: np.ndarray, h: float) -> np.ndarray:
@@ -162,13 +199,14 @@ def direction_angles(rig, targets: np.ndarray, bones: np.ndarray | None = None) 
             angles, local = joints.bend(j, v)
             for d, a in angles.items():
                 out[:, d] = a
-            parent = parent @ local
+            above, parent = parent, parent @ local
             if "rot" in kinds:
+                psi, weight = _twist_from_positions(joints, j, parent, x, pairs[i + 1:])
                 frame = None if bones is None else bones[:, j]
                 if frame is not None and not np.isnan(frame).any():
-                    psi = joints.clip(kinds["rot"], _twist_from_frame(joints, j, parent, frame))
-                else:
-                    psi = _twist_from_positions(joints, j, parent, x, pairs[i + 1:])
+                    tracked = _twist_from_frame(joints, j, above, frame)
+                    psi = tracked + _frame_offset(tracked, psi, weight)
+                psi = joints.clip(kinds["rot"], psi)
                 out[:, kinds["rot"]] = psi
                 parent = parent @ _turn(rig.axes.twist[j], psi)
     return out
