@@ -133,9 +133,10 @@ def twist_axes(joints: np.ndarray, palm_side: np.ndarray, palm_normal: np.ndarra
     """(J, 3) the axial rotation axis of each joint of :data:`TWIST_JOINTS`, zero elsewhere.
 
     The axis is the bone's own long axis (the joint to its child, at rest), signed so that a
-    positive rotation turns the pad of the digit (the palm side of its next joint) toward the
-    palm and the fingers, i.e. out of the palm normal's side: opposition of the thumb, on a
-    right and a left hand alike (the sign follows the geometry, not the handedness).
+    positive rotation turns the pad of the digit (the palm side of its next joint) against the
+    palm normal, toward the palm and the fingers (the thumb lies in front of the palm):
+    opposition of the thumb, on a right and a left hand alike (the sign follows the geometry,
+    not the handedness).
     """
     out = np.zeros((len(JOINT_NAMES), 3))
     for name in TWIST_JOINTS:

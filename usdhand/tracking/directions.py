@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdhand.anatomy import FINGERS, chain
-from usdhand.geometry.rotations import axis_angle_matrices
+from usdhand.geometry.rotations import axis_angle_matrices, euler_z, matrices_to_quats
 from usdhand.tracking.rigjoints import bone_directions
 
 GRID_STEP = 1.0
@@ -106,7 +106,7 @@ def _twist_from_frame(joints: _Joints, j: int, parent: np.ndarray, bone: np.ndar
     basis = np.stack([f, a, np.cross(f, a)], axis=1)
     local = basis.T @ np.swapaxes(parent, 1, 2) @ bone @ basis
     along = np.sign(basis[:, 2] @ axes.twist[j])
-    return along * np.degrees(np.arctan2(-local[:, 0, 1], local[:, 0, 0]))
+    return along * np.degrees(euler_z(matrices_to_quats(local)))
 
 
 def _twist_from_positions(joints: _Joints, j: int, swing: np.ndarray, x: np.ndarray,
