@@ -20,11 +20,16 @@ class RigError(UsdhandError):
     """A rig that cannot be used; the message names the prim or attribute."""
 
 
+class TrackingError(UsdhandError):
+    """A hand-tracking recording that cannot be used (a bad file, a wrong handedness): the
+    message names the file, the frame (its index and time) and the joint."""
+
+
 def is_user_error(exc: BaseException) -> bool:
     """True for the errors a user can cause: :class:`UsdhandError` (every input error usdhand
     raises: ``UsdInputError``, ``RigError``, ``PoseError``, ``GltfError``, ``CreaseError``,
-    ``ConfinementError``, ``OutputError``, each with a message naming the input); ``OSError``
-    (paths, permissions, disks, a missing renderer); ``MemoryError`` after the bounds (a job
-    too big for this machine). Anything else (a plain ``ValueError``, ``TypeError``, an
-    unmapped ``pxr.Tf.ErrorException``, ...) is a bug in usdhand."""
+    ``ConfinementError``, ``OutputError``, ``TrackingError``, each with a message naming the
+    input); ``OSError`` (paths, permissions, disks, a missing renderer); ``MemoryError`` after
+    the bounds (a job too big for this machine). Anything else (a plain ``ValueError``,
+    ``TypeError``, an unmapped ``pxr.Tf.ErrorException``, ...) is a bug in usdhand."""
     return isinstance(exc, (UsdhandError, OSError, MemoryError))

@@ -92,7 +92,7 @@ class BakeSource:
                    *_normals_target(UsdGeom.Mesh(prim)))
 
     def read_angles(self, lo: int = 0, hi: int | None = None) -> np.ndarray:
-        """The clamped pose angles of frames ``lo:hi`` (F, 24); clamping warns here."""
+        """The clamped pose angles of frames ``lo:hi`` (F, 25); clamping warns here."""
         times = self.times[lo:hi]
         return clamp_angles(self.rig.dofs, read_pose(self.prim, times, self.rig), times)
 
