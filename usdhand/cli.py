@@ -91,13 +91,13 @@ def _cmd_quality(args) -> int:
     import json  # lazy: start-up time
 
     from usdhand.diagnostics import terminal_progress  # lazy: start-up time
-    from usdhand.metrics import format_table  # lazy: start-up time
+    from usdhand.metrics import format_bones, format_table  # lazy: start-up time
     from usdhand.usd.quality import quality_file  # lazy: start-up time
 
     rows = quality_file(args.input, args.poses, args.deformers, args.prim,
                         progress=terminal_progress("measuring"))
     print(json.dumps([r.as_dict() for r in rows], indent=1, allow_nan=False) if args.json
-          else format_table(rows))
+          else format_bones(rows) if args.bones else format_table(rows))
     return EXIT_OK
 
 
@@ -230,14 +230,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("quality", help="volume, self-intersection (fold/contact), stretch "
                        "and palm figures per deformer stack and pose")
     p.add_argument("input", help="rigged USD layer (or a .glb/.gltf hand, rigged in memory)")
-    p.add_argument("--poses", help="comma-separated poses: rest, open, fist, grasp, point "
-                   "(default rest,fist,grasp)")
+    p.add_argument("--poses", help="comma-separated poses: rest, open, fist, grasp, point, "
+                   "random<seed> (uniform within the rig's limits; default rest,fist,grasp)")
     p.add_argument("--deformers", metavar="STACK;STACK",
                    help="stacks separated by ';', stages by ',' (default: hand:deformers, "
                    "plus lbs and dqs when registered)")
     p.add_argument("--json", action="store_true",
                    help="print the rows as JSON on stdout (every bone's volume change) "
                    "instead of the table")
+    p.add_argument("--bones", action="store_true",
+                   help="print every bone's volume change (a row per bone) instead of the "
+                   "table")
     p.add_argument("--prim", help="rigged mesh prim path")
     p.set_defaults(func=_cmd_quality)
 

@@ -1,85 +1,98 @@
-"""The ``volume`` stage: each fold region keeps its rest volume (beyond the paper).
+"""The ``volume`` stage: every bone's piece of skin keeps its rest volume (beyond the paper).
 
 Rigid cross-sections swung through a bend overlap on the inside of the bend, and the
 self-intersection rule flattens that overlap onto the joint plane: a bent finger loses volume
-at its joints (Hyun et al. 2005 keep a limb's volume constant with a volume
-integral of its sweep). Per frame and per fold joint (:mod:`usdhand.deformers.joints`):
+at its joints (Hyun et al. 2005 keep a limb's volume constant with a volume integral of its
+sweep). The stage gives each bone (:mod:`usdhand.rig.bones`: the input's skin weights when
+the rig has them, else the sweeps) its rest volume back where it was lost, per frame:
 
-1. the region's volume is measured as the gate-weighted sum of the cones from the posed joint
-   centre to the region's triangles, V = sum_t g_t det(a - c, b - c, d - c) / 6. Both bones
-   move rigidly about the joint centre, so V changes only where the skin deforms (overlap,
-   flattening, stretch), and it is the figure the rest pose fixes;
-2. the region's cross-sections are widened in the joint plane: each vertex moves by
-   beta g (l r_y y + h(r_x) x), r the offset from its sweep axis, x and y the joint frame's
-   palmar and lateral axes (both in the joint plane, so the self-intersection rule's depths
-   do not change), l = :data:`LATERAL`, h keeping only the palmar side so the back of the
-   hand and the knuckles do not swell;
-3. beta is the root of the cubic V(beta) = V_rest (each vertex is affine in beta, so the cone
-   volumes are cubic in it), found by a few Newton steps per frame and bounded by
-   :data:`SCALE_LIMITS`.
+- the push is along the posed surface normal, not sideways across the cross-section;
+- it is weighted towards the skin that faces the back of the hand at rest (:data:`DORSAL`:
+  the palmar side of a bent joint is where the skin meets itself), and skin squeezed into a
+  fold (posed / rest vertex area below :data:`FOLD_MASK`'s ends) is not pushed, so that the
+  push does not run the fold into itself;
+- one amount per bone, the bones' memberships smoothed over their borders (:data:`BLEND`
+  neighbour averages) so the push has no step, and the push weights smoothed too
+  (:data:`SMOOTH`);
+- the amounts solve the linearized per-bone volumes, a 16 x 16 system per frame (a closed
+  form: no search), refined by one chord step.
 
-Steps 1 to 3 and the moves are the kernel :mod:`usdhand.geometry.kernels.volume_level`.
-
-The joints at one place along the digits (all MPs; all PIPs and the thumb's IP; all DIPs)
-are solved together in one vectorized pass, the three places one after another (a region
-overlaps its neighbours along the phalanx).
+The per-frame solve is the kernel :mod:`usdhand.geometry.kernels.bone_volume`.
 """
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
-from usdhand.deformers.joints import FoldJoints
-from usdhand.deformers.sweep_stage import SweepBlend
 from usdhand.errors import UsdhandError
-from usdhand.geometry.kernels.volume_level import Level, LevelBatch, widen
-from usdhand.geometry.mesh import vertex_face_matrix
+from usdhand.geometry.kernels.bone_volume import Pieces, jacobian_matrices, restore
+from usdhand.geometry.measure import PartVolumes, welded_mesh
+from usdhand.rig.bones import BONES, triangle_bones, vertex_bones
 from usdhand.stages.base import Deformer, FrameBatch, frames_last
 
-SCALE_LIMITS = (-0.25, 0.6)
-"""Bounds of beta: a fold region's cross-sections shrink by at most 25% or widen by 60%."""
-LATERAL = 0.5
-"""The lateral widening's share against the palmar one: fingers touch their neighbours
-sideways in a fist, so widening them sideways adds contact (measured: half as much lateral
-widening keeps the fist within 1% of the rest volume with 15 mm less finger contact)."""
-PALMAR_RAMP = 0.25
-"""The palmar widening h(r_x) = r_x smoothstep(r_x / (PALMAR_RAMP radius)) (0 on the back)."""
+DORSAL = -0.2
+"""A vertex's share of the push: smoothstep of (n . b - DORSAL) / (1 - DORSAL), n its rest
+normal and b the back of the hand's direction (full on the back, none on the palm side)."""
+FOLD_MASK = (0.6, 0.95)
+"""Posed / rest vertex area ratios between which the push fades in (skin squeezed below
+the first is in a fold and is not pushed)."""
+BLEND = 4
+"""Neighbour averages of the bones' memberships (the push's blend over a bone's border)."""
+SMOOTH = 2
+"""Neighbour averages of the push weights, per frame."""
 
 
-def _level(joints: list, gates: list[np.ndarray], triangles: np.ndarray, incidence,
-           rest: np.ndarray, ids: list[int]) -> Level:
-    """Fold regions solved together (the joints at one place along the digits: all MPs, all
-    PIPs and the thumb IP, all DIPs): each (joint, vertex) pair and triangle tagged with its
-    joint, for :func:`usdhand.geometry.kernels.volume_level.widen`."""
-    pv, pj, pg, pr, corners, tj, tw, rest_volume = [], [], [], [], [], [], [], []
-    offset = 0
-    for j, (joint, gate) in enumerate(zip(joints, gates)):
-        # the triangles touching the region (``incidence``: vertices x triangles)
-        tris = triangles[np.unique(incidence[np.flatnonzero(gate > 0)].indices)]
-        used = np.zeros(len(rest), dtype=bool)  # the region's vertices, in vertex order
-        used[tris] = True
-        verts = np.flatnonzero(used)
-        local = (np.cumsum(used) - 1)[tris]
-        pv.append(verts)
-        pj.append(np.full(len(verts), j))
-        pg.append(gate[verts])
-        pr.append(np.full(len(verts), PALMAR_RAMP * joint.radius))
-        corners.append(local + offset)
-        tj.append(np.full(len(tris), j))
-        tw.append(gate[tris].mean(axis=1))
-        a, b, c = (rest[tris[:, k]] - joint.center for k in range(3))
-        rest_volume.append(tw[-1] @ np.einsum("ti,ti->t", a, np.cross(b, c)))  # 6 V
-        offset += len(verts)
-    vertex, joint_of = np.concatenate(pv), np.concatenate(pj)
-    return Level(ids=np.array(ids), vertex=vertex, joint=joint_of, gate=np.concatenate(pg),
-                 ramp=np.concatenate(pr), corners=np.concatenate(corners).T,
-                 tri_joint=np.concatenate(tj), tri_weight=np.concatenate(tw),
-                 rest_terms=np.array(rest_volume)[:, None], moved=np.unique(vertex),
-                 bounds=np.searchsorted(joint_of, np.arange(len(ids) + 1)), lateral=LATERAL,
-                 limits=SCALE_LIMITS, typed={})
+def neighbour_average(triangles: np.ndarray, n: int) -> sp.csr_matrix:
+    """(n, n) the mean over each vertex and its one-ring neighbours."""
+    rows = np.concatenate([triangles[:, [k, k]].ravel() for k in range(3)] +
+                          [np.arange(n), triangles.ravel(), np.roll(triangles, 1, 1).ravel()])
+    cols = np.concatenate([np.roll(triangles, -1, 1)[:, [k, k]].ravel() for k in range(3)] +
+                          [np.arange(n), np.roll(triangles, 1, 1).ravel(), triangles.ravel()])
+    adj = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    adj.data[:] = 1.0
+    return sp.csr_matrix(sp.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj)
+
+
+def bone_pieces(rig) -> Pieces:
+    """The kernel's fixed arrays for ``rig`` (its welded mesh, bones, shares, rest figures)."""
+    mesh = welded_mesh(rig.rest_points, rig.triangles)
+    tris, m = mesh.triangles, mesh.n_points
+    vb = vertex_bones(rig)[mesh.representative]
+    labels = triangle_bones(vb, tris)
+    parts = PartVolumes(tris, labels, len(BONES))
+    rest = mesh.points(rig.rest_points).astype(np.float64)
+    rest = rest - rest.mean(axis=0)
+    incidence = sp.csr_matrix((np.ones(3 * len(tris)), (tris.T.ravel(),
+                                                         np.tile(np.arange(len(tris)), 3))),
+                              shape=(m, len(tris)))
+    average = neighbour_average(tris, m)
+    weights = sp.csr_matrix((np.ones(m), (np.arange(m), vb)), shape=(m, len(BONES)))
+    for _ in range(BLEND):
+        weights = average @ weights
+    weights = sp.csr_matrix(sp.diags(1.0 / np.asarray(weights.sum(axis=1)).ravel()) @ weights)
+    a, b, c = (rest[tris[:, k]] for k in range(3))
+    face = np.cross(b - a, c - a)
+    normal = incidence @ face
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    u = np.clip((normal @ -rig.frame.palm_normal - DORSAL) / (1.0 - DORSAL), 0.0, 1.0)
+    share = u * u * (3.0 - 2.0 * u)
+    for _ in range(SMOOTH):
+        share = average @ share
+    six = 6.0 * parts(rest)
+    return Pieces(rep=mesh.representative, index=mesh.index, triangles=tris, labels=labels,
+                  cap_edges=parts.cap_edges, cap_loop=parts.cap_loop,
+                  cap_labels=parts.cap_labels, centroids=parts.centroids.tocsr(),
+                  incidence=incidence, average=average, membership=weights.tocsr(),
+                  share=share, rest_area=np.maximum(incidence @ np.linalg.norm(face, axis=1),
+                                                    1e-300),
+                  rest_volume=six, jacobian=jacobian_matrices(tris, labels, weights,
+                                                              len(BONES)),
+                  lo=FOLD_MASK[0], hi=FOLD_MASK[1], smooth=SMOOTH)
 
 
 class VolumeDeformer(Deformer):
-    """Volume-keeping widening of the fold regions (beyond the paper; Hyun et al. 2005)."""
+    """Every bone keeps its rest volume, pushed along the posed normals (beyond the paper;
+    Hyun et al. 2005)."""
 
     name = "volume"
 
@@ -87,27 +100,9 @@ class VolumeDeformer(Deformer):
         super().__init__(rig)
         if rig.triangles is None:
             raise UsdhandError("the volume stage needs the mesh's faces; this rig has none")
-        self.joints = FoldJoints(rig)
-        gates = [j.gate(rig) for j in self.joints.joints]
-        incidence = vertex_face_matrix(rig.triangles, rig.n_points)
-        self.levels = []
-        for level in sorted({j.level for j in self.joints.joints}):
-            ids = [i for i, j in enumerate(self.joints.joints) if j.level == level]
-            self.levels.append(_level([self.joints.joints[i] for i in ids],
-                                      [gates[i] for i in ids], rig.triangles, incidence,
-                                      rig.rest_points, ids))
-        self.moved = np.unique(np.concatenate([lv.vertex for lv in self.levels]))
-        slot = np.full(rig.n_points, -1)
-        slot[self.moved] = np.arange(len(self.moved))
-        self.axis_rows = [slot[lv.vertex] for lv in self.levels]  # each pair's axis point
-        self.axis = SweepBlend(rig.sweeps, rig.parents, rig.bind_t[self.moved], None,
-                               rig.weights[self.moved], dtype=np.float32)
+        self.pieces = bone_pieces(rig)
 
     def deform(self, batch: FrameBatch) -> np.ndarray:
         out = frames_last(batch.points, reuse=True)
-        origins, frames = self.joints.posed(batch)
-        axis = np.ascontiguousarray(
-            self.axis(batch.rotations, batch.translations, batch).transpose(1, 2, 0))
-        for level, rows in zip(self.levels, self.axis_rows):
-            widen(LevelBatch(out, axis, rows, origins, frames), level)
+        restore(out, self.pieces)
         return out.transpose(2, 0, 1)

@@ -3,7 +3,9 @@
 The quality report splits self-intersections into *fold* (the two triangles belong to the same
 or adjacent bones: skin folding into itself at a bent joint, the deformer's fault) and
 *contact* (other pairs: a fingertip pressing into the palm, the pose's), and measures volume
-per bone. Bones come from the rig alone:
+per bone. A vertex's bone is its dominant skin joint's when the rig carries the input's skin weights
+(:func:`skin_vertex_bones`: the way the hand was built), else it comes from the sweeps
+(:func:`sweep_vertex_bones`):
 
 - a vertex's digit is its dominant sweep (argmax of ``rig.weights``), its bone the segment of
   its bind parameter t on that sweep between the sweep's ``joint_params`` (wrist, cmc, mp, pip,
@@ -23,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from usdhand.anatomy import FINGERS
+from usdhand.anatomy import FINGERS, JOINT_NAMES
 
 PHALANGES = {"thumb": ("proximal", "distal"), "finger": ("proximal", "middle", "distal")}
 
@@ -60,8 +62,36 @@ def bone_graph() -> np.ndarray:
     return adj
 
 
+JOINT_BONES: tuple[str, ...] = tuple(
+    "palm" if j == "wrist" or (j.endswith("_cmc") and j != "thumb_cmc") else
+    "thumb_metacarpal" if j == "thumb_cmc" else
+    f"{j.split('_')[0]}_" + {"mp": "proximal", "pip": "middle", "ip": "distal", "dip": "distal",
+                             "tip": "distal"}[j.split("_")[1]]
+    for j in JOINT_NAMES)
+"""The bone each canonical joint drives (the segment from the joint to its child): the wrist
+and the fingers' CMCs the palm, the thumb's CMC its metacarpal, an MP the proximal phalanx,
+a PIP the middle, a DIP (the thumb's IP) and a tip the distal."""
+
+
 def vertex_bones(rig) -> np.ndarray:
-    """(N,) index into :data:`BONES` of every rest vertex of ``rig``."""
+    """(N,) index into :data:`BONES` of every rest vertex of ``rig``: its dominant skin
+    joint's bone when the rig has skin weights, else its sweep's."""
+    if rig.skin_indices is not None and rig.skin_weights is not None:
+        return skin_vertex_bones(rig.skin_indices, rig.skin_weights)
+    return sweep_vertex_bones(rig)
+
+
+def skin_vertex_bones(indices: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(N,) bone of each vertex from its (N, K) skin influences: the bone
+    (:data:`JOINT_BONES`) of its heaviest joint."""
+    dominant = np.take_along_axis(np.asarray(indices), np.argmax(weights, axis=1)[:, None],
+                                  axis=1)[:, 0]
+    table = np.array([BONE_INDEX[b] for b in JOINT_BONES])
+    return table[dominant]
+
+
+def sweep_vertex_bones(rig) -> np.ndarray:
+    """(N,) bone of every rest vertex of ``rig`` from its dominant sweep and bind t."""
     k = np.argmax(rig.weights, axis=1)
     t = rig.bind_t[np.arange(rig.n_points), k]
     out = np.zeros(rig.n_points, dtype=np.int64)
@@ -84,6 +114,16 @@ def triangle_bones(vertex_bone: np.ndarray, triangles: np.ndarray) -> np.ndarray
     corner's."""
     b = np.asarray(vertex_bone)[np.asarray(triangles, dtype=np.int64)]
     return np.where((b[:, 1] == b[:, 2]) & (b[:, 0] != b[:, 1]), b[:, 1], b[:, 0])
+
+
+def pair_kinds(triangle_bone: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """(P,) kind of each intersecting pair of triangles: 0 both of the same bone (the skin
+    buckling into itself), 1 adjacent bones (a fold at a bent joint), 2 other (contact)."""
+    tb = np.asarray(triangle_bone)
+    if not len(pairs):
+        return np.zeros(0, dtype=np.int64)
+    a, b = tb[pairs[:, 0]], tb[pairs[:, 1]]
+    return np.where(a == b, 0, np.where(bone_graph()[a, b], 1, 2))
 
 
 def is_fold(triangle_bone: np.ndarray, pairs: np.ndarray) -> np.ndarray:

@@ -114,6 +114,12 @@ def clamp_angles(table: DofTable, angles: np.ndarray,
     return clamped
 
 
+def random_angles(table: DofTable, seed: int) -> np.ndarray:
+    """(24,) angles drawn uniformly within the rig's limits, from ``seed`` (the same pose for
+    the same seed and limits: the quality report's and the tests' random poses)."""
+    return np.random.default_rng(seed).uniform(table.lower, table.upper)
+
+
 def pose_skeleton(rig, angles: np.ndarray) -> Bones:
     """Forward kinematics for clamped angles (F, 24) -> joint rotations, translations
     (:func:`usdhand.geometry.kernels.posing.posed_bones`)."""
