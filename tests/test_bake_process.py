@@ -1,6 +1,6 @@
 """The whole-process bake: the deforming work shared by several forked children
 (the same bytes as one process, items in order, errors raised), and the volume stage's
-edge-wise cone sums against the per-triangle determinants they replace."""
+per-bone volumes against the quality report's."""
 from __future__ import annotations
 
 import os
@@ -11,11 +11,8 @@ import pytest
 
 import usdhand
 from usdhand import ahead
-from usdhand.deformers.volume import LATERAL, VolumeDeformer
-from usdhand.geometry.falloff import smoothstep
-from usdhand.rig.pose import clamp_angles, pose_skeleton
+from usdhand.rig.pose import clamp_angles
 from usdhand.rig.presets import preset_angles
-from usdhand.stages.base import FrameBatch
 
 
 @pytest.fixture(scope="module")
@@ -77,71 +74,23 @@ def test_ahead_shares_interleave_and_raise(monkeypatch, processes):
     assert seen == [0, 1, 2, 3, 4]
 
 
-def _cone_coefficients(level, out, axis, origins, frames) -> np.ndarray:
-    """Straightforward float64 reference of a level's cubic: 6 V(beta) summed over each
-    triangle's cone from its joint centre, in world axes (np.cross), coefficients (4, J, F)
-    found by evaluating V at four betas."""
-    here = out[level.vertex].astype(np.float64)  # (Q, 3, F)
-    ax = frames[level.ids][:, :, 0][level.joint]  # (Q, 3, F)
-    ay = frames[level.ids][:, :, 1][level.joint]
-    r = here - axis.astype(np.float64)
-    rx, ry = np.einsum("qcf,qcf->qf", r, ax), np.einsum("qcf,qcf->qf", r, ay)
-    g = level.gate[:, None]
-    move = g[:, None] * (LATERAL * ry[:, None] * ay
-                         + (rx * smoothstep(rx / (level.ramp[:, None])))[:, None] * ax)
-    p = here - origins[level.ids][level.joint]
-    betas = np.array([0.0, 1.0, -1.0, 2.0])
-    vals = []
-    for b in betas:
-        q = p + b * move
-        a, bb, c = (q[level.corners[k]] for k in range(3))  # (T, 3, F)
-        det = np.einsum("tcf,tcf->tf", a, np.cross(bb, c, axis=1))
-        sums = np.zeros((len(level.ids), det.shape[1]))
-        np.add.at(sums, level.tri_joint, level.tri_weight[:, None] * det)
-        vals.append(sums)
-    vander = betas[:, None] ** np.arange(4)[None]
-    return np.einsum("ij,jkf->ikf", np.linalg.inv(vander), np.array(vals))
-
-
-def test_volume_numpy_cubic_matches_reference(sample_rig, monkeypatch):
-    """The numpy path's edge-wise sums give the same cubic as summing every triangle's cone
-    determinant in world axes (float64), to float32 rounding; the last coefficient is 0
-    because the moves lie in the joint planes."""
-    monkeypatch.setenv("USDHAND_NUMBA", "0")
+def test_volume_kernel_measures_the_reports_bone_volumes(sample_rig):
+    """The kernel's per-bone volumes (6 V) are the quality report's (PartVolumes), at a
+    posed frame and at rest."""
     from usdhand.deformers.stack import DeformerStack
+    from usdhand.deformers.volume import bone_pieces
+    from usdhand.geometry.kernels import bone_volume
+    from usdhand.geometry.measure import PartVolumes
 
-    stack = DeformerStack(sample_rig)
-    names = stack.names
-    angles = clamp_angles(sample_rig.dofs, preset_angles("fist", 6))
-    rot, trans = pose_skeleton(sample_rig, angles)
-    rest = sample_rig.rest_points
-    fb = FrameBatch(angles, rot, trans, np.broadcast_to(rest, (6,) + rest.shape))
-    for name, st in zip(names, stack.stages):
-        if name == "volume":
-            break
-        fb.points = st.deform(fb)
-    vol = stack.stages[names.index("volume")]
-    assert isinstance(vol, VolumeDeformer)
-    out = np.ascontiguousarray(np.asarray(fb.points).transpose(1, 2, 0), dtype=np.float32)
-    origins, frames = vol.joints.posed(fb)
-    axis = np.ascontiguousarray(vol.axis(fb.rotations, fb.translations, fb).transpose(1, 2, 0))
-    level = vol.levels[0]
-    captured = {}
-    import usdhand.geometry.kernels.volume_level as volume_module
-
-    real = volume_module.solve_cubic
-
-    def spy(coef, target, bounds):
-        captured["coef"] = coef.copy()
-        return real(coef, target, bounds)
-
-    monkeypatch.setattr(volume_module, "solve_cubic", spy)
-    ref = _cone_coefficients(level, out.copy(), axis[vol.axis_rows[0]], origins, frames)
-    volume_module.numpy_body(
-        volume_module.LevelBatch(out, axis, vol.axis_rows[0], origins, frames), level)
-    scale = np.abs(ref[0]).max()
-    assert np.abs(captured["coef"][3]).max() == 0
-    assert np.abs(ref[3]).max() < 1e-9 * scale  # the reference's own cubic term: rounding
-    for k in range(3):  # float32 sums over thousands of cones against float64
-        np.testing.assert_allclose(captured["coef"][k], ref[k], rtol=0,
-                                   atol=1e-4 * np.abs(ref[k]).max())
+    rig = sample_rig
+    fist = clamp_angles(rig.dofs, preset_angles("fist", 2))[-1:]
+    posed = DeformerStack(rig, [n for n in rig.deformers if n != "volume"]).evaluate(fist)[0]
+    pieces = bone_pieces(rig)
+    p = posed[pieces.rep].astype(np.float64)
+    p -= p.mean(axis=0)
+    six = bone_volume._volumes([p[:, k, None] for k in range(3)], pieces,
+                               len(pieces.rest_volume))[:, 0]
+    parts = PartVolumes(pieces.triangles, pieces.labels, len(pieces.rest_volume))
+    np.testing.assert_allclose(six, 6.0 * parts(p), rtol=1e-9)
+    np.testing.assert_allclose(pieces.rest_volume, 6.0 * parts(
+        rig.rest_points[pieces.rep] - rig.rest_points[pieces.rep].mean(axis=0)), rtol=1e-9)

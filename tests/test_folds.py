@@ -173,20 +173,41 @@ def test_self_intersection_puts_folded_vertices_back(hand_rig):
     assert np.all(after[full] - planes.allow[full] < 1e-6 * length)
 
 
-def test_volume_does_not_swell_the_back_of_the_hand(hand_rig):
-    """Only the palmar side and the sides of the fold regions widen."""
-    fist = angles_from_mapping(FIST)
-    before = DeformerStack(hand_rig, BEFORE + ["selfIntersection"]).evaluate(fist)[0]
-    after = DeformerStack(hand_rig, FULL).evaluate(fist)[0]
-    frame = hand_rig.frame
-    rel = hand_rig.rest_points - frame.origin
-    along = rel @ frame.finger_dir
-    back = (rel @ frame.palm_normal < 0) & (along > 0) & (along < 0.4 * frame.length)
-    assert back.sum() > 20
-    # measured along the rest palm normal, the back of the hand does not rise
-    rise = -((after - before)[back] @ frame.palm_normal)
-    assert rise.max() < 0.005 * frame.length
+GOAL_POSES = ["fist", "grasp"] + [f"random{k}" for k in range(20)]
+"""The volume stage's goal poses: the presets and 20 random poses within the rig's limits."""
+HELD = {"total": 1.0, "bone": 8.5, "flips": 4, "contact": 1.6, "fold_added": 40.0}
+"""What the tests hold, over the goal poses, against the stack without the stage (measured on
+the sample and the real hand, docs/quality.md): total |dV| %, the worst bone's |dV| %,
+triangles flipped by the stage, contact x, fold mm added."""
 
+
+def _flipped(tris, a, b) -> int:
+    def unit(p):
+        n = np.cross(p[tris[:, 1]] - p[tris[:, 0]], p[tris[:, 2]] - p[tris[:, 0]])
+        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    return int((np.einsum("ij,ij->i", unit(a), unit(b)) < 0).sum())
+
+
+@pytest.mark.filterwarnings("ignore:.*outside its limits")
+def test_volume_stage_goals(hand_rig):
+    """Every bone's volume restored at the goal poses, within what the tests hold; the rest
+    pose exact."""
+    from usdhand.metrics import QualityMeter, pose_angles
+
+    angles = np.concatenate([pose_angles(hand_rig, p) for p in ["rest"] + GOAL_POSES])
+    without = DeformerStack(hand_rig, BEFORE + ["selfIntersection"]).evaluate(angles)
+    with_ = DeformerStack(hand_rig, FULL).evaluate(angles)
+    assert np.array_equal(without[0], with_[0])  # rest: untouched
+    meter = QualityMeter(hand_rig, hand_rig.triangles)
+    for pose, a, b in zip(GOAL_POSES, without[1:], with_[1:]):
+        r0, r1 = meter.measure(a), meter.measure(b)
+        assert abs(r1.volume_change) < HELD["total"], pose
+        assert max(abs(v) for v in r1.segments.values()) < HELD["bone"], pose
+        assert max(abs(v) for v in r1.segments.values()) < max(
+            abs(v) for v in r0.segments.values()), pose
+        assert _flipped(hand_rig.triangles, a, b) <= HELD["flips"], pose
+        assert r1.contact_mm <= HELD["contact"] * r0.contact_mm + 20.0, pose
+        assert r1.fold_mm <= r0.fold_mm + HELD["fold_added"], pose
 
 def test_default_stack_beats_lbs_and_dqs_at_the_fist(hand_rig):
     """The quality report's figures: at the full fist the default stack keeps the volume

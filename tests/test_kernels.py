@@ -28,8 +28,8 @@ needs_numba = pytest.mark.skipif(not backend.installed(),
                                  reason="numba not installed (optional extra)")
 
 KERNEL_TOLERANCE = 1e-6
-"""Max difference between the numba and numpy stacks, in hand lengths (measured: 1e-7 at the
-fist on the 7,500-vertex sample hand; the kernels sum the cone volumes in another order)."""
+"""Max difference between the numba and numpy stacks, in hand lengths (the kernels sum the
+bones' volumes in another order)."""
 RIGS = ["sample_rig", *GLB_RIGS]
 
 
@@ -150,7 +150,7 @@ def fold_case(rig, preset, asset, monkeypatch) -> list[Agreement]:
     return _stages(rig, preset, monkeypatch, ["sweep", "palm", "crease", "selfIntersection"])
 
 
-def widen_case(rig, preset, asset, monkeypatch) -> list[Agreement]:
+def volume_case(rig, preset, asset, monkeypatch) -> list[Agreement]:
     return _stages(rig, preset, monkeypatch, DeformerStack(rig).names)
 
 
@@ -161,7 +161,7 @@ KERNELS = {
     "posed_keys": (posed_keys_case, RIGS, ["fist", "grasp", "wave"]),
     "slerp_basis+sampled_rotations": (sampled_rotations_case, RIGS, ["fist", "grasp", "wave"]),
     "fold_rule": (fold_case, RIGS, ["fist", "grasp"]),
-    "volume_level": (widen_case, RIGS, ["fist", "grasp"]),
+    "bone_volume": (volume_case, RIGS, ["fist", "grasp"]),
 }
 """Kernel -> (its agreements, the rigs and presets it runs on)."""
 
@@ -221,7 +221,7 @@ LAZY = """
 import os, sys
 import usdhand, usdhand.cli, usdhand.geometry.kernels.fold_rule, usdhand.geometry.kernels.posing
 import usdhand.geometry.kernels.sampled_rotations, usdhand.geometry.kernels.sparse_dense
-import usdhand.geometry.kernels.vertex_normals, usdhand.geometry.kernels.volume_level
+import usdhand.geometry.kernels.vertex_normals, usdhand.geometry.kernels.bone_volume
 assert "numba" not in sys.modules, "imported with usdhand"
 usdhand.bake(sys.argv[1], sys.argv[2] + "/numpy.usdc")
 print("numba" in sys.modules)

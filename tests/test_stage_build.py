@@ -60,19 +60,20 @@ def test_sweep_blend_operator_matches_the_reference(rig, dtype):
     np.testing.assert_allclose(op.toarray(), dense, rtol=rel, atol=rel * np.abs(dense).max())
 
 
-def test_volume_axis_operator_matches_the_reference(sample_rig):
-    """The volume stage's sweep axis (bind_tdh None): the hat nodes' T(u) columns only."""
-    rig = sample_rig
-    vol = VolumeDeformer(rig)
-    weights = rig.weights[vol.moved]
-    zeros = np.zeros((len(vol.moved),) + rig.bind_tdh.shape[1:])
-    dense = _reference_operator(vol.axis, rig.bind_t[vol.moved], zeros, weights)
-    dense[:, np.arange(dense.shape[1]) % 4 != 3] = 0.0  # no offsets: no rotation columns
-    op = vol.axis.operator
-    assert np.array_equal(np.diff(op.indptr), 2 * (weights > 0).sum(axis=1))
-    np.testing.assert_allclose(op.toarray(), dense, rtol=1e-6,
-                               atol=1e-6 * np.abs(dense).max())
+def test_volume_pieces(sample_rig):
+    """The volume stage's fixed parts: memberships a partition of unity over the 16 bones,
+    shares in [0, 1] (none on the palm side), one Jacobian matrix per corner."""
+    from usdhand.deformers.volume import bone_pieces
 
+    pieces = VolumeDeformer(sample_rig).pieces
+    assert pieces is not None
+    w = bone_pieces(sample_rig).membership
+    np.testing.assert_allclose(np.asarray(w.sum(axis=1)).ravel(), 1.0, rtol=1e-12)
+    assert w.shape[1] == 16 and len(pieces.jacobian) == 3
+    assert pieces.share.min() >= 0.0 and pieces.share.max() <= 1.0
+    rest = sample_rig.rest_points[pieces.rep] - sample_rig.frame.origin
+    palm_side = rest @ sample_rig.frame.palm_normal > 0
+    assert pieces.share[palm_side].mean() < 0.5 * pieces.share[~palm_side].mean()
 
 def _reference_gate(rest, t, weight, t_joint, t_prev, t_next, center, radius):
     """joint_gate's formula evaluated at every vertex."""

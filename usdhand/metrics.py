@@ -34,7 +34,8 @@ from usdhand.deformers.stack import DeformerStack
 from usdhand.errors import UsdhandError
 from usdhand.geometry.intersect import self_intersections
 from usdhand.geometry.measure import PartVolumes, edge_ratios, welded_mesh
-from usdhand.rig.bones import BONES, pair_kinds, triangle_bones, vertex_bones
+from usdhand.rig.bones import (BONES, pair_kinds, sweep_vertex_bones, triangle_bones,
+                               vertex_bones)
 from usdhand.rig.palm import palm_collapse
 from usdhand.rig.pose import angles_from_mapping, random_angles
 from usdhand.rig.presets import FIST, GRASP, OPEN, POINT
@@ -147,7 +148,9 @@ class QualityMeter:
             else "skin"
         self.bones = triangle_bones(vertex_bones(rig)[self.mesh.representative],
                                     self.mesh.triangles)
-        self.parts = PartVolumes(self.mesh.triangles, self.bones, len(BONES))
+        self.volume_bones = triangle_bones(sweep_vertex_bones(rig)[self.mesh.representative],
+                                           self.mesh.triangles)
+        self.parts = PartVolumes(self.mesh.triangles, self.volume_bones, len(BONES))
         self.rest_parts = self.parts(self.rest)
         self.mm = 1000.0 * rig.meters_per_unit
 

@@ -27,7 +27,7 @@ import scipy.sparse as sp
 from usdhand.errors import UsdhandError
 from usdhand.geometry.kernels.bone_volume import Pieces, jacobian_matrices, restore
 from usdhand.geometry.measure import PartVolumes, welded_mesh
-from usdhand.rig.bones import BONES, triangle_bones, vertex_bones
+from usdhand.rig.bones import BONES, sweep_vertex_bones, triangle_bones
 from usdhand.stages.base import Deformer, FrameBatch, frames_last
 
 DORSAL = -0.2
@@ -57,7 +57,7 @@ def bone_pieces(rig) -> Pieces:
     """The kernel's fixed arrays for ``rig`` (its welded mesh, bones, shares, rest figures)."""
     mesh = welded_mesh(rig.rest_points, rig.triangles)
     tris, m = mesh.triangles, mesh.n_points
-    vb = vertex_bones(rig)[mesh.representative]
+    vb = sweep_vertex_bones(rig)[mesh.representative]
     labels = triangle_bones(vb, tris)
     parts = PartVolumes(tris, labels, len(BONES))
     rest = mesh.points(rig.rest_points).astype(np.float64)

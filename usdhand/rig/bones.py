@@ -3,9 +3,12 @@
 The quality report splits self-intersections into *fold* (the two triangles belong to the same
 or adjacent bones: skin folding into itself at a bent joint, the deformer's fault) and
 *contact* (other pairs: a fingertip pressing into the palm, the pose's), and measures volume
-per bone. A vertex's bone is its dominant skin joint's when the rig carries the input's skin weights
-(:func:`skin_vertex_bones`: the way the hand was built), else it comes from the sweeps
-(:func:`sweep_vertex_bones`):
+per bone. For the intersections a vertex's bone is its dominant skin joint's when the rig
+carries the input's skin weights (:func:`skin_vertex_bones`: the way the hand was built),
+else its sweeps' (:func:`vertex_bones`); the volumes always take the sweeps' bones
+(:func:`sweep_vertex_bones`: their borders are the sweeps' joint parameters, cross-sections
+at the joints, where a skin-weight border may run obliquely over the joint and its cap then
+sweeps through the bone as the joint bends):
 
 - a vertex's digit is its dominant sweep (argmax of ``rig.weights``), its bone the segment of
   its bind parameter t on that sweep between the sweep's ``joint_params`` (wrist, cmc, mp, pip,

@@ -13,7 +13,7 @@ One module per kernel, holding its numpy body (``numpy_body``), its numba body
 - :mod:`.sampled_rotations`: the sweeps' orientation curves at their sample parameters;
 - :mod:`.sparse_dense`: the sweep blend's sparse-dense product;
 - :mod:`.fold_rule` (:func:`fold`): the self-intersection rule at the joint planes;
-- :mod:`.volume_level` (:func:`widen`): one level of the volume stage;
+- :mod:`.bone_volume` (:func:`restore`): the volume stage's per-bone solve;
 - :mod:`.vertex_normals` (:func:`unit_normals`): the bake's normals.
 
 :mod:`.backend` decides which body runs (``USDHAND_NUMBA``) and compiles the numba bodies on

@@ -14,8 +14,9 @@ Per frame, on the welded mesh (seam duplicates one vertex):
    other side of the fold);
 3. the bones' amounts beta (B,): vertex i moves by d_i sum_b W_ib beta_b (W the bones'
    memberships, smoothed over the borders so that the move has no step), and beta solves
-   the linearized volumes J beta = V_rest - V (J_bc = sum over the corners of bone b's
-   triangles of (x_j cross x_k) . d_i W_ic / 6, the caps' share left out), by
+   the linearized volumes J beta = V_rest - V (J_bc = sum over the corners i of bone b's
+   triangles t of N_t . d_i W_ic / 6, N_t = (x_1 - x_0) cross (x_2 - x_0): the gradient of
+   the closed part's volume, the caps' centroids held), by
    :data:`STEPS` chord steps with the same J. Bones within :data:`DEADBAND` of their rest
    volume get no push (their residual stays 0 through the steps), so the rest pose stays
    exact.
@@ -152,12 +153,9 @@ def numpy_body(points: np.ndarray, pieces: Pieces) -> None:
         s = pieces.average @ s
     s /= np.maximum(np.sqrt(_dot(normal, normal)), 1e-300)
     push = [n * s for n in normal]
-    corners = (a, b, c)
     jac = np.zeros((n_bones * n_bones, p.shape[2]))
     for k in range(3):
-        g = _dot(_cross(corners[(k + 1) % 3], corners[(k + 2) % 3]),
-                 [d[t[:, k]] for d in push])
-        jac += pieces.jacobian[k] @ g
+        jac += pieces.jacobian[k] @ _dot(face, [d[t[:, k]] for d in push])
     jac = jac.reshape(n_bones, n_bones, -1).transpose(2, 0, 1)
     beta = np.zeros_like(residual)
     for step in range(STEPS):
@@ -259,11 +257,13 @@ def numba_body(points, rep, index, triangles, labels, cap_edges, cap_loop, cap_l
         jac = np.zeros((n_bones, n_bones))
         for t in range(triangles.shape[0]):
             bt = labels[t]
+            i0, i1, i2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
+            u0, u1, u2 = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
+            v0, v1, v2 = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
+            n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
             for k in range(3):
-                i, j, l = triangles[t, k], triangles[t, (k + 1) % 3], triangles[t, (k + 2) % 3]
-                g = (push[i, 0] * (x[j, 1] * x[l, 2] - x[j, 2] * x[l, 1])
-                     + push[i, 1] * (x[j, 2] * x[l, 0] - x[j, 0] * x[l, 2])
-                     + push[i, 2] * (x[j, 0] * x[l, 1] - x[j, 1] * x[l, 0]))
+                i = triangles[t, k]
+                g = push[i, 0] * n0 + push[i, 1] * n1 + push[i, 2] * n2
                 for q in range(w_ptr[i], w_ptr[i + 1]):
                     jac[bt, w_idx[q]] += g * w_val[q]
         scale = 0.0
