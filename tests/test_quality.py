@@ -122,6 +122,44 @@ def test_vertices_near_joints_get_their_bones(which, request):
     assert np.all(vb[near] == BONE_INDEX["middle_middle"])
 
 
+def test_skin_bones_are_the_dominant_joints_bones():
+    """A vertex's bone from its skin weights: the bone its heaviest joint drives."""
+    from usdhand.anatomy import JOINT_NAMES
+    from usdhand.rig.bones import skin_vertex_bones
+
+    j = {n: i for i, n in enumerate(JOINT_NAMES)}
+    idx = np.array([[j["wrist"], j["index_mp"]], [j["index_mp"], j["index_pip"]],
+                    [j["index_dip"], j["index_pip"]], [j["thumb_cmc"], j["wrist"]],
+                    [j["ring_cmc"], j["ring_mp"]], [j["thumb_ip"], 0]])
+    w = np.array([[0.4, 0.6], [0.7, 0.3], [0.2, 0.8], [0.9, 0.1], [0.5, 0.4], [1.0, 0.0]])
+    assert [BONES[b] for b in skin_vertex_bones(idx, w)] == [
+        "index_proximal", "index_proximal", "index_middle", "thumb_metacarpal", "palm",
+        "thumb_distal"]
+
+
+def test_a_buckle_inside_one_bone_counts_as_fold(coarse):
+    """Skin of one bone pushed through the other side of it: a same-bone intersection, in
+    the fold figure, no contact."""
+    rig, tris = coarse
+    meter = QualityMeter(rig, tris)
+    vb = vertex_bones(rig)
+    j = rig.joint_positions
+    mp, pip = j[JOINT_INDEX["middle_mp"]], j[JOINT_INDEX["middle_pip"]]
+    axis = (pip - mp) / np.linalg.norm(pip - mp)
+    palm_n = rig.frame.palm_normal
+    p = rig.rest_points.copy()
+    mine = np.flatnonzero(vb == BONE_INDEX["middle_proximal"])
+    rel = p[mine] - 0.5 * (mp + pip)
+    side, along = rel @ palm_n, np.abs(rel @ axis)
+    width = 0.2 * np.linalg.norm(pip - mp)
+    sel = (side > 0) & (along < width)  # the palmar skin of the bone's middle
+    fall = 1.0 - along[sel] / width
+    p[mine[sel]] -= (2.5 * np.abs(side).max() * fall)[:, None] * palm_n  # through its back
+    row = meter.measure(p)
+    assert row.same_mm > 0.0 and row.same_pairs > 0
+    assert row.fold_mm >= row.same_mm and row.contact_mm == 0.0
+
+
 # --- the report -------------------------------------------------------------------------
 
 def test_report_rows_rest_and_fist(coarse):
@@ -154,6 +192,9 @@ def test_parse_poses_and_stacks(monkeypatch):
     assert parse_poses("fist, point") == ["fist", "point"]
     with pytest.raises(ValueError, match="unknown pose wave"):
         parse_poses("fist,wave")
+    assert parse_poses("random0,random17") == ["random0", "random17"]
+    with pytest.raises(ValueError, match="unknown pose randomx"):
+        parse_poses("randomx")
     assert parse_stacks("sweep,palm; sweep", []) == [["sweep", "palm"], ["sweep"]]
     with pytest.raises(ValueError, match="unknown deformer 'nope'"):
         parse_stacks("sweep;nope", [])
@@ -179,9 +220,17 @@ def test_cli_table_and_json(rigged_sample, capsys):
     assert main(["quality", rigged, "--poses", "fist", "--deformers", "sweep", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert len(rows) == 1
-    assert set(rows[0]) == {"stack", "pose", "volume_change", "fold_mm", "contact_mm", "pairs",
-                            "fold_pairs", "contact_pairs", "edge_min", "edge_median",
-                            "edge_max", "segments", "palm"}
+    assert set(rows[0]) == {"stack", "pose", "bones", "volume_change", "same_mm", "fold_mm",
+                            "contact_mm", "pairs", "same_pairs", "fold_pairs",
+                            "contact_pairs", "edge_min", "edge_median", "edge_max",
+                            "segments", "palm"}
+    assert rows[0]["bones"] == "sweep"  # the sample hand has no skin weights
+    assert main(["quality", rigged, "--poses", "fist,random3", "--deformers", "sweep",
+                 "--bones"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].split() == ["bone", "#1", "fist", "#1", "random3"]
+    assert [ln.split()[0] for ln in lines[2:2 + len(BONES)]] == list(BONES)
+    assert lines[-1] == "#1: sweep"
     assert rows[0]["stack"] == "sweep" and rows[0]["pose"] == "fist"
     assert set(rows[0]["segments"]) == set(BONES)
     assert set(rows[0]["palm"]) == {"thickness", "crumple", "flipped"}

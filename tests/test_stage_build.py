@@ -62,14 +62,14 @@ def test_sweep_blend_operator_matches_the_reference(rig, dtype):
 
 def test_volume_pieces(sample_rig):
     """The volume stage's fixed parts: memberships a partition of unity over the 16 bones,
-    shares in [0, 1] (none on the palm side), one Jacobian matrix per corner."""
+    shares in [0, 1] (less on the palm side), 16 rest volumes."""
     from usdhand.deformers.volume import bone_pieces
 
     pieces = VolumeDeformer(sample_rig).pieces
     assert pieces is not None
     w = bone_pieces(sample_rig).membership
     np.testing.assert_allclose(np.asarray(w.sum(axis=1)).ravel(), 1.0, rtol=1e-12)
-    assert w.shape[1] == 16 and len(pieces.jacobian) == 3
+    assert w.shape[1] == 16 and len(pieces.rest_volume) == 16
     assert pieces.share.min() >= 0.0 and pieces.share.max() <= 1.0
     rest = sample_rig.rest_points[pieces.rep] - sample_rig.frame.origin
     palm_side = rest @ sample_rig.frame.palm_normal > 0

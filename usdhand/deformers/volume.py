@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from usdhand.errors import UsdhandError
-from usdhand.geometry.kernels.bone_volume import Pieces, jacobian_matrices, restore
+from usdhand.geometry.kernels.bone_volume import Pieces, restore
 from usdhand.geometry.measure import PartVolumes, welded_mesh
 from usdhand.rig.bones import BONES, sweep_vertex_bones, triangle_bones
 from usdhand.stages.base import Deformer, FrameBatch, frames_last
@@ -85,9 +85,8 @@ def bone_pieces(rig) -> Pieces:
                   incidence=incidence, average=average, membership=weights.tocsr(),
                   share=share, rest_area=np.maximum(incidence @ np.linalg.norm(face, axis=1),
                                                     1e-300),
-                  rest_volume=six, jacobian=jacobian_matrices(tris, labels, weights,
-                                                              len(BONES)),
-                  lo=FOLD_MASK[0], hi=FOLD_MASK[1], smooth=SMOOTH)
+                  rest_volume=six, lo=FOLD_MASK[0], hi=FOLD_MASK[1], smooth=SMOOTH,
+                  typed={})
 
 
 class VolumeDeformer(Deformer):

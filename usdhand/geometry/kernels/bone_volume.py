@@ -46,9 +46,9 @@ class Pieces(NamedTuple):
     ``cap_edges`` (C, 2), ``cap_loop`` (C,), ``cap_labels`` (C,) the caps' border edges,
     loops and bones, ``centroids`` (L, M) each loop's mean; ``incidence`` (M, T); ``average``
     (M, M) the neighbour average; ``membership`` (M, B) W; ``share`` (M,) w; ``rest_area``
-    (M,) the vertex areas x 2 and ``rest_volume`` (B,) 6 V_rest; ``jacobian`` three (B B, T)
-    matrices, one per corner (entry W_ic at row b_t B + c); ``lo``, ``hi`` the area ratios
-    of the fold mask; ``smooth`` the neighbour averages of s.
+    (M,) the vertex areas x 2 and ``rest_volume`` (B,) 6 V_rest; ``lo``, ``hi`` the area
+    ratios of the fold mask; ``smooth`` the neighbour averages of s. ``typed`` holds the numpy
+    body's matrices (:func:`numpy_arrays`), built on first use.
     """
 
     rep: np.ndarray
@@ -65,23 +65,53 @@ class Pieces(NamedTuple):
     share: np.ndarray
     rest_area: np.ndarray
     rest_volume: np.ndarray
-    jacobian: tuple
     lo: float
     hi: float
     smooth: int
+    typed: dict
 
 
-def jacobian_matrices(triangles: np.ndarray, labels: np.ndarray, membership: sp.csr_matrix,
-                      n_bones: int) -> tuple:
-    """Per corner k, the (B B, T) matrix of :class:`Pieces`' ``jacobian``."""
-    out = []
-    w = membership.tocsr()
-    for k in range(3):
-        rows = w[triangles[:, k]].tocoo()  # (T, B): the corner's memberships
-        out.append(sp.csr_matrix((rows.data, (labels[rows.row] * n_bones + rows.col,
-                                              rows.row)),
-                                 shape=(n_bones * n_bones, len(triangles))))
-    return tuple(out)
+class NumpyArrays(NamedTuple):
+    """The numpy body's matrices. Per (vertex, bone) pair of a triangle corner: ``pair_faces``
+    (P, T) sums the face vectors N_t of the vertex's triangles of that bone (A_ib), so
+    that J_bc = sum_i (A_ib . d_i) W_ic is ``jacobian`` (B B, P) (entry W_ic at row b B + c)
+    times the pairs' dots, ``pair_vertex`` (P,) and ``pair_sum`` (M, P) the vertex normals'
+    sum; ``label_sum`` (B, T) and ``cap_sum`` (B, C) the bones' sums of the determinants."""
+
+    pair_faces: sp.csr_matrix
+    pair_vertex: np.ndarray
+    pair_sum: sp.csr_matrix
+    jacobian: sp.csr_matrix
+    label_sum: sp.csr_matrix
+    cap_sum: sp.csr_matrix
+
+
+def numpy_arrays(pieces: Pieces) -> NumpyArrays:
+    """The numpy body's matrices of ``pieces`` (cached in ``pieces.typed``)."""
+    if "numpy" in pieces.typed:
+        return pieces.typed["numpy"]
+    t, labels = pieces.triangles, pieces.labels
+    n_bones, m = len(pieces.rest_volume), len(pieces.rep)
+    corner_vertex = t.T.ravel()
+    corner_tri = np.tile(np.arange(len(t)), 3)
+    key, pair_of = np.unique(corner_vertex * n_bones + labels[corner_tri], return_inverse=True)
+    n_pairs = len(key)
+    vertex, bone = key // n_bones, key % n_bones
+    pair_faces = sp.csr_matrix((np.ones(len(corner_tri)), (pair_of.ravel(), corner_tri)),
+                               shape=(n_pairs, len(t)))
+    pair_sum = sp.csr_matrix((np.ones(n_pairs), (vertex, np.arange(n_pairs))),
+                             shape=(m, n_pairs))
+    w = pieces.membership[vertex].tocoo()  # (P, B): each pair's vertex's memberships
+    jacobian = sp.csr_matrix((w.data, (bone[w.row] * n_bones + w.col, w.row)),
+                             shape=(n_bones * n_bones, n_pairs))
+    label_sum = sp.csr_matrix((np.ones(len(t)), (labels, np.arange(len(t)))),
+                              shape=(n_bones, len(t)))
+    n_caps = len(pieces.cap_labels)
+    cap_sum = sp.csr_matrix((np.ones(n_caps), (pieces.cap_labels, np.arange(n_caps))),
+                            shape=(n_bones, n_caps))
+    pieces.typed["numpy"] = NumpyArrays(pair_faces, vertex, pair_sum, jacobian, label_sum,
+                                        cap_sum)
+    return pieces.typed["numpy"]
 
 
 def restore(points: np.ndarray, pieces: Pieces) -> None:
@@ -98,26 +128,35 @@ def restore(points: np.ndarray, pieces: Pieces) -> None:
                pieces.smooth, STEPS, DEADBAND, RIDGE)
 
 
-def _cross(b, c) -> tuple:
-    return (b[1] * c[2] - b[2] * c[1], b[2] * c[0] - b[0] * c[2], b[0] * c[1] - b[1] * c[0])
-
-
-def _dot(a, b) -> np.ndarray:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _volumes(x: list, pieces: Pieces, n_bones: int) -> np.ndarray:
-    """6 V_b (B, F) of welded points given as three (M, F) components."""
-    t = pieces.triangles
-    a, b, c = ([v[t[:, k]] for v in x] for k in range(3))
-    det = _dot(a, _cross(b, c))
-    cent = [pieces.centroids @ v for v in x]
-    e0, e1 = ([v[pieces.cap_edges[:, k]] for v in x] for k in range(2))
-    cap = _dot(e0, _cross(e1, [v[pieces.cap_loop] for v in cent]))
-    out = np.zeros((n_bones, det.shape[1]))
-    np.add.at(out, pieces.labels, det)
-    np.add.at(out, pieces.cap_labels, cap)
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Cross products along axis 1 of (K, 3, F) arrays."""
+    out = np.empty_like(u)
+    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
     return out
+
+
+def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Dot products along axis 1 of (K, 3, F) arrays -> (K, F)."""
+    return u[:, 0] * v[:, 0] + u[:, 1] * v[:, 1] + u[:, 2] * v[:, 2]
+
+
+def _volumes(p: np.ndarray, pieces: Pieces, arrays: NumpyArrays,
+             face: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """6 V_b (B, F) in float64 of welded points ``p`` (M, 3, F), and the face vectors
+    N_t (T, 3, F) (given, or computed): det(a, b, c) = a . N_t."""
+    t = pieces.triangles
+    a = p[t[:, 0]]
+    if face is None:
+        face = _cross(p[t[:, 1]] - a, p[t[:, 2]] - a)
+    m, f = p.shape[0], p.shape[2]
+    cent = (pieces.centroids @ p.reshape(m, 3 * f)).reshape(-1, 3, f)
+    cap = _dot(p[pieces.cap_edges[:, 0]], _cross(p[pieces.cap_edges[:, 1]],
+                                                  cent[pieces.cap_loop]))
+    vol = (arrays.label_sum @ _dot(a, face).astype(np.float64)
+           + arrays.cap_sum @ cap.astype(np.float64))
+    return vol, face
 
 
 def _solve(jac: np.ndarray, residual: np.ndarray) -> np.ndarray:
@@ -129,43 +168,39 @@ def _solve(jac: np.ndarray, residual: np.ndarray) -> np.ndarray:
 
 
 def numpy_body(points: np.ndarray, pieces: Pieces) -> None:
-    """:func:`restore` in numpy, every step one array operation over (vertices or triangles,
-    frames)."""
+    """:func:`restore` in numpy, every step one array operation over (vertices, triangles or
+    pairs, 3, frames) in the points' precision, the volumes summed in float64."""
+    arrays = numpy_arrays(pieces)
     n_bones = len(pieces.rest_volume)
     target = pieces.rest_volume[:, None]
-    p = points[pieces.rep].astype(np.float64)
+    p = points[pieces.rep]
     p -= p.mean(axis=0)  # volumes do not depend on the origin: keep it near
-    x = [p[:, k] for k in range(3)]
-    vol = _volumes(x, pieces, n_bones)
+    vol, face = _volumes(p, pieces, arrays)
     active = np.abs(target - vol) > DEADBAND * np.abs(target)
     residual = np.where(active, target - vol, 0.0)
     if not residual.any():
         return
-    t = pieces.triangles
-    a, b, c = ([v[t[:, k]] for v in x] for k in range(3))
-    face = _cross([b[k] - a[k] for k in range(3)], [c[k] - a[k] for k in range(3)])
-    normal = [pieces.incidence @ f for f in face]
+    m, f = p.shape[0], p.shape[2]
+    per_pair = (arrays.pair_faces @ face.reshape(len(face), 3 * f)).reshape(-1, 3, f)  # A_ib
+    normal = (arrays.pair_sum @ per_pair.reshape(len(per_pair), 3 * f)).reshape(m, 3, f)
     area = pieces.incidence @ np.sqrt(_dot(face, face))
     u = np.clip((area / pieces.rest_area[:, None] - pieces.lo) / (pieces.hi - pieces.lo),
                 0.0, 1.0)
     s = pieces.share[:, None] * u * u * (3.0 - 2.0 * u)
     for _ in range(pieces.smooth):
         s = pieces.average @ s
-    s /= np.maximum(np.sqrt(_dot(normal, normal)), 1e-300)
-    push = [n * s for n in normal]
-    jac = np.zeros((n_bones * n_bones, p.shape[2]))
-    for k in range(3):
-        jac += pieces.jacobian[k] @ _dot(face, [d[t[:, k]] for d in push])
-    jac = jac.reshape(n_bones, n_bones, -1).transpose(2, 0, 1)
+    s /= np.maximum(np.sqrt(_dot(normal, normal)), 1e-30)
+    push = normal * s[:, None].astype(p.dtype)  # d_i
+    dots = _dot(per_pair, push[arrays.pair_vertex]).astype(np.float64)
+    jac = (arrays.jacobian @ dots).reshape(n_bones, n_bones, f).transpose(2, 0, 1)
     beta = np.zeros_like(residual)
     for step in range(STEPS):
         beta += _solve(jac, residual)
-        amount = pieces.membership @ beta
+        amount = (pieces.membership @ beta).astype(p.dtype)[:, None]
         if step + 1 < STEPS:
-            vol = _volumes([x[k] + push[k] * amount for k in range(3)], pieces, n_bones)
+            vol = _volumes(p + push * amount, pieces, arrays)[0]
             residual = np.where(active, target - vol, 0.0)
-    moved = np.stack([d * amount for d in push], axis=1)
-    points += moved[pieces.index].astype(points.dtype)
+    points += (push * amount)[pieces.index]
 
 
 @jit(cache=True, nogil=True, fastmath=True)
