@@ -88,8 +88,7 @@ def test_volume_kernel_measures_the_reports_bone_volumes(sample_rig):
     pieces = bone_pieces(rig)
     p = posed[pieces.rep].astype(np.float64)
     p -= p.mean(axis=0)
-    six = bone_volume._volumes([p[:, k, None] for k in range(3)], pieces,
-                               len(pieces.rest_volume))[:, 0]
+    six = bone_volume._volumes(p[:, :, None], pieces, bone_volume.numpy_arrays(pieces))[0][:, 0]
     parts = PartVolumes(pieces.triangles, pieces.labels, len(pieces.rest_volume))
     np.testing.assert_allclose(six, 6.0 * parts(p), rtol=1e-9)
     np.testing.assert_allclose(pieces.rest_volume, 6.0 * parts(

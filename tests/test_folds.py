@@ -175,10 +175,11 @@ def test_self_intersection_puts_folded_vertices_back(hand_rig):
 
 GOAL_POSES = ["fist", "grasp"] + [f"random{k}" for k in range(20)]
 """The volume stage's goal poses: the presets and 20 random poses within the rig's limits."""
-HELD = {"total": 1.0, "bone": 8.5, "flips": 4, "contact": 1.6, "fold_added": 40.0}
-"""What the tests hold, over the goal poses, against the stack without the stage (measured on
-the sample and the real hand, docs/quality.md): total |dV| %, the worst bone's |dV| %,
-triangles flipped by the stage, contact x, fold mm added."""
+HELD = {"total": 1.0, "bone": 3.0, "flips": 10, "contact": 1.15, "contact_mm": 25.0,
+        "fold_added": 25.0}
+"""What the tests hold over the goal poses, against the stack without the stage (figures of
+the sample and the real hand in docs/quality.md): total |dV| %, every bone's |dV| %,
+triangles the stage flips, contact at most ``contact`` x + ``contact_mm``, fold mm added."""
 
 
 def _flipped(tris, a, b) -> int:
@@ -206,7 +207,7 @@ def test_volume_stage_goals(hand_rig):
         assert max(abs(v) for v in r1.segments.values()) < max(
             abs(v) for v in r0.segments.values()), pose
         assert _flipped(hand_rig.triangles, a, b) <= HELD["flips"], pose
-        assert r1.contact_mm <= HELD["contact"] * r0.contact_mm + 20.0, pose
+        assert r1.contact_mm <= HELD["contact"] * r0.contact_mm + HELD["contact_mm"], pose
         assert r1.fold_mm <= r0.fold_mm + HELD["fold_added"], pose
 
 def test_default_stack_beats_lbs_and_dqs_at_the_fist(hand_rig):

@@ -30,7 +30,7 @@ from usdhand.geometry.measure import PartVolumes, welded_mesh
 from usdhand.rig.bones import BONES, sweep_vertex_bones, triangle_bones
 from usdhand.stages.base import Deformer, FrameBatch, frames_last
 
-DORSAL = -0.2
+DORSAL = 0.0
 """A vertex's share of the push: smoothstep of (n . b - DORSAL) / (1 - DORSAL), n its rest
 normal and b the back of the hand's direction (full on the back, none on the palm side)."""
 FOLD_MASK = (0.6, 0.95)
