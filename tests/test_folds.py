@@ -12,8 +12,7 @@ from usdhand.geometry.joint_planes import JointPlanes, joint_gate, joint_pairs
 from usdhand.geometry.kernels.fold_rule import fold_clamp
 from usdhand.geometry.measure import welded_mesh
 from usdhand.geometry.mesh import face_normals
-from usdhand.rig.pose import angles_from_mapping
-from usdhand.rig.presets import FIST, preset_angles
+from usdhand.rig.presets import preset_angles
 
 BEFORE = ["sweep", "palm", "crease"]
 FULL = BEFORE + ["selfIntersection", "volume"]

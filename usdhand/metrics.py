@@ -34,8 +34,7 @@ from usdhand.deformers.stack import DeformerStack
 from usdhand.errors import UsdhandError
 from usdhand.geometry.intersect import self_intersections
 from usdhand.geometry.measure import PartVolumes, edge_ratios, welded_mesh
-from usdhand.rig.bones import (BONES, pair_kinds, sweep_vertex_bones, triangle_bones,
-                               vertex_bones)
+from usdhand.rig.bones import BONES, pair_kinds, sweep_vertex_bones, triangle_bones, vertex_bones
 from usdhand.rig.palm import palm_collapse
 from usdhand.rig.pose import angles_from_mapping, random_angles
 from usdhand.rig.presets import FIST, GRASP, OPEN, POINT
@@ -218,7 +217,6 @@ def format_table(rows: Sequence[QualityRow]) -> str:
                      f"{r.same_mm:.1f}/{r.fold_mm:.1f}/{r.contact_mm:.1f}", str(r.pairs),
                      f"{r.edge_min:.3f}/{r.edge_median:.3f}/{r.edge_max:.3f}",
                      f"{name} {_num(worst, '+.1f')}", palm])
-    widths = [max(len(x) for x in col) for col in zip(head, *body)]
     return _aligned(head, body, {0, 1, 6})
 
 
