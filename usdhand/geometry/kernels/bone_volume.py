@@ -1,25 +1,36 @@
-"""The volume stage's per-frame solve (:mod:`usdhand.deformers.volume`, beyond the paper; Hyun
+"""The volume stage's per-frame step (:mod:`usdhand.deformers.volume`, beyond the paper; Hyun
 et al. 2005 keep a limb's volume with a volume integral of its sweep): the numpy and numba
 bodies behind :func:`restore`.
 
 Per frame, on the welded mesh (seam duplicates one vertex):
 
 1. every bone's volume V_b: the enclosed volume of its triangles closed by caps over its
-   borders (the quality report's per-bone figure), 6 V_b = sum_t det(a, b, c) over its
-   triangles and the fans from each border loop's centroid;
-2. the push d_i = s_i n_i along the posed unit vertex normal n_i, with the weight
-   s_i = w_i smoothstep((r_i - lo) / (hi - lo)) smoothed by a few neighbour averages: w_i the
-   vertex's fixed share (its skin faces the back of the hand at rest), r_i its posed / rest
-   area ratio (skin squeezed into a fold, r_i < lo, is not pushed: it would run into the
-   other side of the fold);
-3. the bones' amounts beta (B,): vertex i moves by d_i sum_b W_ib beta_b (W the bones'
-   memberships, smoothed over the borders so that the move has no step), and beta solves
-   the linearized volumes J beta = V_rest - V (J_bc = sum over the corners i of bone b's
-   triangles t of N_t . d_i W_ic / 6, N_t = (x_1 - x_0) cross (x_2 - x_0): the gradient of
-   the closed part's volume, the caps' centroids held), by
-   :data:`STEPS` chord steps with the same J. Bones within :data:`DEADBAND` of their rest
-   volume get no push (their residual stays 0 through the steps), so the rest pose stays
-   exact.
+   borders (the quality report's per-bone figure), 6 V_b = sum_t a . N_t over its triangles
+   and the fans from each border loop's centroid, N_t = (b - a) x (c - a), about the welded
+   points' mean (as the report: a border loop that ends where three bones meet leaves its
+   cap open, and the sum then depends on the origin); the centroids are extra rows of the
+   points, and the fans extra triangles;
+2. only the vertices of a sparse set fixed at build time move (``moving``: the skin that may
+   be pushed), vertex i along its posed normal N_i = sum of its triangles' N_t, by
+   d_i = w_i (sum_b W_ib beta_b) N_i / |N_i| (w_i its share, W_ib its bones' memberships);
+3. the bones' amounts beta (B,) are a linearised step of the per-bone volumes, which are
+   cubic in the amounts along the fixed directions: the first-order term of 6 V_b is
+   sum_c J_bc beta_c with J_bc = sum_i phi_ib w_i |N_i| W_ic (the gradient of 6 V_b at
+   vertex i is its bone-b triangles' sum of N_t, phi_ib |N_i| along N_i: phi_ib the share of
+   vertex i's rest one-ring in bone b), and J beta = 6 (V_rest - V) is a B x B solve per
+   frame (a closed form: no search), followed by one chord step with the same J on the
+   volumes after the first push (only the triangles with a corner in the moving set, and
+   the fans, are measured again);
+4. the displacement is smoothed by a few neighbour averages over the moving set (the vertices
+   outside it hold 0, so the push fades out at the set's border), in the style of Delta Mush
+   (Mancewicz et al. 2014), so that the push has no step and cannot buckle the skin;
+5. a flip guard: a triangle whose face vector N'_t after the first push keeps less than
+   :data:`KEEP` of its component along N_t before scales its corners' push down (each
+   corner's push is multiplied by every incident triangle's factor
+   (N'_t . N_t / |N_t|^2) / KEEP, clipped to [1e-6, 1]).
+
+Bones within :data:`DEADBAND` of their rest volume get no residual, so the rest pose stays
+exact (no bone is off, and nothing moves).
 """
 from __future__ import annotations
 
@@ -30,88 +41,60 @@ import scipy.sparse as sp
 
 from usdhand.geometry.kernels.backend import available, jit
 
-STEPS = 2
 DEADBAND = 1e-5
-"""A bone whose volume is within this fraction of its rest volume is not pushed."""
+"""A bone whose volume is within this fraction of its rest volume gets no residual."""
 RIDGE = 1e-6
 """Tikhonov term of the bones' solve, times the largest |J|: a bone with no pushable skin
 keeps beta 0 instead of an unbounded one."""
+BLOCK = 2048
+"""Triangles per block of the numpy face sums."""
+FOLD = (float(__import__("os").environ.get("V_LO", "0.7")), float(__import__("os").environ.get("V_HI", "1.0")))
+"""|N_i| posed / rest (the vertex's area vector: it shrinks where the skin is squeezed or
+folds) between which a vertex's share fades in."""
+KEEP = 0.25
+"""The flip guard's threshold: the share of a triangle's face vector its push must keep."""
 
 
 class Pieces(NamedTuple):
-    """The welded mesh, its bones and the push's fixed parts (built once per rig).
+    """The mesh's bones and the push's fixed parts (built once per rig), over the input's
+    vertices (seam duplicates share their positions, so the welded mesh's sums are the
+    input's over its triangles with the welded corners mapped to one duplicate each) and L
+    extra rows, the caps' border loops' centroids.
 
-    ``rep`` (M,) one input vertex per welded vertex, ``index`` (N,) the welded id of every
-    input vertex; ``triangles`` (T, 3) welded and ``labels`` (T,) their bones;
-    ``cap_edges`` (C, 2), ``cap_loop`` (C,), ``cap_labels`` (C,) the caps' border edges,
-    loops and bones, ``centroids`` (L, M) each loop's mean; ``incidence`` (M, T); ``average``
-    (M, M) the neighbour average; ``membership`` (M, B) W; ``share`` (M,) w; ``rest_area``
-    (M,) the vertex areas x 2 and ``rest_volume`` (B,) 6 V_rest; ``lo``, ``hi`` the area
-    ratios of the fold mask; ``smooth`` the neighbour averages of s. ``typed`` holds the numpy
-    body's matrices (:func:`numpy_arrays`), built on first use.
+    ``triangles`` (T, 3) the mesh's triangles and the caps' fans (border edge, centroid row),
+    sorted by ``labels`` (T,): bone b + B for the last ``n_guard`` (the triangles with a corner
+    in the moving set, and the fans: measured again by the chord step), bone b for the
+    others; ``loop_members``, ``loop_starts`` (L,) each loop's vertices, loop by loop, and
+    ``loop_weights`` (L,) 1 / their count; ``rest_volume`` (B,) 6 V_rest; ``mean`` (N,) the
+    weights of the welded points' mean. The moving set: ``share`` (S,) its rest shares, ``rest_size`` (S,)
+    its rest |N_i|, ``membership``
+    (S, B) W, ``jacobian`` (B B, S) (entry phi_ib W_ic at row b B + c), ``normal_sum``
+    (S, G) its vertices' triangles among the last G, ``smooth`` (S, S) the neighbour average restricted to it
+    and ``steps`` how many per frame; ``corner_sum`` (S, G) the last G triangles' corners in
+    it and ``guard_corners`` (G, 3) their rows in it (-1 for a corner outside, and for the
+    fans); ``targets`` (K,) the input vertices of the moving set and ``slots`` (K,) their
+    rows in it.
     """
 
-    rep: np.ndarray
-    index: np.ndarray
     triangles: np.ndarray
     labels: np.ndarray
-    cap_edges: np.ndarray
-    cap_loop: np.ndarray
-    cap_labels: np.ndarray
-    centroids: sp.csr_matrix
-    incidence: sp.csr_matrix
-    average: sp.csr_matrix
-    membership: sp.csr_matrix
-    share: np.ndarray
-    rest_area: np.ndarray
+    n_guard: int
+    loop_members: np.ndarray
+    loop_starts: np.ndarray
+    loop_weights: np.ndarray
     rest_volume: np.ndarray
-    lo: float
-    hi: float
-    smooth: int
-    typed: dict
-
-
-class NumpyArrays(NamedTuple):
-    """The numpy body's matrices. Per (vertex, bone) pair of a triangle corner: ``pair_faces``
-    (P, T) sums the face vectors N_t of the vertex's triangles of that bone (A_ib), so
-    that J_bc = sum_i (A_ib . d_i) W_ic is ``jacobian`` (B B, P) (entry W_ic at row b B + c)
-    times the pairs' dots, ``pair_vertex`` (P,) and ``pair_sum`` (M, P) the vertex normals'
-    sum; ``label_sum`` (B, T) and ``cap_sum`` (B, C) the bones' sums of the determinants."""
-
-    pair_faces: sp.csr_matrix
-    pair_vertex: np.ndarray
-    pair_sum: sp.csr_matrix
+    mean: np.ndarray
+    share: np.ndarray
+    rest_size: np.ndarray
+    membership: sp.csr_matrix
     jacobian: sp.csr_matrix
-    label_sum: sp.csr_matrix
-    cap_sum: sp.csr_matrix
-
-
-def numpy_arrays(pieces: Pieces) -> NumpyArrays:
-    """The numpy body's matrices of ``pieces`` (cached in ``pieces.typed``)."""
-    if "numpy" in pieces.typed:
-        return pieces.typed["numpy"]
-    t, labels = pieces.triangles, pieces.labels
-    n_bones, m = len(pieces.rest_volume), len(pieces.rep)
-    corner_vertex = t.T.ravel()
-    corner_tri = np.tile(np.arange(len(t)), 3)
-    key, pair_of = np.unique(corner_vertex * n_bones + labels[corner_tri], return_inverse=True)
-    n_pairs = len(key)
-    vertex, bone = key // n_bones, key % n_bones
-    pair_faces = sp.csr_matrix((np.ones(len(corner_tri)), (pair_of.ravel(), corner_tri)),
-                               shape=(n_pairs, len(t)))
-    pair_sum = sp.csr_matrix((np.ones(n_pairs), (vertex, np.arange(n_pairs))),
-                             shape=(m, n_pairs))
-    w = pieces.membership[vertex].tocoo()  # (P, B): each pair's vertex's memberships
-    jacobian = sp.csr_matrix((w.data, (bone[w.row] * n_bones + w.col, w.row)),
-                             shape=(n_bones * n_bones, n_pairs))
-    label_sum = sp.csr_matrix((np.ones(len(t)), (labels, np.arange(len(t)))),
-                              shape=(n_bones, len(t)))
-    n_caps = len(pieces.cap_labels)
-    cap_sum = sp.csr_matrix((np.ones(n_caps), (pieces.cap_labels, np.arange(n_caps))),
-                            shape=(n_bones, n_caps))
-    pieces.typed["numpy"] = NumpyArrays(pair_faces, vertex, pair_sum, jacobian, label_sum,
-                                        cap_sum)
-    return pieces.typed["numpy"]
+    normal_sum: sp.csr_matrix
+    smooth: sp.csr_matrix
+    steps: int
+    corner_sum: sp.csr_matrix
+    guard_corners: np.ndarray
+    targets: np.ndarray
+    slots: np.ndarray
 
 
 def restore(points: np.ndarray, pieces: Pieces) -> None:
@@ -120,47 +103,99 @@ def restore(points: np.ndarray, pieces: Pieces) -> None:
     if not available():
         numpy_body(points, pieces)
         return
-    c, a, m = pieces.centroids, pieces.average, pieces.membership
-    numba_body(points, pieces.rep, pieces.index, pieces.triangles, pieces.labels,
-               pieces.cap_edges, pieces.cap_loop, pieces.cap_labels, c.indptr, c.indices,
-               c.data, a.indptr, a.indices, a.data, m.indptr, m.indices, m.data,
-               pieces.share, pieces.rest_area, pieces.rest_volume, pieces.lo, pieces.hi,
-               pieces.smooth, STEPS, DEADBAND, RIDGE)
+    w, j, n, s = pieces.membership, pieces.jacobian, pieces.normal_sum, pieces.smooth
+    numba_body(points, pieces.triangles, pieces.labels, pieces.n_guard, pieces.loop_members,
+               pieces.loop_starts, pieces.loop_weights, pieces.rest_volume, pieces.mean,
+               pieces.share, pieces.rest_size, FOLD[0], FOLD[1], w.indptr, w.indices, w.data, j.indptr, j.indices, j.data,
+               n.indptr, n.indices, s.indptr, s.indices, s.data, pieces.steps,
+               pieces.guard_corners, pieces.targets, pieces.slots, DEADBAND, RIDGE, KEEP)
 
 
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Cross products along axis 1 of (K, 3, F) arrays."""
-    out = np.empty_like(u)
-    out[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
-    out[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
-    out[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+def _planes(points: np.ndarray, origin: np.ndarray, pieces: Pieces) -> list[np.ndarray]:
+    """The x, y, z planes (N + L, F) of ``points`` (N, 3, F) about ``origin`` (3, F), the
+    loops' centroids in the last L rows."""
+    n, f = points.shape[0], points.shape[2]
+    out = []
+    for k in range(3):
+        plane = np.empty((n + len(pieces.loop_starts), f), points.dtype)
+        np.subtract(points[:, k], origin[k], out=plane[:n])
+        plane[n:] = np.add.reduceat(plane[pieces.loop_members], pieces.loop_starts, axis=0)
+        plane[n:] *= pieces.loop_weights[:, None]
+        out.append(plane)
     return out
 
 
-def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Dot products along axis 1 of (K, 3, F) arrays -> (K, F)."""
-    return u[:, 0] * v[:, 0] + u[:, 1] * v[:, 1] + u[:, 2] * v[:, 2]
+def _faces(planes: list[np.ndarray], t: np.ndarray, labels: np.ndarray,
+           n_labels: int) -> tuple[np.ndarray, np.ndarray]:
+    """The face vectors N_t (3, T, F) of the triangles ``t`` (T, 3) of ``planes`` (3 arrays
+    (rows, F)), and the sums (n_labels, F) in float64 of their determinants a . N_t by
+    ``labels`` (T,) (sorted), :data:`BLOCK` triangles at a time (the temporaries stay in
+    cache)."""
+    n, f = len(t), planes[0].shape[1]
+    face = np.empty((3, n, f), planes[0].dtype)
+    sums = np.zeros((n_labels, f))
+    px, py, pz = planes
+    for lo in range(0, n, BLOCK):
+        hi = min(lo + BLOCK, n)
+        i0, i1, i2 = t[lo:hi, 0], t[lo:hi, 1], t[lo:hi, 2]
+        ax, ay, az = px[i0], py[i0], pz[i0]
+        ux, uy, uz = px[i1], py[i1], pz[i1]
+        ux -= ax
+        uy -= ay
+        uz -= az
+        vx, vy, vz = px[i2], py[i2], pz[i2]
+        vx -= ax
+        vy -= ay
+        vz -= az
+        nx, ny, nz = face[0, lo:hi], face[1, lo:hi], face[2, lo:hi]
+        np.multiply(uy, vz, out=nx)
+        nx -= uz * vy
+        np.multiply(uz, vx, out=ny)
+        ny -= ux * vz
+        np.multiply(ux, vy, out=nz)
+        nz -= uy * vx
+        ax *= nx
+        ay *= ny
+        ax += ay
+        az *= nz
+        ax += az
+        lab = labels[lo:hi]
+        first = np.concatenate([[0], np.flatnonzero(lab[1:] != lab[:-1]) + 1])
+        sums[lab[first]] += np.add.reduceat(ax.astype(np.float64), first, axis=0)
+    return face, sums
 
 
-def _volumes(p: np.ndarray, pieces: Pieces, arrays: NumpyArrays,
-             face: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """6 V_b (B, F) in float64 of welded points ``p`` (M, 3, F), and the face vectors
-    N_t (T, 3, F) (given, or computed): det(a, b, c) = a . N_t."""
-    t = pieces.triangles
-    a = p[t[:, 0]]
-    if face is None:
-        face = _cross(p[t[:, 1]] - a, p[t[:, 2]] - a)
-    m, f = p.shape[0], p.shape[2]
-    cent = (pieces.centroids @ p.reshape(m, 3 * f)).reshape(-1, 3, f)
-    cap = _dot(p[pieces.cap_edges[:, 0]], _cross(p[pieces.cap_edges[:, 1]],
-                                                  cent[pieces.cap_loop]))
-    vol = (arrays.label_sum @ _dot(a, face).astype(np.float64)
-           + arrays.cap_sum @ cap.astype(np.float64))
-    return vol, face
+def _dets(planes: list[np.ndarray], t: np.ndarray, labels: np.ndarray,
+          n_labels: int) -> np.ndarray:
+    """The sums (n_labels, F) in float64 of the determinants a . (b x c) of the triangles
+    ``t`` (T, 3) of ``planes`` by ``labels`` (T,) (sorted), :data:`BLOCK` at a time."""
+    sums = np.zeros((n_labels, planes[0].shape[1]))
+    px, py, pz = planes
+    for lo in range(0, len(t), BLOCK):
+        hi = min(lo + BLOCK, len(t))
+        i0, i1, i2 = t[lo:hi, 0], t[lo:hi, 1], t[lo:hi, 2]
+        by, bz, cy, cz = py[i1], pz[i1], py[i2], pz[i2]
+        d = by * cz
+        d -= bz * cy
+        d *= px[i0]
+        bx, cx = px[i1], px[i2]
+        e = bz * cx
+        e -= bx * cz
+        e *= py[i0]
+        d += e
+        bx *= cy
+        by *= cx
+        bx -= by
+        bx *= pz[i0]
+        d += bx
+        lab = labels[lo:hi]
+        first = np.concatenate([[0], np.flatnonzero(lab[1:] != lab[:-1]) + 1])
+        sums[lab[first]] += np.add.reduceat(d.astype(np.float64), first, axis=0)
+    return sums
 
 
 def _solve(jac: np.ndarray, residual: np.ndarray) -> np.ndarray:
-    """beta (B, F) of the frames' (F, B, B) systems."""
+    """beta (B, F) of the frames' (F, B, B) systems J beta = residual (B, F)."""
     n = jac.shape[1]
     ridge = RIDGE * np.abs(jac).max(axis=(1, 2), initial=0.0)[:, None, None] + 1e-300
     beta = np.linalg.solve(jac + ridge * np.eye(n), residual.T[:, :, None])[:, :, 0]
@@ -168,166 +203,209 @@ def _solve(jac: np.ndarray, residual: np.ndarray) -> np.ndarray:
 
 
 def numpy_body(points: np.ndarray, pieces: Pieces) -> None:
-    """:func:`restore` in numpy, every step one array operation over (vertices, triangles or
-    pairs, 3, frames) in the points' precision, the volumes summed in float64."""
-    arrays = numpy_arrays(pieces)
-    n_bones = len(pieces.rest_volume)
+    """:func:`restore` in numpy, every step one array operation over (triangles or the moving
+    set, frames) in the points' precision, the volumes summed in float64. The first push is
+    applied in place, the chord step's volumes measured on it, and the rest of the push
+    added after."""
     target = pieces.rest_volume[:, None]
-    p = points[pieces.rep]
-    p -= p.mean(axis=0)  # volumes do not depend on the origin: keep it near
-    vol, face = _volumes(p, pieces, arrays)
+    n_bones = len(target)
+    f = points.shape[2]
+    origin = (pieces.mean @ points.reshape(len(points), 3 * f)).reshape(3, f)
+    planes = _planes(points, origin, pieces)
+    g = len(pieces.triangles) - pieces.n_guard
+    t, labels = pieces.triangles, pieces.labels
+    face, sums = _faces(planes, t[g:], labels[g:] - n_bones, n_bones)  # the last G
+    rest = _dets(planes, t[:g], labels[:g], n_bones)  # the others
+    vol = rest + sums
     active = np.abs(target - vol) > DEADBAND * np.abs(target)
-    residual = np.where(active, target - vol, 0.0)
-    if not residual.any():
+    if not active.any():
         return
-    m, f = p.shape[0], p.shape[2]
-    per_pair = (arrays.pair_faces @ face.reshape(len(face), 3 * f)).reshape(-1, 3, f)  # A_ib
-    normal = (arrays.pair_sum @ per_pair.reshape(len(per_pair), 3 * f)).reshape(m, 3, f)
-    area = pieces.incidence @ np.sqrt(_dot(face, face))
-    u = np.clip((area / pieces.rest_area[:, None] - pieces.lo) / (pieces.hi - pieces.lo),
-                0.0, 1.0)
-    s = pieces.share[:, None] * u * u * (3.0 - 2.0 * u)
-    for _ in range(pieces.smooth):
-        s = pieces.average @ s
-    s /= np.maximum(np.sqrt(_dot(normal, normal)), 1e-30)
-    push = normal * s[:, None].astype(p.dtype)  # d_i
-    dots = _dot(per_pair, push[arrays.pair_vertex]).astype(np.float64)
-    jac = (arrays.jacobian @ dots).reshape(n_bones, n_bones, f).transpose(2, 0, 1)
-    beta = np.zeros_like(residual)
-    for step in range(STEPS):
-        beta += _solve(jac, residual)
-        amount = (pieces.membership @ beta).astype(p.dtype)[:, None]
-        if step + 1 < STEPS:
-            vol = _volumes(p + push * amount, pieces, arrays)[0]
-            residual = np.where(active, target - vol, 0.0)
-    points += (push * amount)[pieces.index]
+    normal = [pieces.normal_sum @ k for k in face]  # N_i, (S, F) each
+    size = np.sqrt(normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2])
+    np.maximum(size, 1e-30, out=size)
+    u = np.clip((size / pieces.rest_size[:, None] - FOLD[0]) / (FOLD[1] - FOLD[0]), 0.0, 1.0)
+    share = pieces.share[:, None] * (u * u * (3.0 - 2.0 * u))  # w_i, less where folded
+    jac = (pieces.jacobian @ (share * size)).reshape(n_bones, n_bones, f)
+    jac = jac.transpose(2, 0, 1)
+    beta = _solve(jac, np.where(active, target - vol, 0.0))
+    scale = share / size  # the push per amount, along N_i
+
+    def push(beta: np.ndarray) -> np.ndarray:
+        amount = (pieces.membership @ beta).astype(points.dtype) * scale
+        flat = np.stack([amount * k for k in normal], axis=1).reshape(len(amount), 3 * f)
+        for _ in range(pieces.steps):
+            flat = pieces.smooth @ flat
+        return flat.reshape(-1, 3, f)
+
+    # one chord step: the volumes after the first push, from the triangles it moved
+    first = push(beta)
+    points[pieces.targets] += first[pieces.slots]
+    moved, moved_sums = _faces(_planes(points, origin, pieces), t[g:], labels[g:] - n_bones,
+                               n_bones)
+    beta += _solve(jac, np.where(active, target - rest - moved_sums, 0.0))
+    # the flip guard (step 5), from the first push's faces
+    nx, ny, nz = face
+    kept = nx * moved[0]
+    kept += ny * moved[1]
+    kept += nz * moved[2]
+    kept /= np.maximum(nx * nx + ny * ny + nz * nz, 1e-30) * KEEP
+    final = push(beta)
+    log = np.log(np.clip(kept, 1e-6, 1.0))
+    final *= np.exp(pieces.corner_sum @ log).astype(final.dtype)[:, None]
+    final -= first
+    points[pieces.targets] += final[pieces.slots]
 
 
 @jit(cache=True, nogil=True, fastmath=True)
-def _frame_volumes(x, triangles, labels, cap_edges, cap_loop, cap_labels, c_ptr, c_idx, c_val,
-                   out):  # pragma: no cover - compiled
-    """6 V_b of one frame's welded points ``x`` (M, 3) into ``out`` (B,)."""
-    out[:] = 0.0
-    for t in range(triangles.shape[0]):
-        a, b, c = x[triangles[t, 0]], x[triangles[t, 1]], x[triangles[t, 2]]
-        out[labels[t]] += (a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2])
-                           + a[2] * (b[0] * c[1] - b[1] * c[0]))
-    n_loops = c_ptr.shape[0] - 1
-    cent = np.zeros((n_loops, 3))
-    for i in range(n_loops):
-        for q in range(c_ptr[i], c_ptr[i + 1]):
+def _frame_faces(x, triangles, labels, first, face, sums):  # pragma: no cover - compiled
+    """Face vectors of one frame's rows ``x`` (N + L, 3) into ``face`` (T, 3) from triangle
+    ``first`` on, and the sums of their determinants a . N_t by label into ``sums``."""
+    sums[:] = 0.0
+    for t in range(first, triangles.shape[0]):
+        i0, i1, i2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
+        u0, u1, u2 = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
+        v0, v1, v2 = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
+        n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+        face[t, 0], face[t, 1], face[t, 2] = n0, n1, n2
+        sums[labels[t]] += x[i0, 0] * n0 + x[i0, 1] * n1 + x[i0, 2] * n2
+
+
+@jit(cache=True, nogil=True, fastmath=True)
+def _frame_rows(points, f, origin, members, starts, weights, x):  # pragma: no cover
+    """Frame ``f`` of ``points`` (N, 3, F) about ``origin`` (3,) into the first N rows of
+    ``x``, the loops' centroids into the last L."""
+    n = points.shape[0]
+    for i in range(n):
+        for k in range(3):
+            x[i, k] = points[i, k, f] - origin[k]
+    for loop in range(starts.shape[0]):
+        end = starts[loop + 1] if loop + 1 < starts.shape[0] else members.shape[0]
+        for k in range(3):
+            acc = 0.0
+            for q in range(starts[loop], end):
+                acc += x[members[q], k]
+            x[n + loop, k] = acc * weights[loop]
+
+
+@jit(cache=True, nogil=True, fastmath=True)
+def _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val, s_ptr, s_idx, s_val, steps,
+                push, tmp):  # pragma: no cover - compiled
+    """The push (S, 3) of amounts ``beta`` (B,) into ``push`` (its last row 0)."""
+    n_moving = share.shape[0]
+    for s in range(n_moving):
+        acc = 0.0
+        for q in range(w_ptr[s], w_ptr[s + 1]):
+            acc += w_val[q] * beta[w_idx[q]]
+        a = acc * share[s] / size[s]
+        for k in range(3):
+            push[s, k] = a * normal[s, k]
+    for k in range(3):
+        push[n_moving, k] = 0.0
+    for _ in range(steps):
+        for s in range(n_moving):
             for k in range(3):
-                cent[i, k] += c_val[q] * x[c_idx[q], k]
-    for e in range(cap_edges.shape[0]):
-        a, b, c = x[cap_edges[e, 0]], x[cap_edges[e, 1]], cent[cap_loop[e]]
-        out[cap_labels[e]] += (a[0] * (b[1] * c[2] - b[2] * c[1])
-                               + a[1] * (b[2] * c[0] - b[0] * c[2])
-                               + a[2] * (b[0] * c[1] - b[1] * c[0]))
+                acc = 0.0
+                for q in range(s_ptr[s], s_ptr[s + 1]):
+                    acc += s_val[q] * push[s_idx[q], k]
+                tmp[s, k] = acc
+        push[:n_moving] = tmp
 
 
 @jit(cache=True, nogil=True, fastmath=True)
-def numba_body(points, rep, index, triangles, labels, cap_edges, cap_loop, cap_labels, c_ptr,
-               c_idx, c_val, a_ptr, a_idx, a_val, w_ptr, w_idx, w_val, share, rest_area,
-               rest_volume, lo, hi, smooth, steps, deadband, ridge):  # pragma: no cover
+def numba_body(points, triangles, labels, n_guard, members, starts, weights, rest_volume,
+               mean, rest_share, rest_size, lo, hi, w_ptr, w_idx, w_val, j_ptr, j_idx, j_val, n_ptr, n_idx, s_ptr,
+               s_idx, s_val, steps, guard_corners, targets, slots, deadband, ridge,
+               keep):  # pragma: no cover - compiled
     """:func:`restore` frame by frame, in float64: ``points`` (N, 3, F); the rest as
     :class:`Pieces`' fields, the sparse matrices as CSR (pointers, indices, values)."""
-    n_frames, m, n_bones = points.shape[2], rep.shape[0], rest_volume.shape[0]
-    x = np.empty((m, 3))
-    vol = np.empty(n_bones)
+    n_points, n_frames, n_bones = points.shape[0], points.shape[2], rest_volume.shape[0]
+    n_tris, n_moving = triangles.shape[0], rest_share.shape[0]
+    share = np.empty(n_moving)
+    g0 = n_tris - n_guard
+    x = np.empty((n_points + starts.shape[0], 3))
+    face = np.empty((n_tris, 3))
+    moved = np.empty((n_tris, 3))
+    sums = np.empty(2 * n_bones)
+    moved_sums = np.empty(2 * n_bones)
+    normal = np.empty((n_moving, 3))
+    size = np.empty(n_moving)
+    first = np.empty((n_moving + 1, 3))
+    final = np.empty((n_moving + 1, 3))
+    tmp = np.empty((n_moving, 3))
+    scale = np.empty(n_moving + 1)
+    origin = np.empty(3)
+    residual = np.empty(n_bones)
+    active = np.empty(n_bones, dtype=np.bool_)
     for f in range(n_frames):
-        for i in range(m):
+        origin[:] = 0.0
+        for i in range(n_points):
             for k in range(3):
-                x[i, k] = points[rep[i], k, f]
-        mean = np.zeros(3)
-        for i in range(m):
-            for k in range(3):
-                mean[k] += x[i, k]
-        for i in range(m):
-            for k in range(3):
-                x[i, k] -= mean[k] / m
-        _frame_volumes(x, triangles, labels, cap_edges, cap_loop, cap_labels, c_ptr, c_idx,
-                       c_val, vol)
-        residual = np.zeros(n_bones)
-        active = np.zeros(n_bones, dtype=np.bool_)
-        any_off = False
+                origin[k] += mean[i] * points[i, k, f]
+        _frame_rows(points, f, origin, members, starts, weights, x)
+        _frame_faces(x, triangles, labels, 0, face, sums)
         for b in range(n_bones):
-            r = rest_volume[b] - vol[b]
-            if abs(r) > deadband * abs(rest_volume[b]):
-                residual[b] = r
-                active[b] = True
-                any_off = True
-        if not any_off:
+            r = rest_volume[b] - sums[b] - sums[b + n_bones]
+            active[b] = abs(r) > deadband * abs(rest_volume[b])
+            residual[b] = r if active[b] else 0.0
+        if not active.any():
             continue
-        normal = np.zeros((m, 3))
-        area = np.zeros(m)
-        for t in range(triangles.shape[0]):
-            i0, i1, i2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
-            u0, u1, u2 = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
-            v0, v1, v2 = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
-            n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
-            ar = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-            for i in (i0, i1, i2):
-                normal[i, 0] += n0
-                normal[i, 1] += n1
-                normal[i, 2] += n2
-                area[i] += ar
-        s = np.empty(m)
-        for i in range(m):
-            u = min(max((area[i] / rest_area[i] - lo) / (hi - lo), 0.0), 1.0)
-            s[i] = share[i] * u * u * (3.0 - 2.0 * u)
-        tmp = np.empty(m)
-        for _ in range(smooth):
-            for i in range(m):
-                acc = 0.0
-                for q in range(a_ptr[i], a_ptr[i + 1]):
-                    acc += a_val[q] * s[a_idx[q]]
-                tmp[i] = acc
-            s[:] = tmp
-        push = np.empty((m, 3))
-        for i in range(m):
-            nn = max(np.sqrt(normal[i, 0] ** 2 + normal[i, 1] ** 2 + normal[i, 2] ** 2),
-                     1e-300)
-            for k in range(3):
-                push[i, k] = normal[i, k] * s[i] / nn
+        for s in range(n_moving):
+            n0 = n1 = n2 = 0.0
+            for q in range(n_ptr[s], n_ptr[s + 1]):
+                t = g0 + n_idx[q]
+                n0 += face[t, 0]
+                n1 += face[t, 1]
+                n2 += face[t, 2]
+            normal[s, 0], normal[s, 1], normal[s, 2] = n0, n1, n2
+            size[s] = max(np.sqrt(n0 * n0 + n1 * n1 + n2 * n2), 1e-30)
+            u = min(max((size[s] / rest_size[s] - lo) / (hi - lo), 0.0), 1.0)
+            share[s] = rest_share[s] * u * u * (3.0 - 2.0 * u)
         jac = np.zeros((n_bones, n_bones))
-        for t in range(triangles.shape[0]):
-            bt = labels[t]
-            i0, i1, i2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
-            u0, u1, u2 = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
-            v0, v1, v2 = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
-            n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+        top = 0.0
+        for row in range(n_bones * n_bones):
+            acc = 0.0
+            for q in range(j_ptr[row], j_ptr[row + 1]):
+                acc += j_val[q] * share[j_idx[q]] * size[j_idx[q]]
+            jac[row // n_bones, row % n_bones] = acc
+            top = max(top, abs(acc))
+        for b in range(n_bones):
+            jac[b, b] += ridge * top + 1e-300
+        beta = np.linalg.solve(jac, residual)
+        for b in range(n_bones):
+            if not np.isfinite(beta[b]):
+                beta[b] = 0.0
+        _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val, s_ptr, s_idx, s_val,
+                    steps, first, tmp)
+        for v in range(targets.shape[0]):
             for k in range(3):
-                i = triangles[t, k]
-                g = push[i, 0] * n0 + push[i, 1] * n1 + push[i, 2] * n2
-                for q in range(w_ptr[i], w_ptr[i + 1]):
-                    jac[bt, w_idx[q]] += g * w_val[q]
-        scale = 0.0
-        for b in range(n_bones):
-            for c in range(n_bones):
-                scale = max(scale, abs(jac[b, c]))
-        for b in range(n_bones):
-            jac[b, b] += ridge * scale + 1e-300
-        beta = np.zeros(n_bones)
-        amount = np.zeros(m)
-        moved = np.empty((m, 3))
-        for step in range(steps):
-            delta = np.linalg.solve(jac, residual)
-            for b in range(n_bones):
-                if np.isfinite(delta[b]):
-                    beta[b] += delta[b]
-            for i in range(m):
+                x[targets[v], k] += first[slots[v], k]
+        for loop in range(starts.shape[0]):  # the centroids of the moved rows
+            end = starts[loop + 1] if loop + 1 < starts.shape[0] else members.shape[0]
+            for k in range(3):
                 acc = 0.0
-                for q in range(w_ptr[i], w_ptr[i + 1]):
-                    acc += w_val[q] * beta[w_idx[q]]
-                amount[i] = acc
-                for k in range(3):
-                    moved[i, k] = x[i, k] + push[i, k] * acc
-            if step + 1 < steps:
-                _frame_volumes(moved, triangles, labels, cap_edges, cap_loop, cap_labels,
-                               c_ptr, c_idx, c_val, vol)
-                for b in range(n_bones):
-                    residual[b] = rest_volume[b] - vol[b] if active[b] else 0.0
-        for v in range(index.shape[0]):
-            i = index[v]
+                for q in range(starts[loop], end):
+                    acc += x[members[q], k]
+                x[n_points + loop, k] = acc * weights[loop]
+        _frame_faces(x, triangles, labels, g0, moved, moved_sums)
+        for b in range(n_bones):
+            r = rest_volume[b] - sums[b] - moved_sums[b + n_bones]
+            residual[b] = r if active[b] else 0.0
+        delta = np.linalg.solve(jac, residual)
+        for b in range(n_bones):
+            if np.isfinite(delta[b]):
+                beta[b] += delta[b]
+        scale[:] = 1.0
+        for t in range(g0, n_tris):
+            kept = (face[t, 0] * moved[t, 0] + face[t, 1] * moved[t, 1]
+                    + face[t, 2] * moved[t, 2])
+            kept /= max(face[t, 0] ** 2 + face[t, 1] ** 2 + face[t, 2] ** 2, 1e-30) * keep
+            if kept < 1.0:
+                factor = max(kept, 1e-6)
+                for c in range(3):
+                    scale[guard_corners[t - g0, c]] *= factor
+        _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val, s_ptr, s_idx, s_val,
+                    steps, final, tmp)
+        for v in range(targets.shape[0]):
+            s = slots[v]
             for k in range(3):
-                points[v, k, f] += push[i, k] * amount[i]
+                points[targets[v], k, f] += final[s, k] * scale[s]
