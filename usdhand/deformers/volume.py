@@ -27,20 +27,24 @@ from usdhand.geometry.falloff import smoothstep
 from usdhand.geometry.kernels.bone_volume import Pieces, restore
 from usdhand.geometry.measure import PartVolumes, welded_mesh
 from usdhand.rig.pose import concatenated_keys
-from usdhand.rig.bones import BONES, sweep_vertex_bones, triangle_bones
+from usdhand.rig.bones import BONE_JOINTS, BONES, sweep_vertex_bones, triangle_bones
+from usdhand.rig.foldjoints import fold_joint_name
 from usdhand.stages.base import Deformer, FrameBatch, frames_last
 
-DORSAL = float(__import__("os").environ.get("V_DORSAL", "-0.3"))
+DORSAL = 0.3
 """A vertex's share of the push: smoothstep of (n . b - DORSAL) / (1 - DORSAL), n its rest
 normal and b the back of the hand's direction (full on the back, none on the palm side)."""
-REACH = float(__import__("os").environ.get("V_REACH", "0.05"))
+REACH = 0.05
 """Skin whose largest fold-joint gate is below this does not move."""
-CUT = float(__import__("os").environ.get("V_CUT", "0.0"))
-BLEND = int(__import__("os").environ.get("V_BLEND", "3"))
+LIMIT = 1.0
+"""A bone's longest push, in its skin radii."""
+PALM = 0.15
+"""The palm's and the thumb metacarpal's skin moves beyond the wrist, fading in over this
+share of the hand's length."""
+CUT = 0.1
+BLEND = 3
 """Neighbour averages of the bones' memberships (the push's blend over a bone's border)."""
-SMOOTH = int(__import__("os").environ.get("V_SMOOTH", "0"))
-"""Neighbour averages of the displacement, per frame."""
-SPREAD = int(__import__("os").environ.get("V_SPREAD", "2"))
+SPREAD = 2
 """Neighbour averages of the push's weights at build time."""
 
 
@@ -51,6 +55,18 @@ def neighbour_average(triangles: np.ndarray, n: int) -> sp.csr_matrix:
     adj = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
     adj.data[:] = 1.0
     return sp.csr_matrix(sp.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj)
+
+
+def bone_radius(rig, joints: FoldJoints) -> np.ndarray:
+    """(B,) each bone's skin radius: the mean cross-section radius of the fold joints at its
+    ends (the palm: the MPs')."""
+    names = [fold_joint_name(rig.sweep_names[j.sweep], j.level) for j in joints.joints]
+    radius = np.array([j.radius for j in joints.joints])
+    out = np.empty(len(BONES))
+    for b, bone in enumerate(BONES):
+        ends = [k for k, n in enumerate(names) if n in BONE_JOINTS[bone]]
+        out[b] = radius[ends].mean() if ends else radius.mean()
+    return out
 
 
 def bone_pieces(rig) -> Pieces:
@@ -75,7 +91,10 @@ def bone_pieces(rig) -> Pieces:
     palmar = concatenated_keys(rig.sweeps).frames[joints.key_index][:, :, 0]  # (J, 3)
     back = np.where(gate[:, None] > 0, -palmar[nearest], -rig.frame.palm_normal)
     dorsal = smoothstep((np.einsum("ij,ij->i", normal, back) - DORSAL) / (1.0 - DORSAL))
-    share = dorsal * smoothstep((gate - REACH) / 0.2)
+    near = smoothstep((gate - REACH) / 0.2)
+    along = (rest - rig.frame.origin) @ rig.frame.finger_dir / rig.frame.length
+    near = np.where(vb <= 1, np.maximum(near, smoothstep(along / PALM)), near)
+    share = dorsal * near
     # each vertex's bones (one-hot, blended over the borders), times its share, spread
     weights = sp.csr_matrix((np.ones(m), (np.arange(m), vb)), shape=(m, n_bones))
     for _ in range(BLEND):
@@ -129,13 +148,12 @@ def bone_pieces(rig) -> Pieces:
     return Pieces(triangles=all_tris, labels=labels, n_guard=n_guard,
                   loop_members=rep[centroids.indices], loop_starts=centroids.indptr[:-1],
                   loop_weights=1.0 / np.diff(centroids.indptr),
-                  rest_volume=6.0 * parts(rest), mean=np.bincount(rep, minlength=n_in) / m,
+                  rest_volume=6.0 * parts(rest), limit=LIMIT * bone_radius(rig, joints), mean=np.bincount(rep, minlength=n_in) / m,
                   share=share[moving], rest_size=np.linalg.norm(
                       (incidence[moving][:, len(order) - n_guard:] @ face[len(order) - n_guard:]),
                       axis=1),
                   membership=weights[moving].tocsr(), jacobian=jacobian,
                   normal_sum=incidence[moving][:, len(order) - n_guard:].tocsr(),
-                  smooth=average[moving][:, moving].tocsr(), steps=SMOOTH,
                   corner_sum=corner_sum, guard_corners=corners, targets=inside,
                   slots=slot[mesh.index[inside]])
 

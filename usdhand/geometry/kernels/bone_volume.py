@@ -48,7 +48,7 @@ RIDGE = 1e-6
 keeps beta 0 instead of an unbounded one."""
 BLOCK = 2048
 """Triangles per block of the numpy face sums."""
-FOLD = (float(__import__("os").environ.get("V_LO", "0.7")), float(__import__("os").environ.get("V_HI", "1.0")))
+FOLD = (0.7, 1.0)
 """|N_i| posed / rest (the vertex's area vector: it shrinks where the skin is squeezed or
 folds) between which a vertex's share fades in."""
 KEEP = 0.25
@@ -65,12 +65,12 @@ class Pieces(NamedTuple):
     sorted by ``labels`` (T,): bone b + B for the last ``n_guard`` (the triangles with a corner
     in the moving set, and the fans: measured again by the chord step), bone b for the
     others; ``loop_members``, ``loop_starts`` (L,) each loop's vertices, loop by loop, and
-    ``loop_weights`` (L,) 1 / their count; ``rest_volume`` (B,) 6 V_rest; ``mean`` (N,) the
+    ``loop_weights`` (L,) 1 / their count; ``rest_volume`` (B,) 6 V_rest; ``limit`` (B,) the bounds of
+    beta (the longest push of each bone); ``mean`` (N,) the
     weights of the welded points' mean. The moving set: ``share`` (S,) its rest shares, ``rest_size`` (S,)
     its rest |N_i|, ``membership``
     (S, B) W, ``jacobian`` (B B, S) (entry phi_ib W_ic at row b B + c), ``normal_sum``
-    (S, G) its vertices' triangles among the last G, ``smooth`` (S, S) the neighbour average restricted to it
-    and ``steps`` how many per frame; ``corner_sum`` (S, G) the last G triangles' corners in
+    (S, G) its vertices' triangles among the last G; ``corner_sum`` (S, G) the last G triangles' corners in
     it and ``guard_corners`` (G, 3) their rows in it (-1 for a corner outside, and for the
     fans); ``targets`` (K,) the input vertices of the moving set and ``slots`` (K,) their
     rows in it.
@@ -83,14 +83,13 @@ class Pieces(NamedTuple):
     loop_starts: np.ndarray
     loop_weights: np.ndarray
     rest_volume: np.ndarray
+    limit: np.ndarray
     mean: np.ndarray
     share: np.ndarray
     rest_size: np.ndarray
     membership: sp.csr_matrix
     jacobian: sp.csr_matrix
     normal_sum: sp.csr_matrix
-    smooth: sp.csr_matrix
-    steps: int
     corner_sum: sp.csr_matrix
     guard_corners: np.ndarray
     targets: np.ndarray
@@ -103,11 +102,10 @@ def restore(points: np.ndarray, pieces: Pieces) -> None:
     if not available():
         numpy_body(points, pieces)
         return
-    w, j, n, s = pieces.membership, pieces.jacobian, pieces.normal_sum, pieces.smooth
+    w, j = pieces.membership, pieces.jacobian
     numba_body(points, pieces.triangles, pieces.labels, pieces.n_guard, pieces.loop_members,
-               pieces.loop_starts, pieces.loop_weights, pieces.rest_volume, pieces.mean,
+               pieces.loop_starts, pieces.loop_weights, pieces.rest_volume, pieces.limit, pieces.mean,
                pieces.share, pieces.rest_size, FOLD[0], FOLD[1], w.indptr, w.indices, w.data, j.indptr, j.indices, j.data,
-               n.indptr, n.indices, s.indptr, s.indices, s.data, pieces.steps,
                pieces.guard_corners, pieces.targets, pieces.slots, DEADBAND, RIDGE, KEEP)
 
 
@@ -227,15 +225,13 @@ def numpy_body(points: np.ndarray, pieces: Pieces) -> None:
     share = pieces.share[:, None] * (u * u * (3.0 - 2.0 * u))  # w_i, less where folded
     jac = (pieces.jacobian @ (share * size)).reshape(n_bones, n_bones, f)
     jac = jac.transpose(2, 0, 1)
-    beta = _solve(jac, np.where(active, target - vol, 0.0))
+    limit = pieces.limit[:, None]
+    beta = np.clip(_solve(jac, np.where(active, target - vol, 0.0)), -limit, limit)
     scale = share / size  # the push per amount, along N_i
 
     def push(beta: np.ndarray) -> np.ndarray:
         amount = (pieces.membership @ beta).astype(points.dtype) * scale
-        flat = np.stack([amount * k for k in normal], axis=1).reshape(len(amount), 3 * f)
-        for _ in range(pieces.steps):
-            flat = pieces.smooth @ flat
-        return flat.reshape(-1, 3, f)
+        return np.stack([amount * k for k in normal], axis=1)
 
     # one chord step: the volumes after the first push, from the triangles it moved
     first = push(beta)
@@ -243,6 +239,7 @@ def numpy_body(points: np.ndarray, pieces: Pieces) -> None:
     moved, moved_sums = _faces(_planes(points, origin, pieces), t[g:], labels[g:] - n_bones,
                                n_bones)
     beta += _solve(jac, np.where(active, target - rest - moved_sums, 0.0))
+    np.clip(beta, -limit, limit, out=beta)
     # the flip guard (step 5), from the first push's faces
     nx, ny, nz = face
     kept = nx * moved[0]
@@ -257,27 +254,24 @@ def numpy_body(points: np.ndarray, pieces: Pieces) -> None:
 
 
 @jit(cache=True, nogil=True, fastmath=True)
-def _frame_faces(x, triangles, labels, first, face, sums):  # pragma: no cover - compiled
-    """Face vectors of one frame's rows ``x`` (N + L, 3) into ``face`` (T, 3) from triangle
-    ``first`` on, and the sums of their determinants a . N_t by label into ``sums``."""
+def _frame_faces(x, triangles, labels, first, stored, face, sums):  # pragma: no cover
+    """The sums of the determinants a . N_t by label into ``sums`` of one frame's rows ``x``
+    (N + L, 3) from triangle ``first`` on, and their face vectors from triangle ``stored`` on
+    into ``face`` (T, 3)."""
     sums[:] = 0.0
     for t in range(first, triangles.shape[0]):
         i0, i1, i2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
         u0, u1, u2 = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
         v0, v1, v2 = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
         n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
-        face[t, 0], face[t, 1], face[t, 2] = n0, n1, n2
+        if t >= stored:
+            face[t, 0], face[t, 1], face[t, 2] = n0, n1, n2
         sums[labels[t]] += x[i0, 0] * n0 + x[i0, 1] * n1 + x[i0, 2] * n2
 
 
 @jit(cache=True, nogil=True, fastmath=True)
-def _frame_rows(points, f, origin, members, starts, weights, x):  # pragma: no cover
-    """Frame ``f`` of ``points`` (N, 3, F) about ``origin`` (3,) into the first N rows of
-    ``x``, the loops' centroids into the last L."""
-    n = points.shape[0]
-    for i in range(n):
-        for k in range(3):
-            x[i, k] = points[i, k, f] - origin[k]
+def _centroid_rows(x, n, members, starts, weights):  # pragma: no cover - compiled
+    """The loops' centroids of the first ``n`` rows of ``x`` into its last L rows."""
     for loop in range(starts.shape[0]):
         end = starts[loop + 1] if loop + 1 < starts.shape[0] else members.shape[0]
         for k in range(3):
@@ -288,8 +282,8 @@ def _frame_rows(points, f, origin, members, starts, weights, x):  # pragma: no c
 
 
 @jit(cache=True, nogil=True, fastmath=True)
-def _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val, s_ptr, s_idx, s_val, steps,
-                push, tmp):  # pragma: no cover - compiled
+def _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val,
+                push):  # pragma: no cover - compiled
     """The push (S, 3) of amounts ``beta`` (B,) into ``push`` (its last row 0)."""
     n_moving = share.shape[0]
     for s in range(n_moving):
@@ -301,20 +295,12 @@ def _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val, s_ptr, s_idx, s_
             push[s, k] = a * normal[s, k]
     for k in range(3):
         push[n_moving, k] = 0.0
-    for _ in range(steps):
-        for s in range(n_moving):
-            for k in range(3):
-                acc = 0.0
-                for q in range(s_ptr[s], s_ptr[s + 1]):
-                    acc += s_val[q] * push[s_idx[q], k]
-                tmp[s, k] = acc
-        push[:n_moving] = tmp
 
 
 @jit(cache=True, nogil=True, fastmath=True)
 def numba_body(points, triangles, labels, n_guard, members, starts, weights, rest_volume,
-               mean, rest_share, rest_size, lo, hi, w_ptr, w_idx, w_val, j_ptr, j_idx, j_val, n_ptr, n_idx, s_ptr,
-               s_idx, s_val, steps, guard_corners, targets, slots, deadband, ridge,
+               limit, mean, rest_share, rest_size, lo, hi, w_ptr, w_idx, w_val, j_ptr, j_idx,
+               j_val, guard_corners, targets, slots, deadband, ridge,
                keep):  # pragma: no cover - compiled
     """:func:`restore` frame by frame, in float64: ``points`` (N, 3, F); the rest as
     :class:`Pieces`' fields, the sparse matrices as CSR (pointers, indices, values)."""
@@ -327,36 +313,40 @@ def numba_body(points, triangles, labels, n_guard, members, starts, weights, res
     moved = np.empty((n_tris, 3))
     sums = np.empty(2 * n_bones)
     moved_sums = np.empty(2 * n_bones)
-    normal = np.empty((n_moving, 3))
+    normal = np.empty((n_moving + 1, 3))  # the last row: corners outside the set
     size = np.empty(n_moving)
     first = np.empty((n_moving + 1, 3))
     final = np.empty((n_moving + 1, 3))
-    tmp = np.empty((n_moving, 3))
     scale = np.empty(n_moving + 1)
-    origin = np.empty(3)
     residual = np.empty(n_bones)
     active = np.empty(n_bones, dtype=np.bool_)
     for f in range(n_frames):
-        origin[:] = 0.0
+        o0 = o1 = o2 = 0.0
         for i in range(n_points):
-            for k in range(3):
-                origin[k] += mean[i] * points[i, k, f]
-        _frame_rows(points, f, origin, members, starts, weights, x)
-        _frame_faces(x, triangles, labels, 0, face, sums)
+            x[i, 0], x[i, 1], x[i, 2] = points[i, 0, f], points[i, 1, f], points[i, 2, f]
+            o0 += mean[i] * x[i, 0]
+            o1 += mean[i] * x[i, 1]
+            o2 += mean[i] * x[i, 2]
+        for i in range(n_points):
+            x[i, 0] -= o0
+            x[i, 1] -= o1
+            x[i, 2] -= o2
+        _centroid_rows(x, n_points, members, starts, weights)
+        _frame_faces(x, triangles, labels, 0, g0, face, sums)
         for b in range(n_bones):
             r = rest_volume[b] - sums[b] - sums[b + n_bones]
             active[b] = abs(r) > deadband * abs(rest_volume[b])
             residual[b] = r if active[b] else 0.0
         if not active.any():
             continue
+        normal[:] = 0.0
+        for t in range(g0, n_tris):  # N_i: the sums over the moving vertices' triangles
+            for c in range(3):
+                row = guard_corners[t - g0, c]
+                for k in range(3):
+                    normal[row, k] += face[t, k]
         for s in range(n_moving):
-            n0 = n1 = n2 = 0.0
-            for q in range(n_ptr[s], n_ptr[s + 1]):
-                t = g0 + n_idx[q]
-                n0 += face[t, 0]
-                n1 += face[t, 1]
-                n2 += face[t, 2]
-            normal[s, 0], normal[s, 1], normal[s, 2] = n0, n1, n2
+            n0, n1, n2 = normal[s, 0], normal[s, 1], normal[s, 2]
             size[s] = max(np.sqrt(n0 * n0 + n1 * n1 + n2 * n2), 1e-30)
             u = min(max((size[s] / rest_size[s] - lo) / (hi - lo), 0.0), 1.0)
             share[s] = rest_share[s] * u * u * (3.0 - 2.0 * u)
@@ -374,19 +364,13 @@ def numba_body(points, triangles, labels, n_guard, members, starts, weights, res
         for b in range(n_bones):
             if not np.isfinite(beta[b]):
                 beta[b] = 0.0
-        _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val, s_ptr, s_idx, s_val,
-                    steps, first, tmp)
+            beta[b] = min(max(beta[b], -limit[b]), limit[b])
+        _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val, first)
         for v in range(targets.shape[0]):
             for k in range(3):
                 x[targets[v], k] += first[slots[v], k]
-        for loop in range(starts.shape[0]):  # the centroids of the moved rows
-            end = starts[loop + 1] if loop + 1 < starts.shape[0] else members.shape[0]
-            for k in range(3):
-                acc = 0.0
-                for q in range(starts[loop], end):
-                    acc += x[members[q], k]
-                x[n_points + loop, k] = acc * weights[loop]
-        _frame_faces(x, triangles, labels, g0, moved, moved_sums)
+        _centroid_rows(x, n_points, members, starts, weights)  # of the moved rows
+        _frame_faces(x, triangles, labels, g0, g0, moved, moved_sums)
         for b in range(n_bones):
             r = rest_volume[b] - sums[b] - moved_sums[b + n_bones]
             residual[b] = r if active[b] else 0.0
@@ -394,6 +378,7 @@ def numba_body(points, triangles, labels, n_guard, members, starts, weights, res
         for b in range(n_bones):
             if np.isfinite(delta[b]):
                 beta[b] += delta[b]
+            beta[b] = min(max(beta[b], -limit[b]), limit[b])
         scale[:] = 1.0
         for t in range(g0, n_tris):
             kept = (face[t, 0] * moved[t, 0] + face[t, 1] * moved[t, 1]
@@ -403,8 +388,7 @@ def numba_body(points, triangles, labels, n_guard, members, starts, weights, res
                 factor = max(kept, 1e-6)
                 for c in range(3):
                     scale[guard_corners[t - g0, c]] *= factor
-        _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val, s_ptr, s_idx, s_val,
-                    steps, final, tmp)
+        _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val, final)
         for v in range(targets.shape[0]):
             s = slots[v]
             for k in range(3):
