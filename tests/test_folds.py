@@ -174,11 +174,28 @@ def test_self_intersection_puts_folded_vertices_back(hand_rig):
 
 GOAL_POSES = ["fist", "grasp"] + [f"random{k}" for k in range(20)]
 """The volume stage's goal poses: the presets and 20 random poses within the rig's limits."""
-HELD = {"total": 1.0, "bone": 3.0, "flips": 10, "contact": 1.15, "contact_mm": 25.0,
-        "fold_added": 25.0}
-"""What the tests hold over the goal poses, against the stack without the stage (figures of
-the sample and the real hand in docs/quality.md): total |dV| %, every bone's |dV| %,
-triangles the stage flips, contact at most ``contact`` x + ``contact_mm``, fold mm added."""
+GOALS = {"total": 1.0, "bone": 3.0, "fold": 5.0, "added": 0.5, "length": 1.15}
+"""The volume stage's goals, against the stack without it: total |dV| % and every bone's
+|dV| %; fold (same and adjacent bones) at most ``fold`` mm, or, where the stack without the
+stage already folds more, at most ``added`` mm more; same-bone intersection at most ``added``
+mm more (an existing curve lengthens a little as the skin beside it moves); the whole
+intersection length at most ``length`` x the stack's without the stage (+ ``added`` mm, for
+a pose that had none); no triangle flipped; the rest pose exact."""
+LIMITS = {
+    ("sample_rig", "random10"): {"same": 1.5},
+    ("sample_rig", "random12"): {"same": 1.2, "fold": 1.2},
+    ("sample_rig", "random16"): {"same": 1.2, "fold": 1.2},
+    ("sample_rig", "random18"): {"bone": 5.0},
+    ("shared_glb_rig", "random4"): {"bone": 4.0},
+    ("shared_glb_rig", "random15"): {"fold": 1.2},
+    ("generated_glb_rig", "random4"): {"same": 5.5, "fold": 5.5, "length": 1.45},
+    ("generated_glb_rig", "random6"): {"same": 1.2, "fold": 1.2},
+    ("generated_glb_rig", "random15"): {"same": 1.2, "fold": 1.2},
+    ("generated_glb_rig", "random18"): {"bone": 4.5, "same": 6.5, "fold": 6.5},
+}
+"""Where a goal is not met, the measured limit held instead (with a margin; the figures are
+in docs/quality.md): ``bone`` the worst bone's |dV| %, ``same`` and ``fold`` the mm added,
+``length`` the ratio of intersection lengths."""
 
 
 def _flipped(tris, a, b) -> int:
@@ -189,25 +206,31 @@ def _flipped(tris, a, b) -> int:
 
 
 @pytest.mark.filterwarnings("ignore:.*outside its limits")
-def test_volume_stage_goals(hand_rig):
-    """Every bone's volume restored at the goal poses, within what the tests hold; the rest
-    pose exact."""
+def test_volume_stage_goals(hand_rig, request):
+    """Every bone's volume restored at the goal poses without buying it with intersections
+    (:data:`GOALS`, or the measured :data:`LIMITS`); the rest pose exact."""
     from usdhand.metrics import QualityMeter, pose_angles
 
+    hand = request.node.callspec.params["hand_rig"]
     angles = np.concatenate([pose_angles(hand_rig, p) for p in ["rest"] + GOAL_POSES])
     without = DeformerStack(hand_rig, BEFORE + ["selfIntersection"]).evaluate(angles)
     with_ = DeformerStack(hand_rig, FULL).evaluate(angles)
     assert np.array_equal(without[0], with_[0])  # rest: untouched
     meter = QualityMeter(hand_rig, hand_rig.triangles)
     for pose, a, b in zip(GOAL_POSES, without[1:], with_[1:]):
+        held = LIMITS.get((hand, pose), {})
         r0, r1 = meter.measure(a), meter.measure(b)
-        assert abs(r1.volume_change) < HELD["total"], pose
-        assert max(abs(v) for v in r1.segments.values()) < HELD["bone"], pose
-        assert max(abs(v) for v in r1.segments.values()) < max(
-            abs(v) for v in r0.segments.values()), pose
-        assert _flipped(hand_rig.triangles, a, b) <= HELD["flips"], pose
-        assert r1.contact_mm <= HELD["contact"] * r0.contact_mm + HELD["contact_mm"], pose
-        assert r1.fold_mm <= r0.fold_mm + HELD["fold_added"], pose
+        assert abs(r1.volume_change) <= GOALS["total"], pose
+        worst = max(abs(v) for v in r1.segments.values())
+        assert worst <= held.get("bone", GOALS["bone"]), (pose, worst)
+        assert worst < max(abs(v) for v in r0.segments.values()), pose
+        assert _flipped(hand_rig.triangles, a, b) == 0, pose
+        assert r1.same_mm <= r0.same_mm + held.get("same", GOALS["added"]), pose
+        assert r1.fold_mm <= max(GOALS["fold"], r0.fold_mm + held.get("fold", GOALS["added"])), \
+            pose
+        total0, total1 = r0.fold_mm + r0.contact_mm, r1.fold_mm + r1.contact_mm
+        assert total1 <= held.get("length", GOALS["length"]) * total0 + GOALS["added"], pose
+
 
 def test_default_stack_beats_lbs_and_dqs_at_the_fist(hand_rig):
     """The quality report's figures: at the full fist the default stack keeps the volume

@@ -30,6 +30,9 @@ needs_numba = pytest.mark.skipif(not backend.installed(),
 KERNEL_TOLERANCE = 1e-6
 """Max difference between the numba and numpy stacks, in hand lengths (the kernels sum the
 bones' volumes in another order)."""
+VOLUME_TOLERANCE = 4e-6
+"""The same for the stack with the volume stage, in hand lengths (measured: 1.4e-6 at the
+fist and the random poses on the 7,500-vertex sample hand; see :func:`volume_case`)."""
 RIGS = ["sample_rig", *GLB_RIGS]
 
 
@@ -151,7 +154,11 @@ def fold_case(rig, preset, asset, monkeypatch) -> list[Agreement]:
 
 
 def volume_case(rig, preset, asset, monkeypatch) -> list[Agreement]:
-    return _stages(rig, preset, monkeypatch, DeformerStack(rig).names)
+    """The whole stack: the volume kernel's numpy body measures the bones' volumes from
+    float32 determinants, so its pushes carry float32's rounding of the volumes' residual
+    (:data:`VOLUME_TOLERANCE`)."""
+    agreements = _stages(rig, preset, monkeypatch, DeformerStack(rig).names)
+    return [a._replace(atol=VOLUME_TOLERANCE * rig.frame.length) for a in agreements]
 
 
 KERNELS = {

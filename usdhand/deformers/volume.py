@@ -39,8 +39,8 @@ REACH = 0.05
 LIMIT = 1.0
 """A bone's longest push, in its skin radii."""
 PALM = 0.15
-"""The palm's and the thumb metacarpal's skin moves beyond the wrist, fading in over this
-share of the hand's length."""
+"""The palm's and the thumb metacarpal's skin moves (on its back) from the wrist on, fading
+in over this share of the hand's length: the palm's own loss is restored over its back."""
 CUT = 0.1
 BLEND = 3
 """Neighbour averages of the bones' memberships (the push's blend over a bone's border)."""
