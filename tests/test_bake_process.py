@@ -75,21 +75,46 @@ def test_ahead_shares_interleave_and_raise(monkeypatch, processes):
 
 
 def test_volume_kernel_measures_the_reports_bone_volumes(sample_rig):
-    """The kernel's per-bone volumes (6 V) are the quality report's (PartVolumes), at a
-    posed frame and at rest."""
+    """The kernel's per-bone volumes (6 V, its blocked sums over the triangles and the caps'
+    fans) are the quality report's (PartVolumes, float64 per triangle), at rest and at a posed
+    frame; and the chord step's sums, which measure again only the triangles with a corner in
+    the moving set (about the frame's origin before the push), are the whole mesh's after a
+    push of those vertices."""
     from usdhand.deformers.stack import DeformerStack
     from usdhand.deformers.volume import bone_pieces
     from usdhand.geometry.kernels import bone_volume
-    from usdhand.geometry.measure import PartVolumes
+    from usdhand.metrics import QualityMeter
 
     rig = sample_rig
     fist = clamp_angles(rig.dofs, preset_angles("fist", 2))[-1:]
     posed = DeformerStack(rig, [n for n in rig.deformers if n != "volume"]).evaluate(fist)[0]
     pieces = bone_pieces(rig)
-    p = posed[pieces.rep].astype(np.float64)
-    p -= p.mean(axis=0)
-    six = bone_volume._volumes(p[:, :, None], pieces, bone_volume.numpy_arrays(pieces))[0][:, 0]
-    parts = PartVolumes(pieces.triangles, pieces.labels, len(pieces.rest_volume))
-    np.testing.assert_allclose(six, 6.0 * parts(p), rtol=1e-9)
-    np.testing.assert_allclose(pieces.rest_volume, 6.0 * parts(
-        rig.rest_points[pieces.rep] - rig.rest_points[pieces.rep].mean(axis=0)), rtol=1e-9)
+    meter = QualityMeter(rig, rig.triangles)
+    n_bones = len(pieces.rest_volume)
+    g = len(pieces.triangles) - pieces.n_guard
+    t, labels = pieces.triangles, pieces.labels
+
+    def kernel_sums(points, about=None):
+        p = np.ascontiguousarray(points[:, :, None], dtype=np.float64)
+        about = points if about is None else about
+        origin = (pieces.mean @ about.astype(np.float64)).reshape(3, 1)
+        planes = bone_volume._planes(p, origin, pieces)
+        head = bone_volume._dets(planes, t[:g], labels[:g], n_bones)[:, 0]
+        tail = bone_volume._faces(planes, t[g:], labels[g:] - n_bones, n_bones)[1][:, 0]
+        return head, tail
+
+    for points in (rig.rest_points, posed):
+        head, tail = kernel_sums(points)
+        reference = 6.0 * meter.parts(meter.mesh.points(points.astype(np.float64)))
+        np.testing.assert_allclose(head + tail, reference, rtol=1e-9)
+    np.testing.assert_allclose(pieces.rest_volume, 6.0 * meter.rest_parts, rtol=1e-9)
+    pushed = posed.astype(np.float64).copy()
+    rng = np.random.default_rng(0)
+    pushed[pieces.targets] += 1e-2 * rig.frame.length * rng.standard_normal(
+        (len(pieces.share), 3))[pieces.slots]
+    head, _ = kernel_sums(posed)
+    _, tail = kernel_sums(pushed, about=posed)  # the kernel keeps the frame's origin
+    whole = kernel_sums(pushed, about=posed)
+    np.testing.assert_allclose(head + tail, whole[0] + whole[1], rtol=1e-9)
+    assert np.abs(head + tail - 6.0 * meter.parts(meter.mesh.points(posed))).max() > 1e-6 * \
+        np.abs(head + tail).max()  # the push did change the volumes

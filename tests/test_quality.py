@@ -302,3 +302,35 @@ def test_open_mesh_has_no_volume_change(coarse):
     row = meter.measure(rig.rest_points, "sweep", "rest")
     assert row.volume_change is None and row.pairs == 0
     assert format_table([row]).splitlines()[2].split()[2] == "n/a"
+
+
+def test_volume_colors_follow_the_change(sample_rig):
+    """``--color volume``: grey at rest; a bone blown up by 5% turns towards red, its skin
+    away from the borders most, and the bones far from it stay grey; a bone squeezed turns
+    towards blue."""
+    from usdhand.render.colors import BASE_COLOR, GAIN_COLOR, LOSS_COLOR, VolumeColors
+    from usdhand.rig.bones import BONE_INDEX, sweep_vertex_bones
+
+    rig = sample_rig
+    paint = VolumeColors(rig)
+    np.testing.assert_allclose(paint(rig.rest_points), np.tile(BASE_COLOR, (rig.n_points, 1)),
+                               atol=1e-9)
+    bones = sweep_vertex_bones(rig)
+    for scale, towards in ((1.05 ** (1 / 3), GAIN_COLOR), (0.95 ** (1 / 3), LOSS_COLOR)):
+        mine = bones == BONE_INDEX["middle_middle"]
+        points = rig.rest_points.copy()
+        centre = points[mine].mean(axis=0)
+        points[mine] = centre + scale * (points[mine] - centre)
+        change = paint.change(points)
+        figure = QualityMeter(rig, rig.triangles).measure(points).segments["middle_middle"]
+        assert abs(figure) > 2.0 and np.sign(figure) == np.sign(scale - 1)
+        peak = change[mine].max() if scale > 1 else change[mine].min()
+        assert peak == pytest.approx(figure, rel=1e-9)  # mid-bone: the bone's own figure
+        far = bones == BONE_INDEX["thumb_distal"]
+        assert np.abs(change[far]).max() < 1e-6
+        colors = paint(points)
+        mid = mine & (np.abs(change - peak) < 1e-9)
+        assert mid.sum() > 20
+        k = abs(peak) / 10.0
+        np.testing.assert_allclose(colors[mid], np.tile((1 - k) * BASE_COLOR + k * towards,
+                                                        (mid.sum(), 1)), atol=1e-9)

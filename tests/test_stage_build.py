@@ -62,18 +62,26 @@ def test_sweep_blend_operator_matches_the_reference(rig, dtype):
 
 def test_volume_pieces(sample_rig):
     """The volume stage's fixed parts: memberships a partition of unity over the 16 bones,
-    shares in [0, 1] (less on the palm side), 16 rest volumes."""
-    from usdhand.deformers.volume import bone_pieces
-
-    pieces = VolumeDeformer(sample_rig).pieces
-    assert pieces is not None
-    w = bone_pieces(sample_rig).membership
+    shares in [0, 1] (less on the palm side), 16 rest volumes, the moving set's input
+    vertices all mapped, and the triangles with a corner in it last."""
+    rig = sample_rig
+    pieces = VolumeDeformer(rig).pieces
+    w = pieces.membership
     np.testing.assert_allclose(np.asarray(w.sum(axis=1)).ravel(), 1.0, rtol=1e-12)
-    assert w.shape[1] == 16 and len(pieces.rest_volume) == 16
-    assert pieces.share.min() >= 0.0 and pieces.share.max() <= 1.0
-    rest = sample_rig.rest_points[pieces.rep] - sample_rig.frame.origin
-    palm_side = rest @ sample_rig.frame.palm_normal > 0
-    assert pieces.share[palm_side].mean() < 0.5 * pieces.share[~palm_side].mean()
+    assert w.shape == (len(pieces.share), 16) and len(pieces.rest_volume) == 16
+    assert pieces.share.min() > 0.0 and pieces.share.max() <= 1.0
+    share = np.zeros(rig.n_points)
+    share[pieces.targets] = pieces.share[pieces.slots]
+    rest = rig.rest_points - rig.frame.origin
+    palm_side = rest @ rig.frame.palm_normal > 0
+    assert share[palm_side].mean() < 0.5 * share[~palm_side].mean()
+    assert set(pieces.slots) == set(range(len(pieces.share)))
+    moving = np.zeros(rig.n_points + len(pieces.loop_starts), dtype=bool)
+    moving[pieces.targets] = True
+    g = len(pieces.triangles) - pieces.n_guard
+    assert not moving[pieces.triangles[:g]].any()
+    assert np.all(np.diff(pieces.labels) >= 0)
+
 
 def _reference_gate(rest, t, weight, t_joint, t_prev, t_next, center, radius):
     """joint_gate's formula evaluated at every vertex."""

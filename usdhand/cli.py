@@ -256,7 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sheet", action="store_true", help="also write a labelled contact sheet")
     p.add_argument("--color", default="skin",
                    help="skin (the material), weights (sweep weights as colours, paper "
-                   "Fig. 7) or palm (palm region blue, crease depth red)")
+                   "Fig. 7), palm (palm region blue, crease depth red) or volume (each "
+                   "bone's volume change against rest: blue loss, red gain, full at 10%%)")
     p.add_argument("--guides", action="store_true",
                    help="draw the rig's guides (sweep curves and keys, palm surface and "
                    "points, creases) over the mesh")

@@ -107,7 +107,7 @@ def render_file(input_path: str, output_dir: str, frames: str | None = None,
         shown = None
         for i, ((f, azimuth), (stem, label)) in enumerate(zip(views, names)):
             if f != shown:
-                renderer.set_hand(points[f], colors)
+                renderer.set_hand(points[f], colors(points[f]) if callable(colors) else colors)
                 renderer.set_guides(guide_geo[f] if guide_geo else None)
                 shown = f
             rgb, mask = renderer.render(framing, azimuth, finish=False)
