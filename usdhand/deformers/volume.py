@@ -3,18 +3,25 @@
 Rigid cross-sections swung through a bend overlap on the inside of the bend, and the
 self-intersection rule flattens that overlap onto the joint plane: a bent finger loses volume
 at its joints (Hyun et al. 2005 keep a limb's volume constant with a volume integral of its
-sweep). The stage gives each bone (its sweeps' bones, :func:`usdhand.rig.bones.sweep_vertex_bones`:
-the quality report's volume figures) its rest volume back, per frame, by one linearised step:
+sweep). The stage gives each bone (the sweeps' bones,
+:func:`usdhand.rig.bones.sweep_vertex_bones`: the quality report's volume figures) its rest
+volume back, per frame, by a linearised step and one chord step (no search), pushing the skin
+along its posed normals. Which skin moves, and how much, is fixed at build time:
 
-- only the skin near the fold joints moves (:data:`REACH`: the joints' fold regions), and
-  of it the skin that faces the back of the hand or the sides at rest (:data:`DORSAL`): the
-  palmar side of a bent joint is where the skin meets itself, so it is not pushed;
-- the push is along the posed surface normal, one amount per bone, the bones' memberships
-  blended over their borders (:data:`BLEND` neighbour averages) so the push has no step;
-- the push is smoothed over the moving skin (:data:`SMOOTH` neighbour averages of the
-  displacement, Delta Mush style) and scaled down where it would flip a triangle.
+- near the fold joints (a joint's fold-region gate above :data:`REACH`), and on the palm
+  and the thumb metacarpal from the wrist on (:data:`PALM`): the palm's own loss is given
+  back over its back;
+- facing the back of its joint at rest (:data:`DORSAL`; each vertex's nearest fold joint's
+  back, so the thumb's back is its own): the palmar side of a bent joint is where the skin
+  folds into itself, so it is not pushed;
+- each vertex's bones blended over the borders (:data:`BLEND` neighbour averages) and the
+  shares smoothed over the moving skin (:data:`SPREAD` neighbour averages, in the style of
+  Delta Mush's smoothing of a displacement) so that the push has no step; shares below
+  :data:`CUT` of the largest are dropped (the set the kernel visits stays small).
 
-The per-frame step is the kernel :mod:`usdhand.geometry.kernels.bone_volume`.
+Per frame the kernel (:mod:`usdhand.geometry.kernels.bone_volume`) fades the share out where
+the skin is squeezed or folds, bounds each bone's push (:data:`LIMIT`) and scales it down
+where it would flip a triangle.
 """
 from __future__ import annotations
 
@@ -26,26 +33,29 @@ from usdhand.errors import UsdhandError
 from usdhand.geometry.falloff import smoothstep
 from usdhand.geometry.kernels.bone_volume import Pieces, restore
 from usdhand.geometry.measure import PartVolumes, welded_mesh
-from usdhand.rig.pose import concatenated_keys
 from usdhand.rig.bones import BONE_JOINTS, BONES, sweep_vertex_bones, triangle_bones
 from usdhand.rig.foldjoints import fold_joint_name
+from usdhand.rig.pose import concatenated_keys
 from usdhand.stages.base import Deformer, FrameBatch, frames_last
 
 DORSAL = 0.3
 """A vertex's share of the push: smoothstep of (n . b - DORSAL) / (1 - DORSAL), n its rest
-normal and b the back of the hand's direction (full on the back, none on the palm side)."""
+normal and b the back of its nearest fold joint (full on the back, none on the sides and the
+palm side)."""
 REACH = 0.05
-"""Skin whose largest fold-joint gate is below this does not move."""
-LIMIT = 1.0
-"""A bone's longest push, in its skin radii."""
+"""Skin whose largest fold-joint gate is below this does not move (the share fades in over
+the next 0.2 of the gate)."""
 PALM = 0.15
-"""The palm's and the thumb metacarpal's skin moves (on its back) from the wrist on, fading
-in over this share of the hand's length: the palm's own loss is restored over its back."""
+"""The palm's and the thumb metacarpal's skin moves from the wrist on, fading in over this
+share of the hand's length."""
 CUT = 0.1
+"""Shares below this fraction of the largest are dropped."""
+LIMIT = 1.0
+"""A bone's longest push, in its skin radii (:func:`bone_radius`)."""
 BLEND = 3
 """Neighbour averages of the bones' memberships (the push's blend over a bone's border)."""
 SPREAD = 2
-"""Neighbour averages of the push's weights at build time."""
+"""Neighbour averages of the shares over the moving skin."""
 
 
 def neighbour_average(triangles: np.ndarray, n: int) -> sp.csr_matrix:
@@ -69,13 +79,54 @@ def bone_radius(rig, joints: FoldJoints) -> np.ndarray:
     return out
 
 
+def push_shares(rig, mesh, vb: np.ndarray, normal: np.ndarray, average: sp.csr_matrix,
+                joints: FoldJoints) -> tuple[np.ndarray, sp.csr_matrix]:
+    """Every welded vertex's share of the push (M,) and its bones' memberships (M, B), from
+    the rest mesh (``normal`` its unit vertex normals, ``vb`` its vertices' bones)."""
+    rest = mesh.points(rig.rest_points)
+    gates = np.stack([j.gate(rig)[mesh.representative] for j in joints.joints])  # (J, M)
+    gate, nearest = gates.max(axis=0), gates.argmax(axis=0)
+    palmar = concatenated_keys(rig.sweeps).frames[joints.key_index][:, :, 0]  # (J, 3)
+    back = np.where(gate[:, None] > 0, -palmar[nearest], -rig.frame.palm_normal)
+    dorsal = smoothstep((np.einsum("ij,ij->i", normal, back) - DORSAL) / (1.0 - DORSAL))
+    near = smoothstep((gate - REACH) / 0.2)
+    along = (rest - rig.frame.origin) @ rig.frame.finger_dir / rig.frame.length
+    palm = np.isin(vb, [BONES.index("palm"), BONES.index("thumb_metacarpal")])
+    near = np.where(palm, np.maximum(near, smoothstep(along / PALM)), near)
+    m, n_bones = len(vb), len(BONES)
+    weights = sp.csr_matrix((np.ones(m), (np.arange(m), vb)), shape=(m, n_bones))
+    for _ in range(BLEND):
+        weights = average @ weights
+    weights = sp.diags(dorsal * near / np.asarray(weights.sum(axis=1)).ravel()) @ weights
+    for _ in range(SPREAD):
+        weights = average @ weights
+    share = np.asarray(weights.sum(axis=1)).ravel()
+    weights = sp.csr_matrix(sp.diags(1.0 / np.maximum(share, 1e-300)) @ weights)
+    share = share * dorsal  # the spread does not reach round to the palm side
+    share[share < CUT * share.max()] = 0.0
+    return share, weights
+
+
+def _jacobian(weights: sp.csr_matrix, phi: sp.csr_matrix, n_bones: int) -> sp.csr_matrix:
+    """(B B, S) the entries phi_sb W_sc at row b B + c of the moving vertices s (their
+    memberships ``weights`` and one-ring shares ``phi``, both (S, B))."""
+    w, p = weights.tocoo(), phi.tocsr()
+    rows, cols, vals = [], [], []
+    for s, c, wv in zip(w.row, w.col, w.data):
+        lo, hi = p.indptr[s], p.indptr[s + 1]
+        rows.append(p.indices[lo:hi] * n_bones + c)
+        cols.append(np.full(hi - lo, s))
+        vals.append(p.data[lo:hi] * wv)
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(n_bones * n_bones, weights.shape[0]))
+
+
 def bone_pieces(rig) -> Pieces:
     """The kernel's fixed arrays for ``rig`` (its bones, moving set, rest figures)."""
     mesh = welded_mesh(rig.rest_points, rig.triangles)
-    m, n_bones, rep = mesh.n_points, len(BONES), mesh.representative
+    m, n_bones, rep, tris = mesh.n_points, len(BONES), mesh.representative, mesh.triangles
     vb = sweep_vertex_bones(rig)[rep]
     rest = mesh.points(rig.rest_points).astype(np.float64)
-    tris = mesh.triangles
     bones = triangle_bones(vb, tris)
     incidence = sp.csr_matrix((np.ones(3 * len(tris)), (tris.T.ravel(),
                                                          np.tile(np.arange(len(tris)), 3))),
@@ -84,34 +135,15 @@ def bone_pieces(rig) -> Pieces:
     face = np.cross(rest[tris[:, 1]] - rest[tris[:, 0]], rest[tris[:, 2]] - rest[tris[:, 0]])
     normal = incidence @ face
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
-    # each vertex's nearest fold joint (its largest gate) and that joint's back direction
     joints = FoldJoints(rig)
-    gates = np.stack([j.gate(rig)[rep] for j in joints.joints])  # (J, M)
-    gate, nearest = gates.max(axis=0), gates.argmax(axis=0)
-    palmar = concatenated_keys(rig.sweeps).frames[joints.key_index][:, :, 0]  # (J, 3)
-    back = np.where(gate[:, None] > 0, -palmar[nearest], -rig.frame.palm_normal)
-    dorsal = smoothstep((np.einsum("ij,ij->i", normal, back) - DORSAL) / (1.0 - DORSAL))
-    near = smoothstep((gate - REACH) / 0.2)
-    along = (rest - rig.frame.origin) @ rig.frame.finger_dir / rig.frame.length
-    near = np.where(vb <= 1, np.maximum(near, smoothstep(along / PALM)), near)
-    share = dorsal * near
-    # each vertex's bones (one-hot, blended over the borders), times its share, spread
-    weights = sp.csr_matrix((np.ones(m), (np.arange(m), vb)), shape=(m, n_bones))
-    for _ in range(BLEND):
-        weights = average @ weights
-    weights = sp.diags(share / np.asarray(weights.sum(axis=1)).ravel()) @ weights
-    for _ in range(SPREAD):
-        weights = average @ weights
-    share = np.asarray(weights.sum(axis=1)).ravel()
-    weights = sp.csr_matrix(sp.diags(1.0 / np.maximum(share, 1e-300)) @ weights)
-    share = share * dorsal
-    share[share < CUT * share.max()] = 0.0
+    share, weights = push_shares(rig, mesh, vb, normal, average, joints)
     moving = np.flatnonzero(share > 0)
     slot = np.full(m, -1)
     slot[moving] = np.arange(len(moving))
-    # the caps' fans: (border edge, centroid row), the centroids rows N.. of the kernel's points
+    # the caps' fans (border edge, loop centroid), the centroids rows N.. of the kernel's
+    # points; the triangles with a corner in the moving set, and the fans, sorted last
     parts = PartVolumes(tris, bones, n_bones)
-    n_in, n_tris = rig.n_points, len(tris)
+    n_in = rig.n_points
     fans = np.concatenate([rep[parts.cap_edges], n_in + parts.cap_loop[:, None]], axis=1)
     guarded = np.concatenate([(slot[tris] >= 0).any(axis=1), np.ones(len(fans), bool)])
     bones = np.concatenate([bones, parts.cap_labels])
@@ -120,40 +152,27 @@ def bone_pieces(rig) -> Pieces:
     labels, bones = labels[order], bones[order]
     face = np.concatenate([face, np.zeros((len(fans), 3))])[order]
     incidence = sp.hstack([incidence, sp.csr_matrix((m, len(fans)))]).tocsc()[:, order]
-    corners = np.concatenate([slot[tris], np.full((len(fans), 3), -1)])[order]
     n_guard = int(guarded.sum())
-    area = np.linalg.norm(face, axis=1)
-    tri_bone = sp.csr_matrix((area, (np.arange(len(order)), bones)),
+    g = len(order) - n_guard
+    tri_bone = sp.csr_matrix((np.linalg.norm(face, axis=1), (np.arange(len(order)), bones)),
                              shape=(len(order), n_bones))
-    phi = incidence @ tri_bone
-    phi = sp.csr_matrix(sp.diags(1.0 / np.maximum(np.asarray(phi.sum(axis=1)).ravel(),
-                                                   1e-300)) @ phi)
-    w, p = weights[moving].tocoo(), phi[moving].tocsr()
-    rows, cols, vals = [], [], []
-    for s, c, wv in zip(w.row, w.col, w.data):  # entry phi_sb W_sc at row b B + c
-        lo, hi = p.indptr[s], p.indptr[s + 1]
-        rows.append(p.indices[lo:hi] * n_bones + c)
-        cols.append(np.full(hi - lo, s))
-        vals.append(p.data[lo:hi] * wv)
-    jacobian = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
-                                                     np.concatenate(cols))),
-                             shape=(n_bones * n_bones, len(moving)))
-    corners = corners[len(order) - n_guard:]
+    phi = incidence[moving] @ tri_bone  # phi_sb: the rest one-ring's area in bone b
+    phi = sp.diags(1.0 / np.maximum(np.asarray(phi.sum(axis=1)).ravel(), 1e-300)) @ phi
+    normal_sum = incidence[moving][:, g:].tocsr()
+    corners = np.concatenate([slot[tris], np.full((len(fans), 3), -1)])[order][g:]
     mine = corners >= 0
     corner_sum = sp.csr_matrix((np.ones(int(mine.sum())), (corners[mine],
                                 np.nonzero(mine)[0])), shape=(len(moving), n_guard))
     centroids = parts.centroids.tocsr()
     inside = np.flatnonzero(slot[mesh.index] >= 0)
-    all_tris = np.concatenate([rep[tris], fans])[order]
-    return Pieces(triangles=all_tris, labels=labels, n_guard=n_guard,
-                  loop_members=rep[centroids.indices], loop_starts=centroids.indptr[:-1],
-                  loop_weights=1.0 / np.diff(centroids.indptr),
-                  rest_volume=6.0 * parts(rest), limit=LIMIT * bone_radius(rig, joints), mean=np.bincount(rep, minlength=n_in) / m,
-                  share=share[moving], rest_size=np.linalg.norm(
-                      (incidence[moving][:, len(order) - n_guard:] @ face[len(order) - n_guard:]),
-                      axis=1),
-                  membership=weights[moving].tocsr(), jacobian=jacobian,
-                  normal_sum=incidence[moving][:, len(order) - n_guard:].tocsr(),
+    return Pieces(triangles=np.concatenate([rep[tris], fans])[order], labels=labels,
+                  n_guard=n_guard, loop_members=rep[centroids.indices],
+                  loop_starts=centroids.indptr[:-1], loop_weights=1.0 / np.diff(centroids.indptr),
+                  rest_volume=6.0 * parts(rest), limit=LIMIT * bone_radius(rig, joints),
+                  mean=np.bincount(rep, minlength=n_in) / m, share=share[moving],
+                  rest_size=np.linalg.norm(normal_sum @ face[g:], axis=1),
+                  membership=weights[moving].tocsr(),
+                  jacobian=_jacobian(weights[moving], phi, n_bones), normal_sum=normal_sum,
                   corner_sum=corner_sum, guard_corners=corners, targets=inside,
                   slots=slot[mesh.index[inside]])
 

@@ -2,29 +2,28 @@
 et al. 2005 keep a limb's volume with a volume integral of its sweep): the numpy and numba
 bodies behind :func:`restore`.
 
-Per frame, on the welded mesh (seam duplicates one vertex):
+Per frame, on the mesh with its seam duplicates welded:
 
 1. every bone's volume V_b: the enclosed volume of its triangles closed by caps over its
    borders (the quality report's per-bone figure), 6 V_b = sum_t a . N_t over its triangles
    and the fans from each border loop's centroid, N_t = (b - a) x (c - a), about the welded
    points' mean (as the report: a border loop that ends where three bones meet leaves its
-   cap open, and the sum then depends on the origin); the centroids are extra rows of the
-   points, and the fans extra triangles;
-2. only the vertices of a sparse set fixed at build time move (``moving``: the skin that may
-   be pushed), vertex i along its posed normal N_i = sum of its triangles' N_t, by
-   d_i = w_i (sum_b W_ib beta_b) N_i / |N_i| (w_i its share, W_ib its bones' memberships);
-3. the bones' amounts beta (B,) are a linearised step of the per-bone volumes, which are
-   cubic in the amounts along the fixed directions: the first-order term of 6 V_b is
-   sum_c J_bc beta_c with J_bc = sum_i phi_ib w_i |N_i| W_ic (the gradient of 6 V_b at
-   vertex i is its bone-b triangles' sum of N_t, phi_ib |N_i| along N_i: phi_ib the share of
-   vertex i's rest one-ring in bone b), and J beta = 6 (V_rest - V) is a B x B solve per
-   frame (a closed form: no search), followed by one chord step with the same J on the
-   volumes after the first push (only the triangles with a corner in the moving set, and
-   the fans, are measured again);
-4. the displacement is smoothed by a few neighbour averages over the moving set (the vertices
-   outside it hold 0, so the push fades out at the set's border), in the style of Delta Mush
-   (Mancewicz et al. 2014), so that the push has no step and cannot buckle the skin;
-5. a flip guard: a triangle whose face vector N'_t after the first push keeps less than
+   cap open, and the sum then depends on the origin). The centroids are extra rows of the
+   points and the fans extra triangles, so one blocked pass sums both;
+2. only the vertices of a set fixed at build time move (the moving set), vertex i along its
+   posed normal N_i (the sum of its triangles' N_t) by d_i = s_i (sum_b W_ib beta_b) N_i /
+   |N_i|, W its bones' memberships and s_i = w_i smoothstep((|N_i| / |N_i|_rest - lo) /
+   (hi - lo)) its rest share w_i, faded out where the vertex's area vector shrinks
+   (:data:`FOLD`: the skin is squeezed or folds there, and a push would run it into itself);
+3. the bones' amounts beta (B,), bounded by each bone's longest push, are a linearised step
+   of the per-bone volumes, which are cubic in the amounts along the fixed directions: the
+   first-order term of 6 V_b is sum_c J_bc beta_c with J_bc = sum_i phi_ib s_i |N_i| W_ic
+   (the gradient of 6 V_b at vertex i is its bone-b triangles' sum of N_t, phi_ib |N_i|
+   along N_i, phi_ib the share of vertex i's rest one-ring in bone b), and
+   J beta = 6 (V_rest - V) is a B x B solve per frame (a closed form: no search), followed
+   by one chord step with the same J on the volumes after the first push (only the
+   triangles with a corner in the moving set, and the fans, are measured again);
+4. a flip guard: a triangle whose face vector N'_t after the first push keeps less than
    :data:`KEEP` of its component along N_t before scales its corners' push down (each
    corner's push is multiplied by every incident triangle's factor
    (N'_t . N_t / |N_t|^2) / KEEP, clipped to [1e-6, 1]).
@@ -62,18 +61,19 @@ class Pieces(NamedTuple):
     extra rows, the caps' border loops' centroids.
 
     ``triangles`` (T, 3) the mesh's triangles and the caps' fans (border edge, centroid row),
-    sorted by ``labels`` (T,): bone b + B for the last ``n_guard`` (the triangles with a corner
-    in the moving set, and the fans: measured again by the chord step), bone b for the
-    others; ``loop_members``, ``loop_starts`` (L,) each loop's vertices, loop by loop, and
-    ``loop_weights`` (L,) 1 / their count; ``rest_volume`` (B,) 6 V_rest; ``limit`` (B,) the bounds of
-    beta (the longest push of each bone); ``mean`` (N,) the
-    weights of the welded points' mean. The moving set: ``share`` (S,) its rest shares, ``rest_size`` (S,)
-    its rest |N_i|, ``membership``
-    (S, B) W, ``jacobian`` (B B, S) (entry phi_ib W_ic at row b B + c), ``normal_sum``
-    (S, G) its vertices' triangles among the last G; ``corner_sum`` (S, G) the last G triangles' corners in
-    it and ``guard_corners`` (G, 3) their rows in it (-1 for a corner outside, and for the
-    fans); ``targets`` (K,) the input vertices of the moving set and ``slots`` (K,) their
-    rows in it.
+    sorted by ``labels`` (T,): bone b + B for the last ``n_guard`` = G (the triangles with a
+    corner in the moving set, and the fans: measured again by the chord step), bone b for
+    the others; ``loop_members``, ``loop_starts`` (L,) each loop's vertices, loop by loop,
+    and ``loop_weights`` (L,) 1 / their count; ``rest_volume`` (B,) 6 V_rest; ``limit`` (B,)
+    the bounds of beta (each bone's longest push); ``mean`` (N,) the weights of the welded
+    points' mean.
+
+    The moving set (S vertices): ``share`` (S,) the rest shares, ``rest_size`` (S,) the rest
+    |N_i|, ``membership`` (S, B) W, ``jacobian`` (B B, S) (entry phi_ib W_ic at row
+    b B + c), ``normal_sum`` (S, G) its vertices' triangles among the last G; ``corner_sum``
+    (S, G) which of the last G triangles' corners are whose, ``guard_corners`` (G, 3) their
+    rows (-1 for a corner outside the set, and for the fans); ``targets`` (K,) the input
+    vertices of the set and ``slots`` (K,) their rows.
     """
 
     triangles: np.ndarray
@@ -104,9 +104,10 @@ def restore(points: np.ndarray, pieces: Pieces) -> None:
         return
     w, j = pieces.membership, pieces.jacobian
     numba_body(points, pieces.triangles, pieces.labels, pieces.n_guard, pieces.loop_members,
-               pieces.loop_starts, pieces.loop_weights, pieces.rest_volume, pieces.limit, pieces.mean,
-               pieces.share, pieces.rest_size, FOLD[0], FOLD[1], w.indptr, w.indices, w.data, j.indptr, j.indices, j.data,
-               pieces.guard_corners, pieces.targets, pieces.slots, DEADBAND, RIDGE, KEEP)
+               pieces.loop_starts, pieces.loop_weights, pieces.rest_volume, pieces.limit,
+               pieces.mean, pieces.share, pieces.rest_size, FOLD[0], FOLD[1], w.indptr,
+               w.indices, w.data, j.indptr, j.indices, j.data, pieces.guard_corners,
+               pieces.targets, pieces.slots, DEADBAND, RIDGE, KEEP)
 
 
 def _planes(points: np.ndarray, origin: np.ndarray, pieces: Pieces) -> list[np.ndarray]:
