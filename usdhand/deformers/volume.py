@@ -148,7 +148,8 @@ def bone_pieces(rig) -> Pieces:
     guarded = np.concatenate([(slot[tris] >= 0).any(axis=1), np.ones(len(fans), bool)])
     bones = np.concatenate([bones, parts.cap_labels])
     labels = bones + n_bones * guarded
-    order = np.argsort(labels, kind="stable")
+    first = np.concatenate([rep[tris].min(axis=1), rep[parts.cap_edges].min(axis=1)])
+    order = np.lexsort((first, labels))  # within a label by vertex: the gathers run in order
     labels, bones = labels[order], bones[order]
     face = np.concatenate([face, np.zeros((len(fans), 3))])[order]
     incidence = sp.hstack([incidence, sp.csr_matrix((m, len(fans)))]).tocsc()[:, order]
