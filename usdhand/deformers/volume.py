@@ -33,6 +33,7 @@ from usdhand.errors import UsdhandError
 from usdhand.geometry.falloff import smoothstep
 from usdhand.geometry.kernels.bone_volume import Pieces, restore
 from usdhand.geometry.measure import PartVolumes, welded_mesh
+from usdhand.geometry.mesh import neighbour_average, vertex_face_matrix
 from usdhand.rig.bones import BONE_JOINTS, BONES, sweep_vertex_bones, triangle_bones
 from usdhand.rig.foldjoints import fold_joint_name
 from usdhand.rig.pose import concatenated_keys
@@ -56,15 +57,6 @@ BLEND = 3
 """Neighbour averages of the bones' memberships (the push's blend over a bone's border)."""
 SPREAD = 2
 """Neighbour averages of the shares over the moving skin."""
-
-
-def neighbour_average(triangles: np.ndarray, n: int) -> sp.csr_matrix:
-    """(n, n) the mean over each vertex and its one-ring neighbours."""
-    rows = np.concatenate([np.arange(n), triangles.ravel(), np.roll(triangles, 1, 1).ravel()])
-    cols = np.concatenate([np.arange(n), np.roll(triangles, 1, 1).ravel(), triangles.ravel()])
-    adj = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
-    adj.data[:] = 1.0
-    return sp.csr_matrix(sp.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj)
 
 
 def bone_radius(rig, joints: FoldJoints) -> np.ndarray:
@@ -128,9 +120,7 @@ def bone_pieces(rig) -> Pieces:
     vb = sweep_vertex_bones(rig)[rep]
     rest = mesh.points(rig.rest_points).astype(np.float64)
     bones = triangle_bones(vb, tris)
-    incidence = sp.csr_matrix((np.ones(3 * len(tris)), (tris.T.ravel(),
-                                                         np.tile(np.arange(len(tris)), 3))),
-                              shape=(m, len(tris)))
+    incidence = vertex_face_matrix(tris, m)
     average = neighbour_average(tris, m)
     face = np.cross(rest[tris[:, 1]] - rest[tris[:, 0]], rest[tris[:, 2]] - rest[tris[:, 0]])
     normal = incidence @ face

@@ -51,6 +51,16 @@ def vertex_face_matrix(triangles: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n_vertices, len(t)))
 
 
+def neighbour_average(triangles: np.ndarray, n: int) -> sp.csr_matrix:
+    """(n, n) the mean over each vertex and its one-ring neighbours (a smoothing step)."""
+    t = np.asarray(triangles, dtype=np.int64)
+    rows = np.concatenate([np.arange(n), t.ravel(), np.roll(t, 1, 1).ravel()])
+    cols = np.concatenate([np.arange(n), np.roll(t, 1, 1).ravel(), t.ravel()])
+    adj = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    adj.data[:] = 1.0
+    return sp.csr_matrix(sp.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj)
+
+
 def face_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Area-weighted face normals (length = 2 x area), batched over leading axes of points."""
     a = points[..., triangles[:, 0], :]

@@ -14,6 +14,7 @@ import numpy as np
 
 from usdhand.errors import UsdhandError
 from usdhand.geometry.measure import PartVolumes, welded_mesh
+from usdhand.geometry.mesh import neighbour_average
 from usdhand.rig.bones import BONES, sweep_vertex_bones, triangle_bones
 from usdhand.rig.model import HandRig
 from usdhand.usd.guides import weight_colors
@@ -67,12 +68,8 @@ class VolumeColors:
         self.parts = PartVolumes(mesh.triangles, triangle_bones(bones, mesh.triangles),
                                  len(BONES))
         self.rest = self.parts(mesh.points(rig.rest_points))
-        m, t = mesh.n_points, mesh.triangles
-        rows = np.concatenate([np.arange(m), t.ravel(), np.roll(t, 1, 1).ravel()])
-        cols = np.concatenate([np.arange(m), np.roll(t, 1, 1).ravel(), t.ravel()])
-        adj = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(m, m))
-        adj.data[:] = 1.0
-        average = sp.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj
+        m = mesh.n_points
+        average = neighbour_average(mesh.triangles, m)
         blend = sp.csr_matrix((np.ones(m), (np.arange(m), bones)), shape=(m, len(BONES)))
         for _ in range(self.BLEND):
             blend = average @ blend
