@@ -60,6 +60,22 @@ def test_sweep_blend_operator_matches_the_reference(rig, dtype):
     np.testing.assert_allclose(op.toarray(), dense, rtol=rel, atol=rel * np.abs(dense).max())
 
 
+def test_axis_operator_matches_the_reference(sample_rig):
+    """A sweep blend on the sweep axes (bind_tdh None): the hat nodes' T(u) columns only."""
+    rig = sample_rig
+    ids = np.arange(0, rig.n_points, 3)
+    axis = SweepBlend(rig.sweeps, rig.parents, rig.bind_t[ids], None, rig.weights[ids],
+                      dtype=np.float32)
+    weights = rig.weights[ids]
+    zeros = np.zeros((len(ids),) + rig.bind_tdh.shape[1:])
+    dense = _reference_operator(axis, rig.bind_t[ids], zeros, weights)
+    dense[:, np.arange(dense.shape[1]) % 4 != 3] = 0.0  # no offsets: no rotation columns
+    op = axis.operator
+    assert np.array_equal(np.diff(op.indptr), 2 * (weights > 0).sum(axis=1))
+    np.testing.assert_allclose(op.toarray(), dense, rtol=1e-6,
+                               atol=1e-6 * np.abs(dense).max())
+
+
 def test_volume_pieces(sample_rig):
     """The volume stage's fixed parts: memberships a partition of unity over the 16 bones,
     shares in [0, 1] (less on the palm side), 16 rest volumes, the moving set's input

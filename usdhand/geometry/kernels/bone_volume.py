@@ -241,7 +241,7 @@ def numpy_body(points: np.ndarray, pieces: Pieces) -> None:
                                n_bones)
     beta += _solve(jac, np.where(active, target - rest - moved_sums, 0.0))
     np.clip(beta, -limit, limit, out=beta)
-    # the flip guard (step 5), from the first push's faces
+    # the flip guard (step 4), from the first push's faces
     nx, ny, nz = face
     kept = nx * moved[0]
     kept += ny * moved[1]
