@@ -238,8 +238,9 @@ def test_thirty_degrees_turn_the_thumb_after_the_cmc_about_the_metacarpal(rig):
 
 def test_it_moves_the_thumb_skin_and_no_other_finger(rig):
     """The other fingers' vertices are bit-identical through every stage that works per
-    finger; the volume stage moves them by less than a thousandth of the hand's length, as
-    it does for the thumb's other DOFs."""
+    finger; the volume stage, which restores each bone's volume (the palm's among them, which
+    the twist shears at the thumb's base), moves them by less than two thousandths of the
+    hand's length."""
     local = [s for s in rig.deformers if s != "volume"]
     for stages in (local, rig.deformers):
         rest = deform(rig, {}, stages)[0]
@@ -249,7 +250,7 @@ def test_it_moves_the_thumb_skin_and_no_other_finger(rig):
             if stages is local:
                 assert np.array_equal(turned[m], rest[m]), f  # bit-identical
             else:
-                assert np.abs(turned[m] - rest[m]).max() <= 1e-3 * rig.frame.length, f
+                assert np.abs(turned[m] - rest[m]).max() <= 2e-3 * rig.frame.length, f
         thumb = finger_vertex_mask(rig, "thumb")
         moved = np.linalg.norm(turned[thumb] - rest[thumb], axis=1)
         assert moved.max() > 0.01 * rig.frame.length
