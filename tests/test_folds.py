@@ -232,6 +232,22 @@ def test_volume_stage_goals(hand_rig, request):
         assert total1 <= held.get("length", GOALS["length"]) * total0 + GOALS["added"], pose
 
 
+def test_volume_lifts_the_back_of_the_hand_only_a_little(hand_rig):
+    """The stage restores the palm's lost volume partly over the back of the hand (the skin
+    facing the back of its joint moves, the folding palmar side hardly): at the fist the back
+    rises smoothly, by less than 1.5% of the hand's length, never a bulge."""
+    fist = preset_angles("fist", 2)[-1:]
+    before = DeformerStack(hand_rig, BEFORE + ["selfIntersection"]).evaluate(fist)[0]
+    after = DeformerStack(hand_rig, FULL).evaluate(fist)[0]
+    frame = hand_rig.frame
+    rel = hand_rig.rest_points - frame.origin
+    along = rel @ frame.finger_dir
+    back = (rel @ frame.palm_normal < 0) & (along > 0) & (along < 0.4 * frame.length)
+    assert back.sum() > 20
+    rise = -((after - before)[back] @ frame.palm_normal)  # along the rest palm normal
+    assert rise.max() < 0.015 * frame.length
+
+
 def test_default_stack_beats_lbs_and_dqs_at_the_fist(hand_rig):
     """The quality report's figures: at the full fist the default stack keeps the volume
     within 1% and
