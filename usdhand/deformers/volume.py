@@ -151,9 +151,6 @@ def bone_pieces(rig) -> Pieces:
     phi = sp.diags(1.0 / np.maximum(np.asarray(phi.sum(axis=1)).ravel(), 1e-300)) @ phi
     normal_sum = incidence[moving][:, g:].tocsr()
     corners = np.concatenate([slot[tris], np.full((len(fans), 3), -1)])[order][g:]
-    mine = corners >= 0
-    corner_sum = sp.csr_matrix((np.ones(int(mine.sum())), (corners[mine],
-                                np.nonzero(mine)[0])), shape=(len(moving), n_guard))
     centroids = parts.centroids.tocsr()
     inside = np.flatnonzero(slot[mesh.index] >= 0)
     return Pieces(triangles=np.concatenate([rep[tris], fans])[order], labels=labels,
@@ -164,8 +161,8 @@ def bone_pieces(rig) -> Pieces:
                   rest_size=np.linalg.norm(normal_sum @ face[g:], axis=1),
                   membership=weights[moving].tocsr(),
                   jacobian=_jacobian(weights[moving], phi, n_bones), normal_sum=normal_sum,
-                  corner_sum=corner_sum, guard_corners=corners, targets=inside,
-                  slots=slot[mesh.index[inside]])
+                  guard_corners=corners, targets=inside, slots=slot[mesh.index[inside]],
+                  rows=rep[moving])
 
 
 class VolumeDeformer(Deformer):

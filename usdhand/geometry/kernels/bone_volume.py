@@ -70,10 +70,11 @@ class Pieces(NamedTuple):
 
     The moving set (S vertices): ``share`` (S,) the rest shares, ``rest_size`` (S,) the rest
     |N_i|, ``membership`` (S, B) W, ``jacobian`` (B B, S) (entry phi_ib W_ic at row
-    b B + c), ``normal_sum`` (S, G) its vertices' triangles among the last G; ``corner_sum``
-    (S, G) which of the last G triangles' corners are whose, ``guard_corners`` (G, 3) their
-    rows (-1 for a corner outside the set, and for the fans); ``targets`` (K,) the input
-    vertices of the set and ``slots`` (K,) their rows.
+    b B + c), ``normal_sum`` (S, G) its vertices' triangles among the last G;
+    ``guard_corners`` (G, 3) the last G triangles' corners' rows in the set (-1 for a corner
+    outside it, and for the fans); ``targets`` (K,) the input vertices of the set and
+    ``slots`` (K,) their rows; ``rows`` (S,) the input vertex standing for each (the one the
+    triangles name).
     """
 
     triangles: np.ndarray
@@ -90,10 +91,10 @@ class Pieces(NamedTuple):
     membership: sp.csr_matrix
     jacobian: sp.csr_matrix
     normal_sum: sp.csr_matrix
-    corner_sum: sp.csr_matrix
     guard_corners: np.ndarray
     targets: np.ndarray
     slots: np.ndarray
+    rows: np.ndarray
 
 
 def restore(points: np.ndarray, pieces: Pieces) -> None:
@@ -118,10 +119,30 @@ def _planes(points: np.ndarray, origin: np.ndarray, pieces: Pieces) -> list[np.n
     for k in range(3):
         plane = np.empty((n + len(pieces.loop_starts), f), points.dtype)
         np.subtract(points[:, k], origin[k], out=plane[:n])
-        plane[n:] = np.add.reduceat(plane[pieces.loop_members], pieces.loop_starts, axis=0)
-        plane[n:] *= pieces.loop_weights[:, None]
+        _centroid_planes(plane, n, pieces)
         out.append(plane)
     return out
+
+
+def _centroid_planes(plane: np.ndarray, n: int, pieces: Pieces) -> None:
+    """The loops' centroids of the first ``n`` rows of ``plane`` into its last L rows."""
+    np.multiply(np.add.reduceat(plane[pieces.loop_members], pieces.loop_starts, axis=0),
+                pieces.loop_weights[:, None], out=plane[n:])
+
+
+def _label_sums(values: np.ndarray, labels: np.ndarray, sums: np.ndarray) -> None:
+    """Add ``values`` (T, F) summed in float64 by their sorted ``labels`` (T,) into ``sums``."""
+    first = np.concatenate([[0], np.flatnonzero(labels[1:] != labels[:-1]) + 1])
+    sums[labels[first]] += np.add.reduceat(values, first, axis=0, dtype=np.float64)
+
+
+def _gather(planes: list[np.ndarray], rows: np.ndarray, out: np.ndarray) -> list[np.ndarray]:
+    """The x, y, z planes' ``rows`` (M,) into the first M rows of ``out`` (3, BLOCK, F)
+    (``np.take`` into a buffer: no allocation per block)."""
+    parts = [o[:len(rows)] for o in out]
+    for plane, part in zip(planes, parts):
+        np.take(plane, rows, axis=0, out=part)
+    return parts
 
 
 def _faces(planes: list[np.ndarray], t: np.ndarray, labels: np.ndarray,
@@ -133,16 +154,15 @@ def _faces(planes: list[np.ndarray], t: np.ndarray, labels: np.ndarray,
     n, f = len(t), planes[0].shape[1]
     face = np.empty((3, n, f), planes[0].dtype)
     sums = np.zeros((n_labels, f))
-    px, py, pz = planes
+    buf = np.empty((3, 3, min(BLOCK, n), f), planes[0].dtype)
     for lo in range(0, n, BLOCK):
         hi = min(lo + BLOCK, n)
-        i0, i1, i2 = t[lo:hi, 0], t[lo:hi, 1], t[lo:hi, 2]
-        ax, ay, az = px[i0], py[i0], pz[i0]
-        ux, uy, uz = px[i1], py[i1], pz[i1]
+        ax, ay, az = _gather(planes, t[lo:hi, 0], buf[0])
+        ux, uy, uz = _gather(planes, t[lo:hi, 1], buf[1])
+        vx, vy, vz = _gather(planes, t[lo:hi, 2], buf[2])
         ux -= ax
         uy -= ay
         uz -= az
-        vx, vy, vz = px[i2], py[i2], pz[i2]
         vx -= ax
         vy -= ay
         vz -= az
@@ -158,9 +178,7 @@ def _faces(planes: list[np.ndarray], t: np.ndarray, labels: np.ndarray,
         ax += ay
         az *= nz
         ax += az
-        lab = labels[lo:hi]
-        first = np.concatenate([[0], np.flatnonzero(lab[1:] != lab[:-1]) + 1])
-        sums[lab[first]] += np.add.reduceat(ax.astype(np.float64), first, axis=0)
+        _label_sums(ax, labels[lo:hi], sums)
     return face, sums
 
 
@@ -168,28 +186,27 @@ def _dets(planes: list[np.ndarray], t: np.ndarray, labels: np.ndarray,
           n_labels: int) -> np.ndarray:
     """The sums (n_labels, F) in float64 of the determinants a . (b x c) of the triangles
     ``t`` (T, 3) of ``planes`` by ``labels`` (T,) (sorted), :data:`BLOCK` at a time."""
-    sums = np.zeros((n_labels, planes[0].shape[1]))
-    px, py, pz = planes
-    for lo in range(0, len(t), BLOCK):
-        hi = min(lo + BLOCK, len(t))
-        i0, i1, i2 = t[lo:hi, 0], t[lo:hi, 1], t[lo:hi, 2]
-        by, bz, cy, cz = py[i1], pz[i1], py[i2], pz[i2]
+    n, f = len(t), planes[0].shape[1]
+    sums = np.zeros((n_labels, f))
+    buf = np.empty((3, 3, min(BLOCK, n), f), planes[0].dtype)
+    for lo in range(0, n, BLOCK):
+        hi = min(lo + BLOCK, n)
+        ax, ay, az = _gather(planes, t[lo:hi, 0], buf[0])
+        bx, by, bz = _gather(planes, t[lo:hi, 1], buf[1])
+        cx, cy, cz = _gather(planes, t[lo:hi, 2], buf[2])
         d = by * cz
         d -= bz * cy
-        d *= px[i0]
-        bx, cx = px[i1], px[i2]
+        d *= ax
         e = bz * cx
         e -= bx * cz
-        e *= py[i0]
+        e *= ay
         d += e
         bx *= cy
         by *= cx
         bx -= by
-        bx *= pz[i0]
+        bx *= az
         d += bx
-        lab = labels[lo:hi]
-        first = np.concatenate([[0], np.flatnonzero(lab[1:] != lab[:-1]) + 1])
-        sums[lab[first]] += np.add.reduceat(d.astype(np.float64), first, axis=0)
+        _label_sums(d, labels[lo:hi], sums)
     return sums
 
 
@@ -201,11 +218,36 @@ def _solve(jac: np.ndarray, residual: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(beta), beta, 0.0).T
 
 
+def _kept(face: np.ndarray, moved: np.ndarray, corners: np.ndarray,
+          n_moving: int) -> np.ndarray:
+    """The flip guard's factors (S + 1, F) (step 4; the last row for the corners outside the
+    moving set): the product over each vertex's triangles whose face vector ``moved`` keeps
+    less than :data:`KEEP` of its component along ``face`` (both (3, G, F)), visiting only
+    those (they are few)."""
+    nx, ny, nz = face
+    dot = nx * moved[0]
+    dot += ny * moved[1]
+    dot += nz * moved[2]
+    norm = nx * nx
+    norm += ny * ny
+    norm += nz * nz
+    np.maximum(norm, 1e-30, out=norm)
+    norm *= KEEP
+    low = dot < norm
+    factor = np.ones((n_moving + 1, face.shape[2]))
+    if low.any():
+        tri, frame = np.nonzero(low)
+        kept = np.maximum(dot[tri, frame] / norm[tri, frame], 1e-6)
+        for c in range(3):
+            np.multiply.at(factor, (corners[tri, c], frame), kept)
+    return factor
+
+
 def numpy_body(points: np.ndarray, pieces: Pieces) -> None:
     """:func:`restore` in numpy, every step one array operation over (triangles or the moving
-    set, frames) in the points' precision, the volumes summed in float64. The first push is
-    applied in place, the chord step's volumes measured on it, and the rest of the push
-    added after."""
+    set, frames) in the points' precision, the volumes summed in float64. The first push
+    moves only the planes' rows of the moving set (the chord step measures the volumes on
+    them); the points get the final push once."""
     target = pieces.rest_volume[:, None]
     n_bones = len(target)
     f = points.shape[2]
@@ -229,28 +271,18 @@ def numpy_body(points: np.ndarray, pieces: Pieces) -> None:
     limit = pieces.limit[:, None]
     beta = np.clip(_solve(jac, np.where(active, target - vol, 0.0)), -limit, limit)
     scale = share / size  # the push per amount, along N_i
-
-    def push(beta: np.ndarray) -> np.ndarray:
-        amount = (pieces.membership @ beta).astype(points.dtype) * scale
-        return np.stack([amount * k for k in normal], axis=1)
-
     # one chord step: the volumes after the first push, from the triangles it moved
-    first = push(beta)
-    points[pieces.targets] += first[pieces.slots]
-    moved, moved_sums = _faces(_planes(points, origin, pieces), t[g:], labels[g:] - n_bones,
-                               n_bones)
+    amount = (pieces.membership @ beta).astype(points.dtype) * scale
+    n = len(points)
+    for plane, k in zip(planes, normal):
+        plane[pieces.rows] += amount * k
+        _centroid_planes(plane, n, pieces)
+    moved, moved_sums = _faces(planes, t[g:], labels[g:] - n_bones, n_bones)
     beta += _solve(jac, np.where(active, target - rest - moved_sums, 0.0))
     np.clip(beta, -limit, limit, out=beta)
-    # the flip guard (step 4), from the first push's faces
-    nx, ny, nz = face
-    kept = nx * moved[0]
-    kept += ny * moved[1]
-    kept += nz * moved[2]
-    kept /= np.maximum(nx * nx + ny * ny + nz * nz, 1e-30) * KEEP
-    final = push(beta)
-    log = np.log(np.clip(kept, 1e-6, 1.0))
-    final *= np.exp(pieces.corner_sum @ log).astype(final.dtype)[:, None]
-    final -= first
+    amount = (pieces.membership @ beta).astype(points.dtype) * scale
+    amount *= _kept(face, moved, pieces.guard_corners, len(scale))[:-1].astype(points.dtype)
+    final = np.stack([amount * k for k in normal], axis=1)
     points[pieces.targets] += final[pieces.slots]
 
 
