@@ -108,7 +108,7 @@ def restore(points: np.ndarray, pieces: Pieces) -> None:
                pieces.loop_starts, pieces.loop_weights, pieces.rest_volume, pieces.limit,
                pieces.mean, pieces.share, pieces.rest_size, FOLD[0], FOLD[1], w.indptr,
                w.indices, w.data, j.indptr, j.indices, j.data, pieces.guard_corners,
-               pieces.targets, pieces.slots, DEADBAND, RIDGE, KEEP)
+               pieces.targets, pieces.slots, pieces.rows, DEADBAND, RIDGE, KEEP)
 
 
 def _planes(points: np.ndarray, origin: np.ndarray, pieces: Pieces) -> list[np.ndarray]:
@@ -287,142 +287,169 @@ def numpy_body(points: np.ndarray, pieces: Pieces) -> None:
 
 
 @jit(cache=True, nogil=True, fastmath=True)
-def _frame_faces(x, triangles, labels, first, stored, face, sums):  # pragma: no cover
-    """The sums of the determinants a . N_t by label into ``sums`` of one frame's rows ``x``
-    (N + L, 3) from triangle ``first`` on, and their face vectors from triangle ``stored`` on
-    into ``face`` (T, 3)."""
-    sums[:] = 0.0
+def _batch_faces(x, triangles, labels, first, face, sums):  # pragma: no cover - compiled
+    """The determinants a . N_t of the triangles from ``first`` on of the rows ``x`` (rows, 3,
+    F), summed by label into ``sums`` (labels, F), and their face vectors N_t into ``face``
+    (T - first, 3, F) when it has rows (the frames the inner loop: contiguous lanes)."""
+    n_frames = x.shape[2]
+    store = face.shape[0] > 0
     for t in range(first, triangles.shape[0]):
-        i0, i1, i2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
-        u0, u1, u2 = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
-        v0, v1, v2 = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
-        n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
-        if t >= stored:
-            face[t, 0], face[t, 1], face[t, 2] = n0, n1, n2
-        sums[labels[t]] += x[i0, 0] * n0 + x[i0, 1] * n1 + x[i0, 2] * n2
+        i0, i1, i2, lab = triangles[t, 0], triangles[t, 1], triangles[t, 2], labels[t]
+        a, b, c = x[i0], x[i1], x[i2]
+        for f in range(n_frames):
+            ax, ay, az = a[0, f], a[1, f], a[2, f]
+            ux, uy, uz = b[0, f] - ax, b[1, f] - ay, b[2, f] - az
+            vx, vy, vz = c[0, f] - ax, c[1, f] - ay, c[2, f] - az
+            nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+            if store:
+                face[t - first, 0, f], face[t - first, 1, f], face[t - first, 2, f] = nx, ny, nz
+            sums[lab, f] += ax * nx + ay * ny + az * nz
 
 
 @jit(cache=True, nogil=True, fastmath=True)
-def _centroid_rows(x, n, members, starts, weights):  # pragma: no cover - compiled
-    """The loops' centroids of the first ``n`` rows of ``x`` into its last L rows."""
+def _batch_centroids(x, n, members, starts, weights):  # pragma: no cover - compiled
+    """The loops' centroids of the first ``n`` rows of ``x`` (rows, 3, F) into its last L."""
     for loop in range(starts.shape[0]):
         end = starts[loop + 1] if loop + 1 < starts.shape[0] else members.shape[0]
+        row = x[n + loop]
         for k in range(3):
-            acc = 0.0
-            for q in range(starts[loop], end):
-                acc += x[members[q], k]
-            x[n + loop, k] = acc * weights[loop]
+            for f in range(x.shape[2]):
+                row[k, f] = 0.0
+        for q in range(starts[loop], end):
+            member = x[members[q]]
+            for k in range(3):
+                for f in range(x.shape[2]):
+                    row[k, f] += member[k, f]
+        for k in range(3):
+            for f in range(x.shape[2]):
+                row[k, f] *= weights[loop]
 
 
 @jit(cache=True, nogil=True, fastmath=True)
-def _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val,
-                push):  # pragma: no cover - compiled
-    """The push (S, 3) of amounts ``beta`` (B,) into ``push`` (its last row 0)."""
-    n_moving = share.shape[0]
-    for s in range(n_moving):
-        acc = 0.0
+def _batch_amounts(beta, scale, w_ptr, w_idx, w_val, out):  # pragma: no cover - compiled
+    """The push's amounts (S, F) along N_i: (W beta) times ``scale`` (S, F)."""
+    n_frames = beta.shape[1]
+    for s in range(scale.shape[0]):
+        for f in range(n_frames):
+            out[s, f] = 0.0
         for q in range(w_ptr[s], w_ptr[s + 1]):
-            acc += w_val[q] * beta[w_idx[q]]
-        a = acc * share[s] / size[s]
-        for k in range(3):
-            push[s, k] = a * normal[s, k]
-    for k in range(3):
-        push[n_moving, k] = 0.0
+            w, b = w_val[q], w_idx[q]
+            for f in range(n_frames):
+                out[s, f] += w * beta[b, f]
+        for f in range(n_frames):
+            out[s, f] *= scale[s, f]
+
+
+@jit(cache=True, nogil=True, fastmath=True)
+def _batch_solve(jac, residual, limit, ridge, beta):  # pragma: no cover - compiled
+    """Add to ``beta`` (B, F) the frames' solutions of (J + ridge) x = ``residual`` (B, F),
+    J the rows of ``jac`` (B B, F), and clip it to +- ``limit``."""
+    n_bones, n_frames = beta.shape
+    m = np.empty((n_bones, n_bones))
+    r = np.empty(n_bones)
+    for f in range(n_frames):
+        top = 0.0
+        for row in range(n_bones * n_bones):
+            m[row // n_bones, row % n_bones] = jac[row, f]
+            top = max(top, abs(jac[row, f]))
+        for b in range(n_bones):
+            m[b, b] += ridge * top + 1e-300
+            r[b] = residual[b, f]
+        x = np.linalg.solve(m, r)
+        for b in range(n_bones):
+            if np.isfinite(x[b]):
+                beta[b, f] += x[b]
+            beta[b, f] = min(max(beta[b, f], -limit[b]), limit[b])
 
 
 @jit(cache=True, nogil=True, fastmath=True)
 def numba_body(points, triangles, labels, n_guard, members, starts, weights, rest_volume,
                limit, mean, rest_share, rest_size, lo, hi, w_ptr, w_idx, w_val, j_ptr, j_idx,
-               j_val, guard_corners, targets, slots, deadband, ridge,
+               j_val, guard_corners, targets, slots, rows, deadband, ridge,
                keep):  # pragma: no cover - compiled
-    """:func:`restore` frame by frame, in float64: ``points`` (N, 3, F); the rest as
-    :class:`Pieces`' fields, the sparse matrices as CSR (pointers, indices, values)."""
+    """:func:`restore` over the batch's frames at once, as the numpy body (the frames the
+    inner loops, in the points' precision, the volumes summed in float64): ``points``
+    (N, 3, F); the rest as :class:`Pieces`' fields, the sparse matrices as CSR (pointers,
+    indices, values)."""
     n_points, n_frames, n_bones = points.shape[0], points.shape[2], rest_volume.shape[0]
     n_tris, n_moving = triangles.shape[0], rest_share.shape[0]
-    share = np.empty(n_moving)
     g0 = n_tris - n_guard
-    x = np.empty((n_points + starts.shape[0], 3))
-    face = np.empty((n_tris, 3))
-    moved = np.empty((n_tris, 3))
-    sums = np.empty(2 * n_bones)
-    moved_sums = np.empty(2 * n_bones)
-    normal = np.empty((n_moving + 1, 3))  # the last row: corners outside the set
-    size = np.empty(n_moving)
-    first = np.empty((n_moving + 1, 3))
-    final = np.empty((n_moving + 1, 3))
-    scale = np.empty(n_moving + 1)
-    residual = np.empty(n_bones)
-    active = np.empty(n_bones, dtype=np.bool_)
-    for f in range(n_frames):
-        o0 = o1 = o2 = 0.0
-        for i in range(n_points):
-            x[i, 0], x[i, 1], x[i, 2] = points[i, 0, f], points[i, 1, f], points[i, 2, f]
-            o0 += mean[i] * x[i, 0]
-            o1 += mean[i] * x[i, 1]
-            o2 += mean[i] * x[i, 2]
-        for i in range(n_points):
-            x[i, 0] -= o0
-            x[i, 1] -= o1
-            x[i, 2] -= o2
-        _centroid_rows(x, n_points, members, starts, weights)
-        _frame_faces(x, triangles, labels, 0, g0, face, sums)
-        for b in range(n_bones):
-            r = rest_volume[b] - sums[b] - sums[b + n_bones]
-            active[b] = abs(r) > deadband * abs(rest_volume[b])
-            residual[b] = r if active[b] else 0.0
-        if not active.any():
-            continue
-        normal[:] = 0.0
-        for t in range(g0, n_tris):  # N_i: the sums over the moving vertices' triangles
-            for c in range(3):
-                row = guard_corners[t - g0, c]
-                for k in range(3):
-                    normal[row, k] += face[t, k]
-        for s in range(n_moving):
-            n0, n1, n2 = normal[s, 0], normal[s, 1], normal[s, 2]
-            size[s] = max(np.sqrt(n0 * n0 + n1 * n1 + n2 * n2), 1e-30)
-            u = min(max((size[s] / rest_size[s] - lo) / (hi - lo), 0.0), 1.0)
-            share[s] = rest_share[s] * u * u * (3.0 - 2.0 * u)
-        jac = np.zeros((n_bones, n_bones))
-        top = 0.0
-        for row in range(n_bones * n_bones):
-            acc = 0.0
-            for q in range(j_ptr[row], j_ptr[row + 1]):
-                acc += j_val[q] * share[j_idx[q]] * size[j_idx[q]]
-            jac[row // n_bones, row % n_bones] = acc
-            top = max(top, abs(acc))
-        for b in range(n_bones):
-            jac[b, b] += ridge * top + 1e-300
-        beta = np.linalg.solve(jac, residual)
-        for b in range(n_bones):
-            if not np.isfinite(beta[b]):
-                beta[b] = 0.0
-            beta[b] = min(max(beta[b], -limit[b]), limit[b])
-        _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val, first)
-        for v in range(targets.shape[0]):
+    origin = np.zeros((3, n_frames))
+    for i in range(n_points):
+        for k in range(3):
+            for f in range(n_frames):
+                origin[k, f] += mean[i] * points[i, k, f]
+    x = np.empty((n_points + starts.shape[0], 3, n_frames), points.dtype)
+    for i in range(n_points):
+        for k in range(3):
+            for f in range(n_frames):
+                x[i, k, f] = points[i, k, f] - origin[k, f]
+    _batch_centroids(x, n_points, members, starts, weights)
+    rest = np.zeros((n_bones, n_frames))
+    _batch_faces(x, triangles[:g0], labels[:g0], 0, x[:0], rest)
+    face = np.empty((n_guard, 3, n_frames), points.dtype)
+    sums = np.zeros((2 * n_bones, n_frames))
+    _batch_faces(x, triangles, labels, g0, face, sums)
+    residual = np.empty((n_bones, n_frames))
+    active = np.empty((n_bones, n_frames), dtype=np.bool_)
+    for b in range(n_bones):
+        for f in range(n_frames):
+            r = rest_volume[b] - rest[b, f] - sums[b + n_bones, f]
+            active[b, f] = abs(r) > deadband * abs(rest_volume[b])
+            residual[b, f] = r if active[b, f] else 0.0
+    if not active.any():
+        return
+    normal = np.zeros((n_moving + 1, 3, n_frames), points.dtype)  # the last row: outside
+    for t in range(n_guard):  # N_i: the sums over the moving vertices' triangles
+        for c in range(3):
+            row = normal[guard_corners[t, c]]
             for k in range(3):
-                x[targets[v], k] += first[slots[v], k]
-        _centroid_rows(x, n_points, members, starts, weights)  # of the moved rows
-        _frame_faces(x, triangles, labels, g0, g0, moved, moved_sums)
-        for b in range(n_bones):
-            r = rest_volume[b] - sums[b] - moved_sums[b + n_bones]
-            residual[b] = r if active[b] else 0.0
-        delta = np.linalg.solve(jac, residual)
-        for b in range(n_bones):
-            if np.isfinite(delta[b]):
-                beta[b] += delta[b]
-            beta[b] = min(max(beta[b], -limit[b]), limit[b])
-        scale[:] = 1.0
-        for t in range(g0, n_tris):
-            kept = (face[t, 0] * moved[t, 0] + face[t, 1] * moved[t, 1]
-                    + face[t, 2] * moved[t, 2])
-            kept /= max(face[t, 0] ** 2 + face[t, 1] ** 2 + face[t, 2] ** 2, 1e-30) * keep
+                for f in range(n_frames):
+                    row[k, f] += face[t, k, f]
+    size = np.empty((n_moving, n_frames))
+    share = np.empty((n_moving, n_frames))
+    for s in range(n_moving):
+        for f in range(n_frames):
+            n0, n1, n2 = normal[s, 0, f], normal[s, 1, f], normal[s, 2, f]
+            size[s, f] = max(np.sqrt(n0 * n0 + n1 * n1 + n2 * n2), 1e-30)
+            u = min(max((size[s, f] / rest_size[s] - lo) / (hi - lo), 0.0), 1.0)
+            share[s, f] = rest_share[s] * u * u * (3.0 - 2.0 * u)
+    jac = np.zeros((n_bones * n_bones, n_frames))
+    for row in range(n_bones * n_bones):
+        for q in range(j_ptr[row], j_ptr[row + 1]):
+            s, v = j_idx[q], j_val[q]
+            for f in range(n_frames):
+                jac[row, f] += v * share[s, f] * size[s, f]
+    scale = share / size  # the push per amount, along N_i
+    beta = np.zeros((n_bones, n_frames))
+    _batch_solve(jac, residual, limit, ridge, beta)
+    amount = np.empty((n_moving, n_frames))
+    _batch_amounts(beta, scale, w_ptr, w_idx, w_val, amount)
+    for s in range(n_moving):  # the first push, on the rows of the moving set
+        for k in range(3):
+            for f in range(n_frames):
+                x[rows[s], k, f] += amount[s, f] * normal[s, k, f]
+    _batch_centroids(x, n_points, members, starts, weights)
+    moved = np.empty((n_guard, 3, n_frames), points.dtype)
+    sums[:] = 0.0
+    _batch_faces(x, triangles, labels, g0, moved, sums)
+    for b in range(n_bones):
+        for f in range(n_frames):
+            r = rest_volume[b] - rest[b, f] - sums[b + n_bones, f]
+            residual[b, f] = r if active[b, f] else 0.0
+    _batch_solve(jac, residual, limit, ridge, beta)
+    factor = np.ones((n_moving + 1, n_frames))
+    for t in range(n_guard):  # the flip guard
+        for f in range(n_frames):
+            n0, n1, n2 = face[t, 0, f], face[t, 1, f], face[t, 2, f]
+            dot = n0 * moved[t, 0, f] + n1 * moved[t, 1, f] + n2 * moved[t, 2, f]
+            kept = dot / (max(n0 * n0 + n1 * n1 + n2 * n2, 1e-30) * keep)
             if kept < 1.0:
-                factor = max(kept, 1e-6)
                 for c in range(3):
-                    scale[guard_corners[t - g0, c]] *= factor
-        _frame_push(beta, share, size, normal, w_ptr, w_idx, w_val, final)
-        for v in range(targets.shape[0]):
-            s = slots[v]
-            for k in range(3):
-                points[targets[v], k, f] += final[s, k] * scale[s]
+                    factor[guard_corners[t, c], f] *= max(kept, 1e-6)
+    _batch_amounts(beta, scale * factor[:n_moving], w_ptr, w_idx, w_val, amount)
+    for v in range(targets.shape[0]):
+        s = slots[v]
+        for k in range(3):
+            for f in range(n_frames):
+                points[targets[v], k, f] += amount[s, f] * normal[s, k, f]
