@@ -103,13 +103,11 @@ def _jacobian(weights: sp.csr_matrix, phi: sp.csr_matrix, n_bones: int) -> sp.cs
     """(B B, S) the entries phi_sb W_sc at row b B + c of the moving vertices s (their
     memberships ``weights`` and one-ring shares ``phi``, both (S, B))."""
     w, p = weights.tocoo(), phi.tocsr()
-    rows, cols, vals = [], [], []
-    for s, c, wv in zip(w.row, w.col, w.data):
-        lo, hi = p.indptr[s], p.indptr[s + 1]
-        rows.append(p.indices[lo:hi] * n_bones + c)
-        cols.append(np.full(hi - lo, s))
-        vals.append(p.data[lo:hi] * wv)
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+    start, count = p.indptr[w.row], np.diff(p.indptr)[w.row]
+    # every (s, c) of W paired with every (s, b) of phi: positions into phi's entries
+    at = np.repeat(start - np.cumsum(count) + count, count) + np.arange(count.sum())
+    rows = p.indices[at] * n_bones + np.repeat(w.col, count)
+    return sp.csr_matrix((p.data[at] * np.repeat(w.data, count), (rows, np.repeat(w.row, count))),
                          shape=(n_bones * n_bones, weights.shape[0]))
 
 

@@ -99,13 +99,14 @@ class PartVolumes:
         # parts of a border close it with the same cap
         group = (lab * (n_labels + 1) + other) * n
         va, vb = group + a, group + b
-        size = n_labels * (n_labels + 1) * n
-        graph = sp.coo_matrix((np.ones(len(va)), (va, vb)), shape=(size, size))
+        # the graph over the border's vertices only (numbered in the same order)
+        members, node = np.unique(np.concatenate([va, vb]), return_inverse=True)
+        k = len(va)
+        graph = sp.coo_matrix((np.ones(k), (node[:k], node[k:])), shape=(len(members),) * 2)
         _, comp = connected_components(graph, directed=False)
-        loops, loop_of_edge = np.unique(comp[va], return_inverse=True)
+        loops, loop_of_edge = np.unique(comp[node[:k]], return_inverse=True)
         # centroid of each loop: mean of its distinct vertices
-        members = np.unique(np.concatenate([va, vb]))
-        rows = np.searchsorted(loops, comp[members])
+        rows = np.searchsorted(loops, comp)
         avg = sp.csr_matrix((np.ones(len(members)), (rows, members % n)),
                             shape=(len(loops), n))
         counts = np.asarray(avg.sum(axis=1)).ravel()

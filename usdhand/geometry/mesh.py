@@ -155,8 +155,9 @@ def edges(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unique undirected edges (E, 2) and how many triangles use each."""
     t = np.asarray(triangles, dtype=np.int64)
     e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
-    uniq, counts = np.unique(e, axis=0, return_counts=True)
-    return uniq, counts
+    n = int(t.max()) + 1 if len(t) else 1
+    keys, counts = np.unique(e[:, 0] * n + e[:, 1], return_counts=True)  # one int per edge
+    return np.stack([keys // n, keys % n], axis=1), counts
 
 
 def is_closed_manifold(triangles: np.ndarray) -> bool:
