@@ -251,7 +251,9 @@ def numpy_body(points: np.ndarray, pieces: Pieces) -> None:
     target = pieces.rest_volume[:, None]
     n_bones = len(target)
     f = points.shape[2]
-    origin = (pieces.mean @ points.reshape(len(points), 3 * f)).reshape(3, f)
+    # the origin in the points' precision (any origin the frame keeps serves the sums)
+    mean = pieces.mean.astype(points.dtype)
+    origin = (mean @ points.reshape(len(points), 3 * f)).reshape(3, f)
     planes = _planes(points, origin, pieces)
     g = len(pieces.triangles) - pieces.n_guard
     t, labels = pieces.triangles, pieces.labels
