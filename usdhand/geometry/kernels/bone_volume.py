@@ -1,6 +1,8 @@
 """The volume stage's per-frame step (:mod:`usdhand.deformers.volume`, beyond the paper; Hyun
 et al. 2005 keep a limb's volume with a volume integral of its sweep): the numpy and numba
-bodies behind :func:`restore`.
+bodies behind :func:`restore`. Both take a batch of frames at once, the frames the innermost
+(contiguous) axis of every array: the gathers of a triangle's corners fetch all the frames'
+coordinates together.
 
 Per frame, on the mesh with its seam duplicates welded:
 
