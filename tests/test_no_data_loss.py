@@ -66,7 +66,8 @@ def _paused(output, write):
     def w(tmp):
         write(tmp)
         sys.stderr.write(f"TEMP-WRITTEN {tmp}\\n"); sys.stderr.flush()
-        time.sleep(600)
+        for _ in range(6000):  # short sleeps: a handler left pending (the signal taken by
+            time.sleep(0.1)    # another thread, e.g. USD's) runs within 0.1 s
     _orig(output, w)
 st.write_atomically = _paused
 import usdhand.usd.bake as bk
