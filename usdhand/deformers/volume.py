@@ -51,12 +51,25 @@ PALM = 0.15
 share of the hand's length."""
 CUT = 0.1
 """Shares below this fraction of the largest are dropped."""
-LIMIT = 1.0
-"""A bone's longest push, in its skin radii (:func:`bone_radius`)."""
+LIMIT = 0.4
+"""A bone's longest push: the one that gives back this share of its rest volume by the
+solve's slope at rest (its pushable skin's area-weighted shares: a bone with little skin
+that may move pushes further), and at most :data:`REACH_RADII` of its skin radii."""
+REACH_RADII = 2.0
+"""The longest push of any bone, in its skin radii (:func:`bone_radius`)."""
 BLEND = 3
 """Neighbour averages of the bones' memberships (the push's blend over a bone's border)."""
 SPREAD = 2
 """Neighbour averages of the shares over the moving skin."""
+WEB = (0.2, 0.6)
+"""Second largest over largest fold-joint gate between which a vertex's share fades out: the
+skin between two joints (the valley between two knuckles) is sheared by two bones that move
+apart, creases there, and a push along its neighbours' normals runs into the crease."""
+WEB_RINGS = 2
+SECANT = 0.4
+"""The bones' solve uses the secant slope of a tube's volume pushed out by this many radii,
+(1 + SECANT / 2) times the tangent slope J: the pushed skin's area grows with the push, so
+the tangent step overshoots and the chord step with it falls short."""
 
 
 def bone_radius(rig, joints: FoldJoints) -> np.ndarray:
@@ -78,6 +91,8 @@ def push_shares(rig, mesh, vb: np.ndarray, normal: np.ndarray, average: sp.csr_m
     rest = mesh.points(rig.rest_points)
     gates = np.stack([j.gate(rig)[mesh.representative] for j in joints.joints])  # (J, M)
     gate, nearest = gates.max(axis=0), gates.argmax(axis=0)
+    second = np.sort(gates, axis=0)[-2] if len(gates) > 1 else np.zeros_like(gate)
+    web = 1.0 - smoothstep((second / np.maximum(gate, 1e-300) - WEB[0]) / (WEB[1] - WEB[0]))
     palmar = concatenated_keys(rig.sweeps).frames[joints.key_index][:, :, 0]  # (J, 3)
     back = np.where(gate[:, None] > 0, -palmar[nearest], -rig.frame.palm_normal)
     dorsal = smoothstep((np.einsum("ij,ij->i", normal, back) - DORSAL) / (1.0 - DORSAL))
@@ -94,7 +109,9 @@ def push_shares(rig, mesh, vb: np.ndarray, normal: np.ndarray, average: sp.csr_m
         weights = average @ weights
     share = np.asarray(weights.sum(axis=1)).ravel()
     weights = sp.csr_matrix(sp.diags(1.0 / np.maximum(share, 1e-300)) @ weights)
-    share = share * dorsal  # the spread does not reach round to the palm side
+    for _ in range(WEB_RINGS):
+        web = average @ web
+    share = share * dorsal * web  # the spread does not reach round to the palm side
     share[share < CUT * share.max()] = 0.0
     return share, weights
 
@@ -155,15 +172,21 @@ def bone_pieces(rig) -> Pieces:
     corner_sum = sp.csr_matrix((np.ones(int(mine.sum())), (corners[mine],
                                 np.nonzero(mine)[0])), shape=(len(moving), n_guard))
     centroids = parts.centroids.tocsr()
+    rest_size = np.linalg.norm(normal_sum @ face[g:], axis=1)
+    jacobian = (1.0 + SECANT / 2) * _jacobian(weights[moving], phi, n_bones)
+    slope = (jacobian @ (share[moving] * rest_size)).reshape(n_bones, n_bones).diagonal()
+    rest_volume = 6.0 * parts(rest)
+    limit = np.minimum(LIMIT * np.abs(rest_volume) / np.maximum(slope, 1e-300),
+                       REACH_RADII * bone_radius(rig, joints))
     inside = np.flatnonzero(slot[mesh.index] >= 0)
     return Pieces(triangles=np.concatenate([rep[tris], fans])[order], labels=labels,
                   n_guard=n_guard, loop_members=rep[centroids.indices],
                   loop_starts=centroids.indptr[:-1], loop_weights=1.0 / np.diff(centroids.indptr),
-                  rest_volume=6.0 * parts(rest), limit=LIMIT * bone_radius(rig, joints),
+                  rest_volume=rest_volume, limit=limit,
                   mean=np.bincount(rep, minlength=n_in) / m, share=share[moving],
-                  rest_size=np.linalg.norm(normal_sum @ face[g:], axis=1),
+                  rest_size=rest_size,
                   membership=weights[moving].tocsr(),
-                  jacobian=_jacobian(weights[moving], phi, n_bones), normal_sum=normal_sum,
+                  jacobian=jacobian, normal_sum=normal_sum,
                   corner_sum=corner_sum, guard_corners=corners, targets=inside,
                   slots=slot[mesh.index[inside]])
 

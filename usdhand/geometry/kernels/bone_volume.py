@@ -50,7 +50,7 @@ BLOCK = 2048
 FOLD = (0.7, 1.0)
 """|N_i| posed / rest (the vertex's area vector: it shrinks where the skin is squeezed or
 folds) between which a vertex's share fades in."""
-KEEP = 0.25
+KEEP = 0.35
 """The flip guard's threshold: the share of a triangle's face vector its push must keep."""
 
 
