@@ -43,6 +43,11 @@ DORSAL = 0.3
 """A vertex's share of the push: smoothstep of (n . b - DORSAL) / (1 - DORSAL), n its rest
 normal and b the back of its nearest fold joint (full on the back, none on the sides and the
 palm side)."""
+KNUCKLE_DORSAL = 0.5
+""":data:`DORSAL` for the skin nearest a finger's knuckle (:data:`KNUCKLES`): a finger spread
+and bent creases the knuckle's sides against its neighbour, so only its back is pushed."""
+KNUCKLES = ("index_mp", "middle_mp", "ring_mp", "little_mp")
+"""The fingers' knuckles (their MP fold joints)."""
 REACH = 0.05
 """Skin whose largest fold-joint gate is below this does not move (the share fades in over
 the next 0.2 of the gate)."""
@@ -95,7 +100,10 @@ def push_shares(rig, mesh, vb: np.ndarray, normal: np.ndarray, average: sp.csr_m
     web = 1.0 - smoothstep((second / np.maximum(gate, 1e-300) - WEB[0]) / (WEB[1] - WEB[0]))
     palmar = concatenated_keys(rig.sweeps).frames[joints.key_index][:, :, 0]  # (J, 3)
     back = np.where(gate[:, None] > 0, -palmar[nearest], -rig.frame.palm_normal)
-    dorsal = smoothstep((np.einsum("ij,ij->i", normal, back) - DORSAL) / (1.0 - DORSAL))
+    names = [fold_joint_name(rig.sweep_names[j.sweep], j.level) for j in joints.joints]
+    knuckle = np.array([n in KNUCKLES for n in names])[nearest] & (gate > 0)
+    least = np.where(knuckle, KNUCKLE_DORSAL, DORSAL)
+    dorsal = smoothstep((np.einsum("ij,ij->i", normal, back) - least) / (1.0 - least))
     near = smoothstep((gate - REACH) / 0.2)
     along = (rest - rig.frame.origin) @ rig.frame.finger_dir / rig.frame.length
     palm = np.isin(vb, [BONES.index("palm"), BONES.index("thumb_metacarpal")])
