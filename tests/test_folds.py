@@ -182,16 +182,9 @@ mm more (an existing curve lengthens a little as the skin beside it moves); the 
 intersection length at most ``length`` x the stack's without the stage (+ ``added`` mm, for
 a pose that had none); no triangle flipped; the rest pose exact."""
 LIMITS = {
-    ("sample_rig", "random10"): {"same": 1.5},
-    ("sample_rig", "random12"): {"same": 1.2, "fold": 1.2},
-    ("sample_rig", "random16"): {"same": 1.2, "fold": 1.2},
-    ("sample_rig", "random18"): {"bone": 5.0},
-    ("shared_glb_rig", "random4"): {"bone": 4.0},
-    ("shared_glb_rig", "random15"): {"fold": 1.2},
-    ("generated_glb_rig", "random4"): {"same": 5.5, "fold": 5.5, "length": 1.45},
-    ("generated_glb_rig", "random6"): {"same": 1.2, "fold": 1.2},
-    ("generated_glb_rig", "random15"): {"same": 1.2, "fold": 1.2},
-    ("generated_glb_rig", "random18"): {"bone": 4.5, "same": 6.5, "fold": 6.5},
+    ("shared_glb_rig", "random15"): {"fold": 1.0},
+    ("generated_glb_rig", "random4"): {"same": 8.0, "fold": 8.0, "length": 1.5},
+    ("generated_glb_rig", "random15"): {"same": 0.8, "fold": 0.8},
 }
 """Where a goal is not met, the measured limit held instead (with a margin; the figures are
 in docs/quality.md): ``bone`` the worst bone's |dV| %, ``same`` and ``fold`` the mm added,

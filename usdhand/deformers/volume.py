@@ -13,15 +13,18 @@ along its posed normals. Which skin moves, and how much, is fixed at build time:
   back over its back;
 - facing the back of its joint at rest (:data:`DORSAL`; each vertex's nearest fold joint's
   back, so the thumb's back is its own): the palmar side of a bent joint is where the skin
-  folds into itself, so it is not pushed;
+  folds into itself, so it is not pushed; round a finger's knuckle only its back
+  (:data:`KNUCKLE_DORSAL`: the knuckle's sides crease against the neighbour finger), and not
+  the valleys between two joints' skin (:data:`WEB`);
 - each vertex's bones blended over the borders (:data:`BLEND` neighbour averages) and the
   shares smoothed over the moving skin (:data:`SPREAD` neighbour averages, in the style of
   Delta Mush's smoothing of a displacement) so that the push has no step; shares below
   :data:`CUT` of the largest are dropped (the set the kernel visits stays small).
 
 Per frame the kernel (:mod:`usdhand.geometry.kernels.bone_volume`) fades the share out where
-the skin is squeezed or folds, bounds each bone's push (:data:`LIMIT`) and scales it down
-where it would flip a triangle.
+the skin is squeezed or folds, bounds each bone's push (:data:`LIMIT`: a share of its rest
+volume over its pushable skin) and scales it down where it would flip a triangle; its solve's
+slope is the secant's of a push (:data:`SECANT`), not the tangent's.
 """
 from __future__ import annotations
 
@@ -67,10 +70,12 @@ BLEND = 3
 SPREAD = 2
 """Neighbour averages of the shares over the moving skin."""
 WEB = (0.2, 0.6)
-"""Second largest over largest fold-joint gate between which a vertex's share fades out: the
-skin between two joints (the valley between two knuckles) is sheared by two bones that move
-apart, creases there, and a push along its neighbours' normals runs into the crease."""
+"""A vertex's second largest over its largest fold-joint gate between which its share fades
+out (over :data:`WEB_RINGS` rings round it): the skin between two joints (the valley
+between two knuckles) is sheared by two bones that move apart and creases, and a push of
+the skin beside it along its normals runs into the crease."""
 WEB_RINGS = 2
+"""Neighbour averages of the :data:`WEB` fade (it reaches the valley's neighbours)."""
 SECANT = 0.4
 """The bones' solve uses the secant slope of a tube's volume pushed out by this many radii,
 (1 + SECANT / 2) times the tangent slope J: the pushed skin's area grows with the push, so
