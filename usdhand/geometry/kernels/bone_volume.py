@@ -70,10 +70,10 @@ class Pieces(NamedTuple):
 
     The moving set (S vertices): ``share`` (S,) the rest shares, ``rest_size`` (S,) the rest
     |N_i|, ``membership`` (S, B) W, ``jacobian`` (B B, S) (entry phi_ib W_ic at row
-    b B + c, times the stage's slope factor), ``normal_sum`` (S, G) its vertices' triangles among the last G; ``corner_sum``
-    (S, G) which of the last G triangles' corners are whose, ``guard_corners`` (G, 3) their
-    rows (-1 for a corner outside the set, and for the fans); ``targets`` (K,) the input
-    vertices of the set and ``slots`` (K,) their rows.
+    b B + c, times the stage's slope factor), ``normal_sum`` (S, G) its vertices' triangles
+    among the last G; ``corner_sum`` (S, G) which of the last G triangles' corners are whose,
+    ``guard_corners`` (G, 3) their rows (-1 for a corner outside the set, and for the fans);
+    ``targets`` (K,) the input vertices of the set and ``slots`` (K,) their rows.
     """
 
     triangles: np.ndarray
