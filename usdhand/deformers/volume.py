@@ -13,15 +13,18 @@ along its posed normals. Which skin moves, and how much, is fixed at build time:
   back over its back;
 - facing the back of its joint at rest (:data:`DORSAL`; each vertex's nearest fold joint's
   back, so the thumb's back is its own): the palmar side of a bent joint is where the skin
-  folds into itself, so it is not pushed;
+  folds into itself, so it is not pushed; round a finger's knuckle only its back
+  (:data:`KNUCKLE_DORSAL`: the knuckle's sides crease against the neighbour finger), and not
+  the valleys between two joints' skin (:data:`WEB`);
 - each vertex's bones blended over the borders (:data:`BLEND` neighbour averages) and the
   shares smoothed over the moving skin (:data:`SPREAD` neighbour averages, in the style of
   Delta Mush's smoothing of a displacement) so that the push has no step; shares below
   :data:`CUT` of the largest are dropped (the set the kernel visits stays small).
 
 Per frame the kernel (:mod:`usdhand.geometry.kernels.bone_volume`) fades the share out where
-the skin is squeezed or folds, bounds each bone's push (:data:`LIMIT`) and scales it down
-where it would flip a triangle.
+the skin is squeezed or folds, bounds each bone's push (:data:`LIMIT`: a share of its rest
+volume over its pushable skin) and scales it down where it would flip a triangle; its solve's
+slope is the secant's of a push (:data:`SECANT`), not the tangent's.
 """
 from __future__ import annotations
 
@@ -43,6 +46,11 @@ DORSAL = 0.3
 """A vertex's share of the push: smoothstep of (n . b - DORSAL) / (1 - DORSAL), n its rest
 normal and b the back of its nearest fold joint (full on the back, none on the sides and the
 palm side)."""
+KNUCKLE_DORSAL = 0.5
+""":data:`DORSAL` for the skin nearest a finger's knuckle (:data:`KNUCKLES`): a finger spread
+and bent creases the knuckle's sides against its neighbour, so only its back is pushed."""
+KNUCKLES = ("index_mp", "middle_mp", "ring_mp", "little_mp")
+"""The fingers' knuckles (their MP fold joints)."""
 REACH = 0.05
 """Skin whose largest fold-joint gate is below this does not move (the share fades in over
 the next 0.2 of the gate)."""
@@ -51,12 +59,27 @@ PALM = 0.15
 share of the hand's length."""
 CUT = 0.1
 """Shares below this fraction of the largest are dropped."""
-LIMIT = 1.0
-"""A bone's longest push, in its skin radii (:func:`bone_radius`)."""
+LIMIT = 0.4
+"""A bone's longest push: the one that gives back this share of its rest volume by the
+solve's slope at rest (its pushable skin's area-weighted shares: a bone with little skin
+that may move pushes further), and at most :data:`REACH_RADII` of its skin radii."""
+REACH_RADII = 2.0
+"""The longest push of any bone, in its skin radii (:func:`bone_radius`)."""
 BLEND = 3
 """Neighbour averages of the bones' memberships (the push's blend over a bone's border)."""
 SPREAD = 2
 """Neighbour averages of the shares over the moving skin."""
+WEB = (0.2, 0.6)
+"""A vertex's second largest over its largest fold-joint gate between which its share fades
+out (over :data:`WEB_RINGS` rings round it): the skin between two joints (the valley
+between two knuckles) is sheared by two bones that move apart and creases, and a push of
+the skin beside it along its normals runs into the crease."""
+WEB_RINGS = 2
+"""Neighbour averages of the :data:`WEB` fade (it reaches the valley's neighbours)."""
+SECANT = 0.4
+"""The bones' solve uses the secant slope of a tube's volume pushed out by this many radii,
+(1 + SECANT / 2) times the tangent slope J: the pushed skin's area grows with the push, so
+the tangent step overshoots and the chord step with it falls short."""
 
 
 def bone_radius(rig, joints: FoldJoints) -> np.ndarray:
@@ -78,9 +101,14 @@ def push_shares(rig, mesh, vb: np.ndarray, normal: np.ndarray, average: sp.csr_m
     rest = mesh.points(rig.rest_points)
     gates = np.stack([j.gate(rig)[mesh.representative] for j in joints.joints])  # (J, M)
     gate, nearest = gates.max(axis=0), gates.argmax(axis=0)
+    second = np.sort(gates, axis=0)[-2] if len(gates) > 1 else np.zeros_like(gate)
+    web = 1.0 - smoothstep((second / np.maximum(gate, 1e-300) - WEB[0]) / (WEB[1] - WEB[0]))
     palmar = concatenated_keys(rig.sweeps).frames[joints.key_index][:, :, 0]  # (J, 3)
     back = np.where(gate[:, None] > 0, -palmar[nearest], -rig.frame.palm_normal)
-    dorsal = smoothstep((np.einsum("ij,ij->i", normal, back) - DORSAL) / (1.0 - DORSAL))
+    names = [fold_joint_name(rig.sweep_names[j.sweep], j.level) for j in joints.joints]
+    knuckle = np.array([n in KNUCKLES for n in names])[nearest] & (gate > 0)
+    least = np.where(knuckle, KNUCKLE_DORSAL, DORSAL)
+    dorsal = smoothstep((np.einsum("ij,ij->i", normal, back) - least) / (1.0 - least))
     near = smoothstep((gate - REACH) / 0.2)
     along = (rest - rig.frame.origin) @ rig.frame.finger_dir / rig.frame.length
     palm = np.isin(vb, [BONES.index("palm"), BONES.index("thumb_metacarpal")])
@@ -94,7 +122,9 @@ def push_shares(rig, mesh, vb: np.ndarray, normal: np.ndarray, average: sp.csr_m
         weights = average @ weights
     share = np.asarray(weights.sum(axis=1)).ravel()
     weights = sp.csr_matrix(sp.diags(1.0 / np.maximum(share, 1e-300)) @ weights)
-    share = share * dorsal  # the spread does not reach round to the palm side
+    for _ in range(WEB_RINGS):
+        web = average @ web
+    share = share * dorsal * web  # the spread does not reach round to the palm side
     share[share < CUT * share.max()] = 0.0
     return share, weights
 
@@ -150,17 +180,22 @@ def bone_pieces(rig) -> Pieces:
     normal_sum = incidence[moving][:, g:].tocsr()
     corners = np.concatenate([slot[tris], np.full((len(fans), 3), -1)])[order][g:]
     centroids = parts.centroids.tocsr()
+    rest_size = np.linalg.norm(normal_sum @ face[g:], axis=1)
+    jacobian = (1.0 + SECANT / 2) * _jacobian(weights[moving], phi, n_bones)
+    slope = (jacobian @ (share[moving] * rest_size)).reshape(n_bones, n_bones).diagonal()
+    rest_volume = 6.0 * parts(rest)
+    limit = np.minimum(LIMIT * np.abs(rest_volume) / np.maximum(slope, 1e-300),
+                       REACH_RADII * bone_radius(rig, joints))
     inside = np.flatnonzero(slot[mesh.index] >= 0)
     return Pieces(triangles=np.concatenate([rep[tris], fans])[order], labels=labels,
                   n_guard=n_guard, loop_members=rep[centroids.indices],
                   loop_starts=centroids.indptr[:-1], loop_weights=1.0 / np.diff(centroids.indptr),
-                  rest_volume=6.0 * parts(rest), limit=LIMIT * bone_radius(rig, joints),
+                  rest_volume=rest_volume, limit=limit,
                   mean=np.bincount(rep, minlength=n_in) / m, share=share[moving],
-                  rest_size=np.linalg.norm(normal_sum @ face[g:], axis=1),
+                  rest_size=rest_size,
                   membership=weights[moving].tocsr(),
-                  jacobian=_jacobian(weights[moving], phi, n_bones), normal_sum=normal_sum,
-                  guard_corners=corners, targets=inside, slots=slot[mesh.index[inside]],
-                  rows=rep[moving])
+                  jacobian=jacobian, normal_sum=normal_sum, guard_corners=corners,
+                  targets=inside, slots=slot[mesh.index[inside]], rows=rep[moving])
 
 
 class VolumeDeformer(Deformer):

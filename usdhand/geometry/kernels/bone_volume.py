@@ -52,7 +52,7 @@ BLOCK = 2048
 FOLD = (0.7, 1.0)
 """|N_i| posed / rest (the vertex's area vector: it shrinks where the skin is squeezed or
 folds) between which a vertex's share fades in."""
-KEEP = 0.25
+KEEP = 0.35
 """The flip guard's threshold: the share of a triangle's face vector its push must keep."""
 
 
@@ -72,11 +72,11 @@ class Pieces(NamedTuple):
 
     The moving set (S vertices): ``share`` (S,) the rest shares, ``rest_size`` (S,) the rest
     |N_i|, ``membership`` (S, B) W, ``jacobian`` (B B, S) (entry phi_ib W_ic at row
-    b B + c), ``normal_sum`` (S, G) its vertices' triangles among the last G;
-    ``guard_corners`` (G, 3) the last G triangles' corners' rows in the set (-1 for a corner
-    outside it, and for the fans); ``targets`` (K,) the input vertices of the set and
-    ``slots`` (K,) their rows; ``rows`` (S,) the input vertex standing for each (the one the
-    triangles name).
+    b B + c, times the stage's slope factor), ``normal_sum`` (S, G) its vertices' triangles
+    among the last G; ``guard_corners`` (G, 3) the last G triangles' corners' rows in the set
+    (-1 for a corner outside it, and for the fans); ``targets`` (K,) the input vertices of the
+    set and ``slots`` (K,) their rows; ``rows`` (S,) the input vertex standing for each (the
+    one the triangles name).
     """
 
     triangles: np.ndarray
