@@ -35,6 +35,7 @@ exact (no bone is off, and nothing moves).
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import NamedTuple
 
 import numpy as np
@@ -147,6 +148,15 @@ def _gather(planes: list[np.ndarray], rows: np.ndarray, out: np.ndarray) -> list
     return parts
 
 
+def _blocks(planes: list[np.ndarray], t: np.ndarray) -> Iterator[tuple]:
+    """(lo, hi, a, b, c) for each :data:`BLOCK` of the triangles ``t`` (T, 3): the corners'
+    x, y, z rows (3 arrays (hi - lo, F) each), gathered into buffers the blocks reuse."""
+    buf = np.empty((3, 3, min(BLOCK, len(t)), planes[0].shape[1]), planes[0].dtype)
+    for lo in range(0, len(t), BLOCK):
+        hi = min(lo + BLOCK, len(t))
+        yield lo, hi, *(_gather(planes, t[lo:hi, c], buf[c]) for c in range(3))
+
+
 def _faces(planes: list[np.ndarray], t: np.ndarray, labels: np.ndarray,
            n_labels: int) -> tuple[np.ndarray, np.ndarray]:
     """The face vectors N_t (3, T, F) of the triangles ``t`` (T, 3) of ``planes`` (3 arrays
@@ -156,12 +166,7 @@ def _faces(planes: list[np.ndarray], t: np.ndarray, labels: np.ndarray,
     n, f = len(t), planes[0].shape[1]
     face = np.empty((3, n, f), planes[0].dtype)
     sums = np.zeros((n_labels, f))
-    buf = np.empty((3, 3, min(BLOCK, n), f), planes[0].dtype)
-    for lo in range(0, n, BLOCK):
-        hi = min(lo + BLOCK, n)
-        ax, ay, az = _gather(planes, t[lo:hi, 0], buf[0])
-        ux, uy, uz = _gather(planes, t[lo:hi, 1], buf[1])
-        vx, vy, vz = _gather(planes, t[lo:hi, 2], buf[2])
+    for lo, hi, (ax, ay, az), (ux, uy, uz), (vx, vy, vz) in _blocks(planes, t):
         ux -= ax
         uy -= ay
         uz -= az
@@ -188,14 +193,8 @@ def _dets(planes: list[np.ndarray], t: np.ndarray, labels: np.ndarray,
           n_labels: int) -> np.ndarray:
     """The sums (n_labels, F) in float64 of the determinants a . (b x c) of the triangles
     ``t`` (T, 3) of ``planes`` by ``labels`` (T,) (sorted), :data:`BLOCK` at a time."""
-    n, f = len(t), planes[0].shape[1]
-    sums = np.zeros((n_labels, f))
-    buf = np.empty((3, 3, min(BLOCK, n), f), planes[0].dtype)
-    for lo in range(0, n, BLOCK):
-        hi = min(lo + BLOCK, n)
-        ax, ay, az = _gather(planes, t[lo:hi, 0], buf[0])
-        bx, by, bz = _gather(planes, t[lo:hi, 1], buf[1])
-        cx, cy, cz = _gather(planes, t[lo:hi, 2], buf[2])
+    sums = np.zeros((n_labels, planes[0].shape[1]))
+    for lo, hi, (ax, ay, az), (bx, by, bz), (cx, cy, cz) in _blocks(planes, t):
         d = by * cz
         d -= bz * cy
         d *= ax
