@@ -208,6 +208,21 @@ def test_parse_poses_and_stacks(monkeypatch):
     assert parse_stacks(None, ["sweep"]) == [["sweep"]]
 
 
+def test_random_poses_draw_every_dof_within_the_limits(coarse):
+    """``random<seed>`` draws every DOF (the thumb's twist among them) within the rig's limits,
+    the same pose for the same seed."""
+    from usdhand.metrics import pose_angles
+
+    rig = coarse[0]
+    table = rig.dofs
+    poses = np.concatenate([pose_angles(rig, f"random{k}") for k in range(20)])
+    assert np.all(poses >= np.asarray(table.lower)) and np.all(poses <= np.asarray(table.upper))
+    drawn = np.asarray(table.upper) > np.asarray(table.lower)
+    assert np.all(np.ptp(poses, axis=0)[drawn] > 0)
+    assert np.ptp(poses[:, list(table.names).index("thumb_cmc_rot")]) > 0
+    assert np.array_equal(pose_angles(rig, "random3"), pose_angles(rig, "random3"))
+
+
 # --- the CLI ----------------------------------------------------------------------------
 
 def test_cli_table_and_json(rigged_sample, capsys):

@@ -114,21 +114,10 @@ def clamp_angles(table: DofTable, angles: np.ndarray,
     return clamped
 
 
-RANDOM_HELD = ("thumb_cmc_rot",)
-"""DOFs :func:`random_angles` leaves at 0: the thumb's twist, so that a seed gives the pose it
-gave before the DOF existed (the quality figures recorded for ``random<seed>`` stay
-comparable)."""
-
-
 def random_angles(table: DofTable, seed: int) -> np.ndarray:
-    """(D,) angles drawn uniformly within the rig's limits, from ``seed``, those of
-    :data:`RANDOM_HELD` at 0 (the same pose for the same seed and limits: the quality
-    report's and the tests' random poses)."""
-    drawn = np.array([n not in RANDOM_HELD for n in table.names])
-    out = np.zeros(len(table.names))
-    out[drawn] = np.random.default_rng(seed).uniform(np.asarray(table.lower)[drawn],
-                                                     np.asarray(table.upper)[drawn])
-    return out
+    """(D,) angles drawn uniformly within the rig's limits (every DOF), from ``seed`` (the same
+    pose for the same seed and limits: the quality report's and the tests' random poses)."""
+    return np.random.default_rng(seed).uniform(table.lower, table.upper)
 
 
 def joint_angles(rig, angles: np.ndarray) -> dict[str, np.ndarray]:
