@@ -16,6 +16,10 @@ along its posed normals. Which skin moves, and how much, is fixed at build time:
   folds into itself, so it is not pushed; round a finger's knuckle only its back
   (:data:`KNUCKLE_DORSAL`: the knuckle's sides crease against the neighbour finger), and not
   the valleys between two joints' skin (:data:`WEB`);
+- facing another digit's skin closely at rest (:data:`CLEAR`, :data:`FACING`: the nearest
+  vertex of another finger by a KD-tree): a phalanx's side against its neighbour's, the
+  thumb's against the index, runs into it when the fingers close or cross, so it is pushed
+  less;
 - each vertex's bones blended over the borders (:data:`BLEND` neighbour averages) and the
   shares smoothed over the moving skin (:data:`SPREAD` neighbour averages, in the style of
   Delta Mush's smoothing of a displacement) so that the push has no step; shares below
@@ -30,7 +34,9 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial import cKDTree
 
+from usdhand.anatomy import FINGERS
 from usdhand.deformers.joints import FoldJoints
 from usdhand.errors import UsdhandError
 from usdhand.geometry.falloff import smoothstep
@@ -80,6 +86,34 @@ SECANT = 0.4
 """The bones' solve uses the secant slope of a tube's volume pushed out by this many radii,
 (1 + SECANT / 2) times the tangent slope J: the pushed skin's area grows with the push, so
 the tangent step overshoots and the chord step with it falls short."""
+CLEAR = (0.3, 1.5)
+"""A digit's vertex's distance at rest to the nearest skin of another digit, in its bone's
+skin radii, between which its share fades in where it faces that skin (:data:`FACING`): skin
+that faces a neighbour finger closely (a phalanx's side, the thumb's side against the index)
+runs into it when the fingers close."""
+FACING = (-0.1, 0.5)
+"""The cosine between a vertex's rest normal and the way to that nearest skin over which the
+:data:`CLEAR` fade comes in (none on the back of a finger, whose neighbour is beside it)."""
+
+
+def facing_clearance(rest: np.ndarray, normal: np.ndarray, vb: np.ndarray,
+                     radius: np.ndarray, asked: np.ndarray) -> np.ndarray:
+    """(M,) each vertex's factor from its rest distance to the nearest vertex of another digit
+    over its bone's ``radius`` and how squarely its ``normal`` faces it (1 on the palm, where
+    the hand has one digit, and off the ``asked`` (M,) mask: the skin that may move)."""
+    digit = np.array([next((k for k, f in enumerate(FINGERS) if b.startswith(f)), -1)
+                      for b in BONES])[vb]
+    gap, cos = np.full(len(vb), np.inf), np.zeros(len(vb))
+    for k in range(len(FINGERS)):
+        mine = np.flatnonzero((digit == k) & asked)
+        others = np.flatnonzero((digit >= 0) & (digit != k))
+        if len(mine) and len(others):
+            dist, at = cKDTree(rest[others]).query(rest[mine])
+            gap[mine] = dist / radius[vb[mine]]
+            way = rest[others[at]] - rest[mine]
+            cos[mine] = np.einsum("ij,ij->i", way, normal[mine]) / np.maximum(dist, 1e-300)
+    close = 1.0 - smoothstep((gap - CLEAR[0]) / (CLEAR[1] - CLEAR[0]))
+    return 1.0 - close * smoothstep((cos - FACING[0]) / (FACING[1] - FACING[0]))
 
 
 def bone_radius(rig, joints: FoldJoints) -> np.ndarray:
@@ -113,6 +147,8 @@ def push_shares(rig, mesh, vb: np.ndarray, normal: np.ndarray, average: sp.csr_m
     along = (rest - rig.frame.origin) @ rig.frame.finger_dir / rig.frame.length
     palm = np.isin(vb, [BONES.index("palm"), BONES.index("thumb_metacarpal")])
     near = np.where(palm, np.maximum(near, smoothstep(along / PALM)), near)
+    clear = facing_clearance(rest, normal, vb, bone_radius(rig, joints), dorsal > 0)
+    near = near * clear
     m, n_bones = len(vb), len(BONES)
     weights = sp.csr_matrix((np.ones(m), (np.arange(m), vb)), shape=(m, n_bones))
     for _ in range(BLEND):
@@ -124,7 +160,7 @@ def push_shares(rig, mesh, vb: np.ndarray, normal: np.ndarray, average: sp.csr_m
     weights = sp.csr_matrix(sp.diags(1.0 / np.maximum(share, 1e-300)) @ weights)
     for _ in range(WEB_RINGS):
         web = average @ web
-    share = share * dorsal * web  # the spread does not reach round to the palm side
+    share = share * dorsal * web * clear  # the spread does not reach round to the palm side
     share[share < CUT * share.max()] = 0.0
     return share, weights
 
