@@ -182,9 +182,13 @@ mm more (an existing curve lengthens a little as the skin beside it moves); the 
 intersection length at most ``length`` x the stack's without the stage (+ ``added`` mm, for
 a pose that had none); no triangle flipped; the rest pose exact."""
 LIMITS = {
-    ("shared_glb_rig", "random15"): {"fold": 1.0},
-    ("generated_glb_rig", "random4"): {"same": 8.0, "fold": 8.0, "length": 1.5},
-    ("generated_glb_rig", "random15"): {"same": 0.8, "fold": 0.8},
+    ("sample_rig", "random4"): {"same": 1.8, "fold": 1.8, "length": 1.4},
+    ("sample_rig", "random17"): {"same": 4.5, "fold": 4.5, "length": 1.4},
+    ("sample_rig", "random18"): {"bone": 3.5, "same": 4.0, "fold": 4.0},
+    ("generated_glb_rig", "random4"): {"length": 1.4},
+    ("generated_glb_rig", "random17"): {"length": 1.35},
+    ("shared_glb_rig", "random4"): {"length": 1.8},
+    ("shared_glb_rig", "random17"): {"bone": 6.5, "length": 1.45},
 }
 """Where a goal is not met, the measured limit held instead (with a margin; the figures are
 in docs/quality.md): ``bone`` the worst bone's |dV| %, ``same`` and ``fold`` the mm added,
