@@ -28,8 +28,11 @@ needs_numba = pytest.mark.skipif(not backend.installed(),
                                  reason="numba not installed (optional extra)")
 
 KERNEL_TOLERANCE = 1e-6
-"""Max difference between the numba and numpy stacks, in hand lengths (measured: 1e-7 at the
-fist on the 7,500-vertex sample hand; the kernels sum the cone volumes in another order)."""
+"""Max difference between the numba and numpy stacks, in hand lengths (the kernels sum the
+bones' volumes in another order)."""
+VOLUME_TOLERANCE = 4e-6
+"""The same for the stack with the volume stage, in hand lengths (measured: 1.4e-6 at the
+fist and the random poses on the 7,500-vertex sample hand; see :func:`volume_case`)."""
 RIGS = ["sample_rig", *GLB_RIGS]
 
 
@@ -150,8 +153,12 @@ def fold_case(rig, preset, asset, monkeypatch) -> list[Agreement]:
     return _stages(rig, preset, monkeypatch, ["sweep", "palm", "crease", "selfIntersection"])
 
 
-def widen_case(rig, preset, asset, monkeypatch) -> list[Agreement]:
-    return _stages(rig, preset, monkeypatch, DeformerStack(rig).names)
+def volume_case(rig, preset, asset, monkeypatch) -> list[Agreement]:
+    """The whole stack: the volume kernel's numpy body measures the bones' volumes from
+    float32 determinants, so its pushes carry float32's rounding of the volumes' residual
+    (:data:`VOLUME_TOLERANCE`)."""
+    agreements = _stages(rig, preset, monkeypatch, DeformerStack(rig).names)
+    return [a._replace(atol=VOLUME_TOLERANCE * rig.frame.length) for a in agreements]
 
 
 KERNELS = {
@@ -161,7 +168,7 @@ KERNELS = {
     "posed_keys": (posed_keys_case, RIGS, ["fist", "grasp", "wave"]),
     "slerp_basis+sampled_rotations": (sampled_rotations_case, RIGS, ["fist", "grasp", "wave"]),
     "fold_rule": (fold_case, RIGS, ["fist", "grasp"]),
-    "volume_level": (widen_case, RIGS, ["fist", "grasp"]),
+    "bone_volume": (volume_case, RIGS, ["fist", "grasp"]),
 }
 """Kernel -> (its agreements, the rigs and presets it runs on)."""
 
@@ -221,7 +228,7 @@ LAZY = """
 import os, sys
 import usdhand, usdhand.cli, usdhand.geometry.kernels.fold_rule, usdhand.geometry.kernels.posing
 import usdhand.geometry.kernels.sampled_rotations, usdhand.geometry.kernels.sparse_dense
-import usdhand.geometry.kernels.vertex_normals, usdhand.geometry.kernels.volume_level
+import usdhand.geometry.kernels.vertex_normals, usdhand.geometry.kernels.bone_volume
 assert "numba" not in sys.modules, "imported with usdhand"
 usdhand.bake(sys.argv[1], sys.argv[2] + "/numpy.usdc")
 print("numba" in sys.modules)

@@ -122,6 +122,44 @@ def test_vertices_near_joints_get_their_bones(which, request):
     assert np.all(vb[near] == BONE_INDEX["middle_middle"])
 
 
+def test_skin_bones_are_the_dominant_joints_bones():
+    """A vertex's bone from its skin weights: the bone its heaviest joint drives."""
+    from usdhand.anatomy import JOINT_NAMES
+    from usdhand.rig.bones import skin_vertex_bones
+
+    j = {n: i for i, n in enumerate(JOINT_NAMES)}
+    idx = np.array([[j["wrist"], j["index_mp"]], [j["index_mp"], j["index_pip"]],
+                    [j["index_dip"], j["index_pip"]], [j["thumb_cmc"], j["wrist"]],
+                    [j["ring_cmc"], j["ring_mp"]], [j["thumb_ip"], 0]])
+    w = np.array([[0.4, 0.6], [0.7, 0.3], [0.2, 0.8], [0.9, 0.1], [0.5, 0.4], [1.0, 0.0]])
+    assert [BONES[b] for b in skin_vertex_bones(idx, w)] == [
+        "index_proximal", "index_proximal", "index_middle", "thumb_metacarpal", "palm",
+        "thumb_distal"]
+
+
+def test_a_buckle_inside_one_bone_counts_as_fold(coarse):
+    """Skin of one bone pushed through the other side of it: a same-bone intersection, in
+    the fold figure, no contact."""
+    rig, tris = coarse
+    meter = QualityMeter(rig, tris)
+    vb = vertex_bones(rig)
+    j = rig.joint_positions
+    mp, pip = j[JOINT_INDEX["middle_mp"]], j[JOINT_INDEX["middle_pip"]]
+    axis = (pip - mp) / np.linalg.norm(pip - mp)
+    palm_n = rig.frame.palm_normal
+    p = rig.rest_points.copy()
+    mine = np.flatnonzero(vb == BONE_INDEX["middle_proximal"])
+    rel = p[mine] - 0.5 * (mp + pip)
+    side, along = rel @ palm_n, np.abs(rel @ axis)
+    width = 0.2 * np.linalg.norm(pip - mp)
+    sel = (side > 0) & (along < width)  # the palmar skin of the bone's middle
+    fall = 1.0 - along[sel] / width
+    p[mine[sel]] -= (2.5 * np.abs(side).max() * fall)[:, None] * palm_n  # through its back
+    row = meter.measure(p)
+    assert row.same_mm > 0.0 and row.same_pairs > 0
+    assert row.fold_mm >= row.same_mm and row.contact_mm == 0.0
+
+
 # --- the report -------------------------------------------------------------------------
 
 def test_report_rows_rest_and_fist(coarse):
@@ -154,6 +192,9 @@ def test_parse_poses_and_stacks(monkeypatch):
     assert parse_poses("fist, point") == ["fist", "point"]
     with pytest.raises(ValueError, match="unknown pose wave"):
         parse_poses("fist,wave")
+    assert parse_poses("random0,random17") == ["random0", "random17"]
+    with pytest.raises(ValueError, match="unknown pose randomx"):
+        parse_poses("randomx")
     assert parse_stacks("sweep,palm; sweep", []) == [["sweep", "palm"], ["sweep"]]
     with pytest.raises(ValueError, match="unknown deformer 'nope'"):
         parse_stacks("sweep;nope", [])
@@ -165,6 +206,21 @@ def test_parse_poses_and_stacks(monkeypatch):
     monkeypatch.setattr(registry, "available", lambda: [n for n in real
                                                         if n not in ("lbs", "dqs")])
     assert parse_stacks(None, ["sweep"]) == [["sweep"]]
+
+
+def test_random_poses_draw_every_dof_within_the_limits(coarse):
+    """``random<seed>`` draws every DOF (the thumb's twist among them) within the rig's limits,
+    the same pose for the same seed."""
+    from usdhand.metrics import pose_angles
+
+    rig = coarse[0]
+    table = rig.dofs
+    poses = np.concatenate([pose_angles(rig, f"random{k}") for k in range(20)])
+    assert np.all(poses >= np.asarray(table.lower)) and np.all(poses <= np.asarray(table.upper))
+    drawn = np.asarray(table.upper) > np.asarray(table.lower)
+    assert np.all(np.ptp(poses, axis=0)[drawn] > 0)
+    assert np.ptp(poses[:, list(table.names).index("thumb_cmc_rot")]) > 0
+    assert np.array_equal(pose_angles(rig, "random3"), pose_angles(rig, "random3"))
 
 
 # --- the CLI ----------------------------------------------------------------------------
@@ -179,9 +235,17 @@ def test_cli_table_and_json(rigged_sample, capsys):
     assert main(["quality", rigged, "--poses", "fist", "--deformers", "sweep", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert len(rows) == 1
-    assert set(rows[0]) == {"stack", "pose", "volume_change", "fold_mm", "contact_mm", "pairs",
-                            "fold_pairs", "contact_pairs", "edge_min", "edge_median",
-                            "edge_max", "segments", "palm"}
+    assert set(rows[0]) == {"stack", "pose", "bones", "volume_change", "same_mm", "fold_mm",
+                            "contact_mm", "pairs", "same_pairs", "fold_pairs",
+                            "contact_pairs", "edge_min", "edge_median", "edge_max",
+                            "segments", "palm"}
+    assert rows[0]["bones"] == "sweep"  # the sample hand has no skin weights
+    assert main(["quality", rigged, "--poses", "fist,random3", "--deformers", "sweep",
+                 "--bones"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].split() == ["bone", "#1", "fist", "#1", "random3"]
+    assert [ln.split()[0] for ln in lines[2:2 + len(BONES)]] == list(BONES)
+    assert lines[-1] == "#1: sweep"
     assert rows[0]["stack"] == "sweep" and rows[0]["pose"] == "fist"
     assert set(rows[0]["segments"]) == set(BONES)
     assert set(rows[0]["palm"]) == {"thickness", "crumple", "flipped"}
@@ -253,3 +317,35 @@ def test_open_mesh_has_no_volume_change(coarse):
     row = meter.measure(rig.rest_points, "sweep", "rest")
     assert row.volume_change is None and row.pairs == 0
     assert format_table([row]).splitlines()[2].split()[2] == "n/a"
+
+
+def test_volume_colors_follow_the_change(sample_rig):
+    """``--color volume``: grey at rest; a bone blown up by 5% turns towards red, its skin
+    away from the borders most, and the bones far from it stay grey; a bone squeezed turns
+    towards blue."""
+    from usdhand.render.colors import BASE_COLOR, GAIN_COLOR, LOSS_COLOR, VolumeColors
+    from usdhand.rig.bones import BONE_INDEX, sweep_vertex_bones
+
+    rig = sample_rig
+    paint = VolumeColors(rig)
+    np.testing.assert_allclose(paint(rig.rest_points), np.tile(BASE_COLOR, (rig.n_points, 1)),
+                               atol=1e-9)
+    bones = sweep_vertex_bones(rig)
+    for scale, towards in ((1.05 ** (1 / 3), GAIN_COLOR), (0.95 ** (1 / 3), LOSS_COLOR)):
+        mine = bones == BONE_INDEX["middle_middle"]
+        points = rig.rest_points.copy()
+        centre = points[mine].mean(axis=0)
+        points[mine] = centre + scale * (points[mine] - centre)
+        change = paint.change(points)
+        figure = QualityMeter(rig, rig.triangles).measure(points).segments["middle_middle"]
+        assert abs(figure) > 2.0 and np.sign(figure) == np.sign(scale - 1)
+        peak = change[mine].max() if scale > 1 else change[mine].min()
+        assert peak == pytest.approx(figure, rel=1e-9)  # mid-bone: the bone's own figure
+        far = bones == BONE_INDEX["thumb_distal"]
+        assert np.abs(change[far]).max() < 1e-6
+        colors = paint(points)
+        mid = mine & (np.abs(change - peak) < 1e-9)
+        assert mid.sum() > 20
+        k = abs(peak) / 10.0
+        np.testing.assert_allclose(colors[mid], np.tile((1 - k) * BASE_COLOR + k * towards,
+                                                        (mid.sum(), 1)), atol=1e-9)

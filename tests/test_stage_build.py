@@ -60,18 +60,43 @@ def test_sweep_blend_operator_matches_the_reference(rig, dtype):
     np.testing.assert_allclose(op.toarray(), dense, rtol=rel, atol=rel * np.abs(dense).max())
 
 
-def test_volume_axis_operator_matches_the_reference(sample_rig):
-    """The volume stage's sweep axis (bind_tdh None): the hat nodes' T(u) columns only."""
+def test_axis_operator_matches_the_reference(sample_rig):
+    """A sweep blend on the sweep axes (bind_tdh None): the hat nodes' T(u) columns only."""
     rig = sample_rig
-    vol = VolumeDeformer(rig)
-    weights = rig.weights[vol.moved]
-    zeros = np.zeros((len(vol.moved),) + rig.bind_tdh.shape[1:])
-    dense = _reference_operator(vol.axis, rig.bind_t[vol.moved], zeros, weights)
+    ids = np.arange(0, rig.n_points, 3)
+    axis = SweepBlend(rig.sweeps, rig.parents, rig.bind_t[ids], None, rig.weights[ids],
+                      dtype=np.float32)
+    weights = rig.weights[ids]
+    zeros = np.zeros((len(ids),) + rig.bind_tdh.shape[1:])
+    dense = _reference_operator(axis, rig.bind_t[ids], zeros, weights)
     dense[:, np.arange(dense.shape[1]) % 4 != 3] = 0.0  # no offsets: no rotation columns
-    op = vol.axis.operator
+    op = axis.operator
     assert np.array_equal(np.diff(op.indptr), 2 * (weights > 0).sum(axis=1))
     np.testing.assert_allclose(op.toarray(), dense, rtol=1e-6,
                                atol=1e-6 * np.abs(dense).max())
+
+
+def test_volume_pieces(sample_rig):
+    """The volume stage's fixed parts: memberships a partition of unity over the 16 bones,
+    shares in [0, 1] (less on the palm side), 16 rest volumes, the moving set's input
+    vertices all mapped, and the triangles with a corner in it last."""
+    rig = sample_rig
+    pieces = VolumeDeformer(rig).pieces
+    w = pieces.membership
+    np.testing.assert_allclose(np.asarray(w.sum(axis=1)).ravel(), 1.0, rtol=1e-12)
+    assert w.shape == (len(pieces.share), 16) and len(pieces.rest_volume) == 16
+    assert pieces.share.min() > 0.0 and pieces.share.max() <= 1.0
+    share = np.zeros(rig.n_points)
+    share[pieces.targets] = pieces.share[pieces.slots]
+    rest = rig.rest_points - rig.frame.origin
+    palm_side = rest @ rig.frame.palm_normal > 0
+    assert share[palm_side].mean() < 0.5 * share[~palm_side].mean()
+    assert set(pieces.slots) == set(range(len(pieces.share)))
+    moving = np.zeros(rig.n_points + len(pieces.loop_starts), dtype=bool)
+    moving[pieces.targets] = True
+    g = len(pieces.triangles) - pieces.n_guard
+    assert not moving[pieces.triangles[:g]].any()
+    assert np.all(np.diff(pieces.labels) >= 0)
 
 
 def _reference_gate(rest, t, weight, t_joint, t_prev, t_next, center, radius):

@@ -51,6 +51,16 @@ def vertex_face_matrix(triangles: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n_vertices, len(t)))
 
 
+def neighbour_average(triangles: np.ndarray, n: int) -> sp.csr_matrix:
+    """(n, n) the mean over each vertex and its one-ring neighbours (a smoothing step)."""
+    t = np.asarray(triangles, dtype=np.int64)
+    rows = np.concatenate([np.arange(n), t.ravel(), np.roll(t, 1, 1).ravel()])
+    cols = np.concatenate([np.arange(n), np.roll(t, 1, 1).ravel(), t.ravel()])
+    adj = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    adj.data[:] = 1.0
+    return sp.csr_matrix(sp.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj)
+
+
 def face_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Area-weighted face normals (length = 2 x area), batched over leading axes of points."""
     a = points[..., triangles[:, 0], :]
@@ -145,8 +155,9 @@ def edges(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unique undirected edges (E, 2) and how many triangles use each."""
     t = np.asarray(triangles, dtype=np.int64)
     e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
-    uniq, counts = np.unique(e, axis=0, return_counts=True)
-    return uniq, counts
+    n = int(t.max()) + 1 if len(t) else 1
+    keys, counts = np.unique(e[:, 0] * n + e[:, 1], return_counts=True)  # one int per edge
+    return np.stack([keys // n, keys % n], axis=1), counts
 
 
 def is_closed_manifold(triangles: np.ndarray) -> bool:

@@ -114,6 +114,12 @@ def clamp_angles(table: DofTable, angles: np.ndarray,
     return clamped
 
 
+def random_angles(table: DofTable, seed: int) -> np.ndarray:
+    """(D,) angles drawn uniformly within the rig's limits (every DOF), from ``seed`` (the same
+    pose for the same seed and limits: the quality report's and the tests' random poses)."""
+    return np.random.default_rng(seed).uniform(table.lower, table.upper)
+
+
 def joint_angles(rig, angles: np.ndarray) -> dict[str, np.ndarray]:
     """{kind: (F, J) degrees per joint} of DOF angles (F, D) in ``rig.dofs.names`` order, for
     each of :data:`~usdhand.rig.skeleton.DOF_KINDS` (0 where a joint has no such DOF)."""
