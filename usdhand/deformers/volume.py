@@ -129,9 +129,10 @@ def bone_radius(rig, joints: FoldJoints) -> np.ndarray:
 
 
 def push_shares(rig, mesh, vb: np.ndarray, normal: np.ndarray, average: sp.csr_matrix,
-                joints: FoldJoints) -> tuple[np.ndarray, sp.csr_matrix]:
+                joints: FoldJoints, radius: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
     """Every welded vertex's share of the push (M,) and its bones' memberships (M, B), from
-    the rest mesh (``normal`` its unit vertex normals, ``vb`` its vertices' bones)."""
+    the rest mesh (``normal`` its unit vertex normals, ``vb`` its vertices' bones, ``radius``
+    the bones' skin radii, :func:`bone_radius`)."""
     rest = mesh.points(rig.rest_points)
     gates = np.stack([j.gate(rig)[mesh.representative] for j in joints.joints])  # (J, M)
     gate, nearest = gates.max(axis=0), gates.argmax(axis=0)
@@ -147,7 +148,7 @@ def push_shares(rig, mesh, vb: np.ndarray, normal: np.ndarray, average: sp.csr_m
     along = (rest - rig.frame.origin) @ rig.frame.finger_dir / rig.frame.length
     palm = np.isin(vb, [BONES.index("palm"), BONES.index("thumb_metacarpal")])
     near = np.where(palm, np.maximum(near, smoothstep(along / PALM)), near)
-    clear = facing_clearance(rest, normal, vb, bone_radius(rig, joints), dorsal > 0)
+    clear = facing_clearance(rest, normal, vb, radius, dorsal > 0)
     near = near * clear
     m, n_bones = len(vb), len(BONES)
     weights = sp.csr_matrix((np.ones(m), (np.arange(m), vb)), shape=(m, n_bones))
@@ -190,7 +191,8 @@ def bone_pieces(rig) -> Pieces:
     normal = incidence @ face
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
     joints = FoldJoints(rig)
-    share, weights = push_shares(rig, mesh, vb, normal, average, joints)
+    radius = bone_radius(rig, joints)
+    share, weights = push_shares(rig, mesh, vb, normal, average, joints, radius)
     moving = np.flatnonzero(share > 0)
     slot = np.full(m, -1)
     slot[moving] = np.arange(len(moving))
@@ -221,7 +223,7 @@ def bone_pieces(rig) -> Pieces:
     slope = (jacobian @ (share[moving] * rest_size)).reshape(n_bones, n_bones).diagonal()
     rest_volume = 6.0 * parts(rest)
     limit = np.minimum(LIMIT * np.abs(rest_volume) / np.maximum(slope, 1e-300),
-                       REACH_RADII * bone_radius(rig, joints))
+                       REACH_RADII * radius)
     inside = np.flatnonzero(slot[mesh.index] >= 0)
     return Pieces(triangles=np.concatenate([rep[tris], fans])[order], labels=labels,
                   n_guard=n_guard, loop_members=rep[centroids.indices],
